@@ -1,0 +1,17 @@
+"""PSE Variation engine: parametric space envelope, influence zones, variants.
+
+numpy + scipy only; never imports bpy. Lengths are millimetres throughout.
+"""
+
+from .envelope import Envelope
+from .mesh import check_mesh, face_areas, vertex_normals, orientation_report
+from .parts import hinge_plate
+
+__all__ = [
+    "Envelope",
+    "check_mesh",
+    "face_areas",
+    "vertex_normals",
+    "orientation_report",
+    "hinge_plate",
+]

@@ -1,0 +1,229 @@
+"""One-dimensional bases of the envelope and their tensor product.
+
+Every basis here is built on :meth:`scipy.interpolate.BSpline.design_matrix`:
+
+* Bernstein polynomials of degree ``count - 1`` are a clamped B-spline with a
+  single span (knots ``[0]*(p+1) + [1]*(p+1)``);
+* clamped B-splines of a chosen degree with uniform or given knots;
+* NURBS: B-splines with one weight per control point, rational basis
+  ``R_J = w_J N_J / sum_K w_K N_K`` (formed on the tensor product, because
+  control weights need not be separable).
+
+All are partitions of unity with non-negative values on ``[0, 1]``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.interpolate import BSpline
+
+__all__ = [
+    "Basis1D",
+    "bernstein",
+    "bspline",
+    "tensor_weights",
+]
+
+BASES = ("bezier", "bspline", "nurbs")
+
+
+@dataclass(frozen=True)
+class Basis1D:
+    """A clamped B-spline basis on ``[0, 1]`` with ``count`` functions.
+
+    Attributes
+    ----------
+    count : int
+        Number of basis functions (control points along this axis), >= 2.
+    degree : int
+        Polynomial degree, ``1 <= degree <= count - 1``.
+    knots : ndarray, shape (count + degree + 1,)
+        Full clamped knot vector on ``[0, 1]``.
+    """
+
+    count: int
+    degree: int
+    knots: np.ndarray
+
+    @property
+    def is_local(self) -> bool:
+        """True when a function is zero on part of ``[0, 1]`` (degree < count - 1)."""
+        return self.degree < self.count - 1
+
+    def greville(self) -> np.ndarray:
+        """Greville abscissae, shape (count,).
+
+        Placing the control points at these parameters gives linear precision:
+        the undeformed control net reproduces the identity map.
+        """
+        t, p = self.knots, self.degree
+        idx = np.arange(self.count)[:, None] + np.arange(1, p + 1)[None, :]
+        return t[idx].mean(axis=1)
+
+    def evaluate(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Values of the non-zero basis functions at ``x``.
+
+        Parameters
+        ----------
+        x : ndarray, shape (N,)
+            Parameters in ``[0, 1]``.
+
+        Returns
+        -------
+        values : ndarray, shape (N, degree + 1)
+        columns : ndarray of int, shape (N, degree + 1)
+            Index of the basis function of each value.
+        """
+        x = np.ascontiguousarray(x, dtype=float)
+        n_cols = self.degree + 1
+        if x.size == 0:
+            return np.zeros((0, n_cols)), np.zeros((0, n_cols), dtype=np.int64)
+        design = BSpline.design_matrix(x, self.knots, self.degree)
+        values = np.asarray(design.data, dtype=float).reshape(x.size, n_cols)
+        columns = np.asarray(design.indices, dtype=np.int64).reshape(x.size, n_cols)
+        return values, columns
+
+    def matrix(self, x: np.ndarray) -> np.ndarray:
+        """Dense basis matrix, shape (N, count)."""
+        values, columns = self.evaluate(x)
+        out = np.zeros((len(values), self.count))
+        np.put_along_axis(out, columns, values, axis=1)
+        return out
+
+
+def bernstein(count: int) -> Basis1D:
+    """Bernstein basis of degree ``count - 1`` (a single-span clamped B-spline)."""
+    count = _check_count(count)
+    p = count - 1
+    knots = np.r_[np.zeros(p + 1), np.ones(p + 1)]
+    return Basis1D(count, p, knots)
+
+
+def bspline(count: int, degree: int, knots=None) -> Basis1D:
+    """Clamped B-spline basis with ``count`` functions of the given degree.
+
+    Parameters
+    ----------
+    count : int
+        Number of functions, >= 2.
+    degree : int
+        Degree, ``1 <= degree <= count - 1``.
+    knots : array_like, optional
+        Either the interior knots, shape (count - degree - 1,), strictly
+        inside ``(0, 1)``, or the full clamped vector, shape
+        (count + degree + 1,). Default: uniform interior knots.
+    """
+    count = _check_count(count)
+    if isinstance(degree, (bool, np.bool_)) or int(degree) != degree:
+        raise ValueError(f"degree must be an integer, got {degree!r}")
+    degree = int(degree)
+    if not 1 <= degree <= count - 1:
+        raise ValueError(
+            f"degree {degree} is not valid for {count} control points: "
+            f"need 1 <= degree <= count - 1 = {count - 1}"
+        )
+    n_interior = count - degree - 1
+    if knots is None:
+        interior = np.linspace(0.0, 1.0, n_interior + 2)[1:-1]
+    else:
+        knots = np.asarray(knots, dtype=float).ravel()
+        if not np.all(np.isfinite(knots)):
+            raise ValueError("knots contain NaN or infinite values")
+        if knots.size and np.any(np.diff(knots) < 0):
+            raise ValueError(f"knots are not non-decreasing: {knots.tolist()}")
+        if knots.size == count + degree + 1:
+            if not (np.allclose(knots[: degree + 1], 0.0) and np.allclose(knots[-degree - 1 :], 1.0)):
+                raise ValueError(
+                    "a full knot vector must be clamped on [0, 1]: "
+                    f"its first and last {degree + 1} knots must be 0 and 1"
+                )
+            interior = knots[degree + 1 : count]
+        elif knots.size == n_interior:
+            interior = knots
+        else:
+            raise ValueError(
+                f"knots must hold {n_interior} interior knots or the full vector of "
+                f"{count + degree + 1} for {count} control points of degree {degree}, "
+                f"got {knots.size}"
+            )
+        if interior.size and (interior.min() <= 0.0 or interior.max() >= 1.0):
+            raise ValueError("interior knots must lie strictly inside (0, 1)")
+        # A knot repeated more than `degree` times would break the basis apart.
+        if interior.size:
+            _, mult = np.unique(interior, return_counts=True)
+            if mult.max() > degree:
+                raise ValueError(
+                    f"an interior knot is repeated {mult.max()} times; at most degree = {degree}"
+                )
+    full = np.r_[np.zeros(degree + 1), interior, np.ones(degree + 1)]
+    return Basis1D(count, degree, full)
+
+
+def tensor_weights(
+    bases: tuple[Basis1D, Basis1D, Basis1D],
+    uvw: np.ndarray,
+    control_weights: np.ndarray | None = None,
+    sparse: bool | None = None,
+):
+    """Tensor-product weights of points with local coordinates ``uvw``.
+
+    Parameters
+    ----------
+    bases : tuple of three Basis1D
+        Bases along u, v, w with counts ``(l+1, m+1, n+1)``.
+    uvw : ndarray, shape (N, 3)
+        Local coordinates in ``[0, 1]``.
+    control_weights : ndarray, shape (g,), optional
+        Positive NURBS weights per control point (flat index J); ``None`` for
+        the polynomial (non-rational) basis.
+    sparse : bool, optional
+        Return a ``scipy.sparse.csr_array``. Default: sparse exactly when some
+        basis is local (B-spline with interior knots).
+
+    Returns
+    -------
+    W : ndarray or csr_array, shape (N, g)
+        ``W[s, J]`` with ``J = (i*(m+1) + j)*(n+1) + k``; rows sum to 1.
+    """
+    uvw = np.asarray(uvw, dtype=float)
+    n = len(uvw)
+    counts = tuple(b.count for b in bases)
+    g = counts[0] * counts[1] * counts[2]
+    (bu, cu), (bv, cv), (bw, cw) = (b.evaluate(uvw[:, a]) for a, b in enumerate(bases))
+    # Outer product of the non-zero 1-D values per point: (N, pu+1, pv+1, pw+1).
+    uv = (bu[:, :, None] * bv[:, None, :]).reshape(n, -1)
+    vals = (uv[:, :, None] * bw[:, None, :]).reshape(n, -1)
+    local = any(b.is_local for b in bases)
+    if not local and control_weights is None and not sparse:
+        # Single-span bases: every row holds all g functions, already in J order.
+        return vals
+    cols = ((cu[:, :, None, None] * counts[1] + cv[:, None, :, None]) * counts[2]
+            + cw[:, None, None, :]).reshape(n, -1)
+    if control_weights is not None:
+        vals = vals * control_weights[cols]
+        vals /= vals.sum(axis=1, keepdims=True)
+    if sparse is None:
+        sparse = local
+    if sparse:
+        nnz = vals.shape[1]
+        indptr = np.arange(0, n * nnz + 1, nnz, dtype=np.int64)
+        W = sp.csr_array((vals.ravel(), cols.ravel(), indptr), shape=(n, g))
+        W.sum_duplicates()
+        return W
+    if not local:
+        return vals
+    W = np.zeros((n, g))
+    np.put_along_axis(W, cols, vals, axis=1)
+    return W
+
+
+def _check_count(count) -> int:
+    if isinstance(count, (bool, np.bool_)) or int(count) != count:
+        raise ValueError(f"control point count must be an integer, got {count!r}")
+    count = int(count)
+    if count < 2:
+        raise ValueError(f"each axis needs at least 2 control points, got {count}")
+    return count

@@ -1,0 +1,287 @@
+"""Mesh helpers: faces, areas, area-weighted vertex normals, orientation checks.
+
+Faces are given either as an integer array (F, k) of k-gons (k >= 3) or as a
+sequence of vertex-index sequences of any length (polygons). Polygons are fan
+triangulated; this is exact for the area vector of planar polygons and a good
+approximation otherwise.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components, breadth_first_order
+
+__all__ = [
+    "triangulate",
+    "face_areas",
+    "vertex_normals",
+    "orientation_report",
+    "OrientationReport",
+    "MeshReport",
+    "check_mesh",
+]
+
+
+def triangulate(faces, n_vertices: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Fan-triangulate faces.
+
+    Parameters
+    ----------
+    faces : array_like (F, k) of int, or sequence of sequences of int
+    n_vertices : int, optional
+        Number of vertices, to check indices.
+
+    Returns
+    -------
+    triangles : ndarray of int, shape (T, 3)
+    owner : ndarray of int, shape (T,)
+        Index of the face each triangle came from.
+    """
+    if isinstance(faces, np.ndarray) and faces.ndim == 2:
+        arr = faces
+        if arr.shape[1] < 3:
+            raise ValueError(f"faces need at least 3 vertices, got shape {arr.shape}")
+        if not np.issubdtype(arr.dtype, np.integer):
+            if not np.all(np.equal(np.mod(arr, 1), 0)):
+                raise ValueError("face indices must be integers")
+        arr = arr.astype(np.int64)
+        k = arr.shape[1]
+        fan = [np.stack([arr[:, 0], arr[:, i], arr[:, i + 1]], axis=1) for i in range(1, k - 1)]
+        tris = np.stack(fan, axis=1).reshape(-1, 3)
+        owner = np.repeat(np.arange(len(arr)), k - 2)
+    else:
+        faces = list(faces)
+        if not faces:
+            tris = np.zeros((0, 3), dtype=np.int64)
+            owner = np.zeros(0, dtype=np.int64)
+        else:
+            sizes = np.array([len(f) for f in faces])
+            if sizes.min() < 3:
+                bad = int(np.argmax(sizes < 3))
+                raise ValueError(f"face {bad} has {sizes[bad]} vertices; a face needs at least 3")
+            flat = np.concatenate([np.asarray(f, dtype=np.int64) for f in faces])
+            starts = np.r_[0, np.cumsum(sizes)[:-1]]
+            owner = np.repeat(np.arange(len(faces)), sizes - 2)
+            # corner index within its face for each triangle: 1 .. size-2
+            local = np.arange(len(owner)) - np.repeat(np.r_[0, np.cumsum(sizes - 2)[:-1]], sizes - 2) + 1
+            base = starts[owner]
+            tris = np.stack([flat[base], flat[base + local], flat[base + local + 1]], axis=1)
+    if n_vertices is not None and tris.size:
+        if tris.min() < 0 or tris.max() >= n_vertices:
+            raise ValueError(
+                f"face indices must lie in 0..{n_vertices - 1}, found {int(tris.min())}..{int(tris.max())}"
+            )
+    return tris, owner
+
+
+def _triangle_area_vectors(vertices, tris) -> np.ndarray:
+    a, b, c = (vertices[tris[:, i]] for i in range(3))
+    return 0.5 * np.cross(b - a, c - a)
+
+
+def face_areas(vertices, faces) -> np.ndarray:
+    """Face areas, shape (F,), mm^2 (zero for degenerate faces)."""
+    v = np.asarray(vertices, dtype=float)
+    tris, owner = triangulate(faces, len(v))
+    vec = _triangle_area_vectors(v, tris)
+    n_faces = len(faces)
+    area_vec = np.zeros((n_faces, 3))
+    np.add.at(area_vec, owner, vec)
+    return np.linalg.norm(area_vec, axis=1)
+
+
+def vertex_normals(vertices, faces) -> np.ndarray:
+    """Area-weighted unit vertex normals, shape (V, 3).
+
+    Each face contributes its area vector (normal times area, following the
+    winding of its vertices) to its vertices. Degenerate faces contribute
+    nothing; a vertex no face references, or whose contributions cancel, gets
+    a zero normal — :func:`check_mesh` reports such vertices.
+    """
+    v = np.asarray(vertices, dtype=float)
+    tris, _ = triangulate(faces, len(v))
+    vec = _triangle_area_vectors(v, tris)
+    acc = np.zeros_like(v)
+    for i in range(3):
+        np.add.at(acc, tris[:, i], vec)
+    norm = np.linalg.norm(acc, axis=1)
+    scale = np.max(norm) if len(norm) else 0.0
+    ok = norm > 1e-12 * max(scale, 1e-300)
+    out = np.zeros_like(v)
+    out[ok] = acc[ok] / norm[ok, None]
+    return out
+
+
+@dataclass
+class OrientationReport:
+    """Consistency of face winding over edges shared by two faces.
+
+    Attributes
+    ----------
+    n_faces : int
+    inconsistent_edges : int
+        Manifold edges whose two faces traverse them in the same direction.
+    flipped_faces : int
+        Faces whose winding disagrees with the majority of their connected
+        component (the fewest flips that make the mesh consistent, per
+        component, when it is orientable).
+    flipped_share : float
+        ``flipped_faces / n_faces``.
+    boundary_edges, non_manifold_edges : int
+        Edges used by one face, and by more than two faces.
+    orientable : bool
+        False when some component cannot be oriented consistently (a Moebius strip).
+    """
+
+    n_faces: int
+    inconsistent_edges: int
+    flipped_faces: int
+    flipped_share: float
+    boundary_edges: int
+    non_manifold_edges: int
+    orientable: bool
+
+    @property
+    def consistent(self) -> bool:
+        return self.inconsistent_edges == 0
+
+
+def orientation_report(faces, n_vertices: int) -> OrientationReport:
+    """Check that faces are consistently oriented; report the share that is not."""
+    if isinstance(faces, np.ndarray) and faces.ndim == 2:
+        face_list = faces.astype(np.int64)
+        sizes = np.full(len(face_list), face_list.shape[1])
+        flat = face_list.ravel()
+    else:
+        face_list = list(faces)
+        sizes = np.array([len(f) for f in face_list], dtype=np.int64)
+        flat = np.concatenate([np.asarray(f, dtype=np.int64) for f in face_list]) if face_list else np.zeros(0, np.int64)
+    n_faces = len(sizes)
+    if n_faces == 0:
+        return OrientationReport(0, 0, 0, 0.0, 0, 0, True)
+    starts = np.r_[0, np.cumsum(sizes)[:-1]]
+    owner = np.repeat(np.arange(n_faces), sizes)
+    pos = np.arange(len(flat)) - starts[owner]
+    nxt = flat[starts[owner] + (pos + 1) % sizes[owner]]
+    a, b = flat, nxt
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    forward = a < b
+    key = lo * np.int64(n_vertices) + hi
+    order = np.argsort(key, kind="stable")
+    key_s = key[order]
+    uniq, first, count = np.unique(key_s, return_index=True, return_counts=True)
+    boundary = int(np.sum(count == 1))
+    non_manifold = int(np.sum(count > 2))
+    pair = first[count == 2]
+    e1, e2 = order[pair], order[pair + 1]
+    f1, f2 = owner[e1], owner[e2]
+    same_dir = forward[e1] == forward[e2]
+    inconsistent = int(np.sum(same_dir & (f1 != f2)))
+    # Parity of each face relative to a root of its component, propagated along a
+    # BFS tree: parity(child) = parity(parent) xor (the pair disagrees).
+    keep = f1 != f2
+    f1, f2, same_dir = f1[keep], f2[keep], same_dir[keep]
+    n_comp, labels = connected_components(
+        sp.coo_array((np.ones(len(f1)), (f1, f2)), shape=(n_faces, n_faces)), directed=False)
+    roots = np.unique(labels, return_index=True)[1]
+    # A virtual node joined to one face of every component gives one BFS for all.
+    virtual = n_faces
+    g1 = np.r_[f1, np.full(len(roots), virtual)]
+    g2 = np.r_[f2, roots]
+    flag = np.r_[same_dir, np.zeros(len(roots), dtype=bool)]
+    graph = sp.coo_array((np.ones(len(g1)), (g1, g2)), shape=(n_faces + 1, n_faces + 1)).tocsr()
+    _, pred = breadth_first_order(graph, virtual, directed=False, return_predecessors=True)
+    edge_key = np.minimum(g1, g2) * np.int64(n_faces + 1) + np.maximum(g1, g2)
+    key_order = np.argsort(edge_key)
+    nodes = np.arange(n_faces)
+    parent = pred[:n_faces].astype(np.int64)
+    pk = np.minimum(nodes, parent) * np.int64(n_faces + 1) + np.maximum(nodes, parent)
+    hit = key_order[np.searchsorted(edge_key[key_order], pk)]
+    step = np.r_[flag[hit], False]          # parity step to the parent; the root has none
+    anc = np.r_[parent, virtual]
+    parity = step.copy()
+    # Pointer doubling: after each round, parity holds the xor over 2^r steps.
+    while np.any(anc != virtual):
+        parity = parity ^ np.where(anc != virtual, parity[anc], False)
+        anc = np.where(anc != virtual, anc[anc], virtual)
+    parity = parity[:n_faces]
+    orientable = bool(np.all((parity[f1] ^ parity[f2]) == same_dir))
+    n_odd = np.bincount(labels, weights=parity, minlength=n_comp)
+    n_all = np.bincount(labels, minlength=n_comp)
+    flipped = int(np.minimum(n_odd, n_all - n_odd).sum())
+    return OrientationReport(n_faces, inconsistent, flipped, flipped / n_faces,
+                             boundary, non_manifold, orientable)
+
+
+@dataclass
+class MeshReport:
+    """Summary of problems found in a mesh.
+
+    Attributes
+    ----------
+    n_vertices, n_faces : int
+    degenerate_faces : int
+        Faces of (near) zero area.
+    unreferenced_vertices : ndarray of int
+        Vertices no face uses.
+    zero_normal_vertices : ndarray of int
+        Vertices that got no normal (unreferenced, or only degenerate faces).
+    orientation : OrientationReport
+    """
+
+    n_vertices: int
+    n_faces: int
+    degenerate_faces: int
+    unreferenced_vertices: np.ndarray
+    zero_normal_vertices: np.ndarray
+    orientation: OrientationReport
+
+    def problems(self) -> list[str]:
+        """Human-readable list of problems (empty when the mesh is clean)."""
+        out = []
+        if self.degenerate_faces:
+            out.append(f"{self.degenerate_faces} degenerate (zero-area) faces")
+        if len(self.unreferenced_vertices):
+            out.append(f"{len(self.unreferenced_vertices)} vertices used by no face")
+        if len(self.zero_normal_vertices):
+            out.append(f"{len(self.zero_normal_vertices)} vertices without a normal")
+        o = self.orientation
+        if o.non_manifold_edges:
+            out.append(f"{o.non_manifold_edges} non-manifold edges (shared by more than two faces)")
+        if o.inconsistent_edges:
+            out.append(f"inconsistent face orientation: {o.flipped_faces} faces "
+                       f"({100 * o.flipped_share:.1f}%) are wound against their neighbours")
+        return out
+
+
+def check_mesh(vertices, faces) -> MeshReport:
+    """Inspect a mesh for empty input, NaN, degenerate faces and orientation.
+
+    Raises
+    ------
+    ValueError
+        For an empty mesh, no faces, non-finite coordinates or bad indices.
+    """
+    v = np.asarray(vertices, dtype=float)
+    if v.ndim != 2 or v.shape[1] != 3:
+        raise ValueError(f"vertices must have shape (V, 3), got {v.shape}")
+    if len(v) == 0:
+        raise ValueError("the mesh is empty: it has no vertices")
+    if not np.all(np.isfinite(v)):
+        raise ValueError(f"the mesh has {int((~np.isfinite(v)).any(1).sum())} vertices with NaN or infinite coordinates")
+    tris, owner = triangulate(faces, len(v))
+    if len(tris) == 0:
+        raise ValueError("the mesh has no faces: normals (and deviations) are undefined")
+    n_faces = int(owner.max()) + 1
+    areas = face_areas(v, faces)
+    scale = np.ptp(v, axis=0).max()
+    degenerate = int(np.sum(areas <= 1e-12 * max(scale, 1e-300) ** 2))
+    used = np.zeros(len(v), dtype=bool)
+    used[tris.ravel()] = True
+    normals = vertex_normals(v, faces)
+    zero = np.flatnonzero(np.linalg.norm(normals, axis=1) == 0)
+    return MeshReport(len(v), n_faces, degenerate, np.flatnonzero(~used), zero,
+                      orientation_report(faces, len(v)))

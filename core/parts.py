@@ -1,0 +1,150 @@
+"""The built-in demo part: a door hinge reinforcement plate as its mid-surface.
+
+In the spirit of the paper's case study (section VI, Fig. 8): a sheet about
+150 x 90 mm with a formed flange (a 90 degree bend of given radius along one
+long edge), a stiffening bead pressed into the web, and three bolt holes.
+Deterministic: the same arguments give the same mesh, vertex for vertex.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import Delaunay
+
+__all__ = ["DemoPart", "hinge_plate"]
+
+
+@dataclass
+class DemoPart:
+    """A triangulated part.
+
+    Attributes
+    ----------
+    name : str
+    vertices : ndarray, shape (V, 3), mm
+    faces : ndarray of int, shape (F, 3), counter-clockwise seen from the
+        normal side (+z on the web)
+    groups : dict of str -> ndarray of bool, shape (V,)
+        Named regions (``web``, ``bend``, ``flange``, ``bead``, ``hole_rims``),
+        usable as tolerance regions or Blender vertex groups.
+    """
+
+    name: str
+    vertices: np.ndarray
+    faces: np.ndarray
+    groups: dict = field(default_factory=dict)
+
+
+def hinge_plate(length=150.0, width=90.0, flange_height=22.0, bend_radius=4.0,
+                bead_height=2.5, bead_half_width=6.0, hole_radius=5.0,
+                spacing=0.85) -> DemoPart:
+    """Build the hinge reinforcement plate.
+
+    Parameters
+    ----------
+    length : float
+        Length along x, mm.
+    width : float
+        Footprint along y up to the outside of the flange, mm.
+    flange_height : float
+        Height of the flange along z, mm.
+    bend_radius : float
+        Radius of the 90 degree bend between web and flange (mid-surface), mm.
+    bead_height, bead_half_width : float
+        Depth and half-width of the stiffening bead along x, mm.
+    hole_radius : float
+        Radius of the three bolt holes, mm.
+    spacing : float
+        Target edge length of the triangles, mm (0.85 gives about 26,000 vertices).
+
+    Returns
+    -------
+    DemoPart
+    """
+    if spacing <= 0 or not np.isfinite(spacing):
+        raise ValueError(f"spacing must be > 0 mm, got {spacing!r}")
+    web = width - bend_radius                 # developed length of the flat web (t)
+    arc = 0.5 * np.pi * bend_radius           # developed length of the bend
+    straight = flange_height - bend_radius    # developed length of the flange
+    total = web + arc + straight
+    holes = np.array([[0.2 * length, 0.28 * width],
+                      [0.8 * length, 0.28 * width],
+                      [0.5 * length, 0.72 * width]])
+
+    st = _developed_points(length, total, holes, hole_radius, spacing)
+    tri = Delaunay(st).simplices.astype(np.int64)
+    centroids = st[tri].mean(axis=1)
+    inside_hole = np.zeros(len(tri), dtype=bool)
+    for c in holes:
+        inside_hole |= np.linalg.norm(centroids - c, axis=1) < hole_radius
+    tri = tri[~inside_hole]
+    # Counter-clockwise in the developed (s, t) plane -> +z normal on the web.
+    a, b, c = (st[tri[:, i]] for i in range(3))
+    cross = (b - a)[:, 0] * (c - a)[:, 1] - (b - a)[:, 1] * (c - a)[:, 0]
+    tri[cross < 0] = tri[cross < 0][:, [0, 2, 1]]
+
+    s, t = st[:, 0], st[:, 1]
+    bead_y = 0.5 * width
+    bead = bead_height * _bead_profile(s, t, length, bead_y, bead_half_width)
+    theta = np.clip((t - web) / bend_radius, 0.0, 0.5 * np.pi)
+    in_web = t <= web
+    in_flange = t >= web + arc
+    y = np.where(in_web, t, web + bend_radius * np.sin(theta))
+    z = np.where(in_web, bead, bend_radius * (1.0 - np.cos(theta)))
+    z = np.where(in_flange, bend_radius + (t - web - arc), z)
+    vertices = np.column_stack([s, y, z])
+
+    groups = {
+        "web": in_web,
+        "bend": ~in_web & ~in_flange,
+        "flange": in_flange,
+        "bead": bead > 0.05 * bead_height,
+        "hole_rims": np.min(np.linalg.norm(st[:, None, :] - holes[None], axis=2), axis=1)
+        < hole_radius + 3.0 * spacing,
+    }
+    return DemoPart("hinge_plate", vertices, tri, groups)
+
+
+def _developed_points(length, total, holes, hole_radius, h):
+    """Points of the flat (developed) sheet: a hexagonal lattice plus boundaries."""
+    dy = h * np.sqrt(3.0) / 2.0
+    rows = np.arange(0.0, total + 1e-9, dy)
+    cols = np.arange(0.0, length + 1e-9, h)
+    gx, gy = np.meshgrid(cols, rows)
+    gx = gx + (np.arange(len(rows))[:, None] % 2) * 0.5 * h
+    pts = np.column_stack([gx.ravel(), gy.ravel()])
+    margin = 0.5 * h
+    keep = ((pts[:, 0] > margin) & (pts[:, 0] < length - margin)
+            & (pts[:, 1] > margin) & (pts[:, 1] < total - margin))
+    for c in holes:
+        keep &= np.linalg.norm(pts - c, axis=1) > hole_radius + margin
+    pts = pts[keep]
+    nx = int(np.ceil(length / h))
+    ny = int(np.ceil(total / h))
+    xs = np.linspace(0.0, length, nx + 1)
+    ys = np.linspace(0.0, total, ny + 1)[1:-1]
+    border = np.concatenate([
+        np.column_stack([xs, np.zeros_like(xs)]),
+        np.column_stack([xs, np.full_like(xs, total)]),
+        np.column_stack([np.zeros_like(ys), ys]),
+        np.column_stack([np.full_like(ys, length), ys]),
+    ])
+    rims = []
+    n_rim = int(np.ceil(2 * np.pi * hole_radius / h))
+    ang = np.linspace(0.0, 2 * np.pi, n_rim, endpoint=False)
+    for c in holes:
+        rims.append(c + hole_radius * np.column_stack([np.cos(ang), np.sin(ang)]))
+    return np.concatenate([pts, border] + rims)
+
+
+def _bead_profile(s, t, length, y0, half_width):
+    """Cosine bead across t, faded in and out along s; values in [0, 1]."""
+    across = np.where(np.abs(t - y0) < half_width,
+                      0.5 * (1.0 + np.cos(np.pi * (t - y0) / half_width)), 0.0)
+    fade = 10.0
+    start, end = 0.12 * length, 0.88 * length
+    along = np.clip(np.minimum(s - start, end - s) / fade, 0.0, 1.0)
+    along = along * along * (3.0 - 2.0 * along)
+    return across * along

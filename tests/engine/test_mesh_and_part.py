@@ -1,0 +1,121 @@
+"""Mesh helpers and the built-in demo part."""
+
+import numpy as np
+import pytest
+
+from core import mesh
+from core.envelope import Envelope
+from core.parts import hinge_plate
+
+
+def grid_mesh(n=6, quads=True):
+    x, y = np.meshgrid(np.arange(n, dtype=float), np.arange(n, dtype=float), indexing="ij")
+    v = np.column_stack([x.ravel(), y.ravel(), np.zeros(n * n)])
+    idx = np.arange(n * n).reshape(n, n)
+    q = np.stack([idx[:-1, :-1], idx[1:, :-1], idx[1:, 1:], idx[:-1, 1:]], axis=-1).reshape(-1, 4)
+    if quads:
+        return v, q
+    return v, np.concatenate([q[:, [0, 1, 2]], q[:, [0, 2, 3]]])
+
+
+def test_normals_of_plane_triangles_and_quads():
+    for quads in (True, False):
+        v, f = grid_mesh(quads=quads)
+        n = mesh.vertex_normals(v, f)
+        np.testing.assert_allclose(n, np.tile([0, 0, 1.0], (len(v), 1)), atol=1e-12)
+
+
+def test_normals_of_sphere_point_outward_and_are_area_weighted():
+    # octahedron: each vertex normal is the mean of its four face normals = the radial direction
+    v = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
+    f = np.array([[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]])
+    np.testing.assert_allclose(mesh.vertex_normals(v, f), v, atol=1e-12)
+    # area weighting: a big and a small face at a vertex of a tent
+    v2 = np.array([[0, 0, 0], [10, 0, 0], [0, 10, 0], [0, 0, 1], [0, -1, 0]], float)
+    f2 = [[0, 1, 2], [0, 3, 4]]  # normals +z (area 50) and +x... (area 0.5)
+    n0 = mesh.vertex_normals(v2, f2)[0]
+    a = np.array([0, 0, 50.0]) + 0.5 * np.cross(v2[3] - v2[0], v2[4] - v2[0])
+    np.testing.assert_allclose(n0, a / np.linalg.norm(a), atol=1e-12)
+
+
+def test_polygons_of_mixed_size_and_areas():
+    v = np.array([[0, 0, 0], [2, 0, 0], [2, 1, 0], [1, 2, 0], [0, 1, 0], [3, 0, 0]], float)
+    faces = [[0, 1, 2, 3, 4], [1, 5, 2]]
+    np.testing.assert_allclose(mesh.face_areas(v, faces), [3.0, 0.5])
+    tris, owner = mesh.triangulate(faces)
+    assert tris.shape == (4, 3) and list(owner) == [0, 0, 0, 1]
+
+
+def test_degenerate_faces_and_unreferenced_vertices_reported():
+    v, f = grid_mesh(quads=False)
+    v = np.vstack([v, [[100.0, 100.0, 100.0]]])          # unreferenced
+    f = np.vstack([f, [[0, 0, 1]]])                       # degenerate
+    r = mesh.check_mesh(v, f)
+    assert r.degenerate_faces == 1
+    assert list(r.unreferenced_vertices) == [len(v) - 1]
+    assert len(v) - 1 in r.zero_normal_vertices
+    assert any("degenerate" in p for p in r.problems())
+    assert np.all(np.isfinite(mesh.vertex_normals(v, f)))
+
+
+def test_orientation_report_counts_flipped_faces():
+    v, f = grid_mesh(n=8, quads=False)
+    assert mesh.orientation_report(f, len(v)).consistent
+    flipped = f.copy()
+    flipped[[3, 10, 11]] = flipped[[3, 10, 11]][:, ::-1]
+    rep = mesh.orientation_report(flipped, len(v))
+    assert not rep.consistent and rep.orientable
+    assert rep.flipped_faces == 3
+    assert rep.flipped_share == pytest.approx(3 / len(f))
+    assert rep.boundary_edges == 4 * 7
+
+
+def test_orientation_report_two_components_and_non_manifold():
+    v, f = grid_mesh(n=4, quads=False)
+    f2 = np.vstack([f, f[:, ::-1] + len(v)])   # a second, oppositely wound copy: still consistent within itself
+    rep = mesh.orientation_report(f2, 2 * len(v))
+    assert rep.consistent and rep.flipped_faces == 0
+    fin = np.vstack([f, [[0, 5, 2 * len(v) - 1]]])   # 0-5 is an interior diagonal
+    rep2 = mesh.orientation_report(fin, 2 * len(v))
+    assert rep2.non_manifold_edges == 1
+
+
+@pytest.mark.parametrize("verts,faces,match", [
+    (np.zeros((0, 3)), np.zeros((0, 3), int), "empty"),
+    (np.array([[0, 0, 0], [1, 0, np.nan], [0, 1, 0]]), np.array([[0, 1, 2]]), "NaN"),
+    (np.eye(3), np.zeros((0, 3), int), "no faces"),
+    (np.eye(3), np.array([[0, 1, 3]]), "indices"),
+    (np.eye(3), [[0, 1]], "at least 3"),
+])
+def test_check_mesh_bad_input(verts, faces, match):
+    with pytest.raises(ValueError, match=match):
+        mesh.check_mesh(verts, faces)
+
+
+def test_hinge_plate_is_a_clean_deterministic_sheet():
+    part = hinge_plate()
+    assert len(part.vertices) >= 20_000
+    ext = np.ptp(part.vertices, axis=0)
+    assert 140 <= ext[0] <= 160 and 80 <= ext[1] <= 100 and ext[2] > 10
+    report = mesh.check_mesh(part.vertices, part.faces)
+    assert report.problems() == []
+    assert report.orientation.boundary_edges > 0        # open sheet with holes
+    again = hinge_plate()
+    np.testing.assert_array_equal(part.vertices, again.vertices)
+    np.testing.assert_array_equal(part.faces, again.faces)
+    n = mesh.vertex_normals(part.vertices, part.faces)
+    web = part.groups["web"] & ~part.groups["bead"]
+    assert np.all(n[web, 2] > 0.5)                       # no flipped normal on the web
+    assert np.mean(n[web, 2] > 0.999) > 0.95             # flat web faces +z
+    flange = part.groups["flange"]
+    assert np.all(n[flange, 1] < -0.5)
+    assert np.mean(n[flange, 1] < -0.999) > 0.95         # flange faces -y after the upward bend
+    assert part.groups["bead"].sum() > 500
+    # three holes: three inner boundary loops besides the outer one
+    env = Envelope.around(part.vertices, padding=0.02)
+    np.testing.assert_allclose(env.weights(part.vertices) @ env.control_points(), part.vertices, atol=1e-9)
+
+
+def test_hinge_plate_bad_spacing():
+    with pytest.raises(ValueError, match="spacing"):
+        hinge_plate(spacing=0)
