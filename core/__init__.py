@@ -15,3 +15,9 @@ __all__ = [
     "orientation_report",
     "hinge_plate",
 ]
+
+from .tolerance import Tolerance, Limits, deformation_matrix, deviations, unit_normals
+from .zones import solve_radii, eta_table, resolve_frozen, RadiiResult, PSEWarning
+
+__all__ += ["Tolerance", "Limits", "deformation_matrix", "deviations", "unit_normals",
+            "solve_radii", "eta_table", "resolve_frozen", "RadiiResult", "PSEWarning"]

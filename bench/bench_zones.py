@@ -1,0 +1,42 @@
+"""Influence radii for V = 100,000 constraints, g = 64 and g = 512, both modes, max_volume.
+
+Targets (DESIGN.md section 5): under 2 s for g = 64 and under 20 s for g = 512
+on this 2-core machine. The floor is building W for the same points (measured
+in the same run), reported beside the absolute figures.
+"""
+
+import time
+
+import numpy as np
+
+from _common import best_time, write
+from core import Envelope, hinge_plate, solve_radii, vertex_normals
+
+
+def main():
+    part = hinge_plate(spacing=0.425)
+    pts = part.vertices
+    normals = vertex_normals(pts, part.faces)
+    out = {"vertices": len(pts), "cases": []}
+    for counts in [(4, 4, 4), (8, 8, 8)]:
+        env = Envelope.around(pts, counts=counts, padding=0.02)
+        t_w = best_time(lambda: env.weights(pts), repeat=2)
+        for mode in ("worst_case", "statistical"):
+            t0 = time.perf_counter()
+            res = solve_radii(env, pts, normals, 1.0, mode=mode, max_radius=10.0)
+            total = time.perf_counter() - t0
+            out["cases"].append({
+                "g": env.g, "mode": mode, "seconds": total, "weights_floor_s": t_w,
+                "over_weights_floor": total / t_w,
+                "target_s": 2.0 if env.g == 64 else 20.0,
+                "rounds": res.rounds, "constraints_used": res.n_constraints,
+                "ipm_iterations": res.iterations, "kkt": res.kkt_residual,
+                "max_utilization": float(np.nanmax(res.utilization)), "status": res.status,
+                "radius_min": float(res.radii.min()), "radius_max": float(res.radii.max()),
+            })
+            print(out["cases"][-1], flush=True)
+    write("zones", out)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,613 @@
+"""Influence zones: from a form tolerance to a radius per control point (eq. 7).
+
+Each control point J may move anywhere in a ball of radius ``r_J`` (mm). The
+paper's "maximize r_j" (one objective per point) is made one convex problem
+(see DESIGN.md section 2):
+
+``worst_case``
+    Every displacement inside the balls conforms. As W >= 0, the largest
+    ``|d_s|`` over the balls is ``sum_J W_sJ r_J``, so the constraints are
+    ``W r <= t`` (linear).
+``statistical``
+    ``dP_J ~ N(0, (r_J / eta)^2 I_3)`` independently gives
+    ``d_s ~ N(0, sum_J W_sJ^2 r_J^2 / eta^2)``; asking
+    ``P(|d_s| <= t_s) >= 2 Phi(eta) - 1`` at every point gives
+    ``(W o W)(r o r) <= t o t``, linear in ``r^2``. The radii are the
+    ``eta``-sigma extent of the sampling Gaussian, so they do not depend on
+    ``eta``; ``eta`` fixes the per-point rate (see :func:`eta_table`).
+
+Objectives: ``max_volume`` (maximize ``sum log r``, the largest product of
+balls: convex, unique, non-uniform radii) solved by a primal-dual interior
+point method with constraint generation (10^5 constraints are cheap: only the
+few that can bind enter the Newton systems); ``uniform`` (one radius, closed
+form); ``max_min`` (maximize the smallest radius, then the sum; linear
+programs solved with HiGHS).
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse as sp
+from scipy import stats
+from scipy.optimize import linprog
+
+from .tolerance import Tolerance, unit_normals
+
+__all__ = ["solve_radii", "RadiiResult", "eta_table", "resolve_frozen", "PSEWarning",
+           "MODES", "OBJECTIVES"]
+
+MODES = ("worst_case", "statistical")
+OBJECTIVES = ("max_volume", "uniform", "max_min")
+
+#: Radius (as a multiple of the largest limit) given to a control point with no
+#: influence on any sample point when no ``max_radius`` is set.
+UNINFLUENCED_CAP_FACTOR = 10.0
+
+_AXES = {"u": 0, "v": 1, "w": 2, "i": 0, "j": 1, "k": 2}
+
+
+class PSEWarning(UserWarning):
+    """Something the engineer should know about, but not an error."""
+
+
+@dataclass
+class RadiiResult:
+    """Influence radii and how they were found.
+
+    Attributes
+    ----------
+    radii : ndarray, shape (g,)
+        Ball radius per control point, mm (0 for frozen points).
+    mode, objective : str
+    eta : float
+        Reliability coefficient (sampling sigma = r / eta).
+    frozen, capped, uninfluenced : ndarray of bool, shape (g,)
+        Frozen points; points held at ``max_radius``; points with no influence
+        on any sample point (capped, with a warning).
+    binding : list of ndarray of int
+        Per control point, the sample points whose constraint is active and
+        that the point influences, most binding first (at most 5).
+    objective_value : float
+        ``sum log r`` over the non-frozen points (mm).
+    status : str
+        ``"optimal"`` or a description of what went wrong.
+    slack : ndarray, shape (V,)
+        Per point, the limit minus the worst-case (or eta-sigma) deviation,
+        mm; NaN where the point is not required.
+    utilization : ndarray, shape (V,)
+        Worst-case (or eta-sigma) deviation over the limit; <= 1 conforms.
+    kkt_residual : float
+        Largest relative violation of the optimality conditions.
+    iterations, rounds, n_constraints : int
+        Interior-point iterations, constraint-generation rounds, and the
+        number of constraints that entered the final problem.
+    messages : list of str
+    seconds : float
+    """
+
+    radii: np.ndarray
+    mode: str
+    objective: str
+    eta: float
+    frozen: np.ndarray
+    capped: np.ndarray
+    uninfluenced: np.ndarray
+    binding: list
+    objective_value: float
+    status: str
+    slack: np.ndarray
+    utilization: np.ndarray
+    kkt_residual: float
+    iterations: int = 0
+    rounds: int = 0
+    n_constraints: int = 0
+    messages: list = field(default_factory=list)
+    seconds: float = 0.0
+
+    @property
+    def per_point_rate(self) -> float:
+        """Guaranteed per-point conformance rate: 1 (worst case) or 2 Phi(eta) - 1."""
+        return 1.0 if self.mode == "worst_case" else float(2 * stats.norm.cdf(self.eta) - 1)
+
+    def stats(self) -> dict:
+        """Min, mean, max of the radii over the non-frozen points, mm."""
+        r = self.radii[~self.frozen]
+        return {"min": float(r.min()), "mean": float(r.mean()), "max": float(r.max())}
+
+
+def eta_table(etas=(1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 4.5, 5.0, 6.0)) -> dict:
+    """Reliability coefficient eta against the per-point conformance rate.
+
+    Returns
+    -------
+    dict of lists
+        ``eta``; ``per_point_rate`` = 2 Phi(eta) - 1; ``per_point_ppm_out``
+        = parts per million outside the limit at one point.
+    """
+    eta = np.atleast_1d(np.asarray(etas, dtype=float))
+    if np.any(~np.isfinite(eta)) or np.any(eta <= 0):
+        raise ValueError("eta values must be finite and > 0")
+    out = 2 * stats.norm.sf(eta)
+    return {"eta": eta.tolist(), "per_point_rate": (1 - out).tolist(),
+            "per_point_ppm_out": (1e6 * out).tolist()}
+
+
+def resolve_frozen(frozen, counts) -> np.ndarray:
+    """Frozen control points as a boolean mask, shape (g,).
+
+    Parameters
+    ----------
+    frozen : None, bool mask (g,) or counts-shaped, or a list of entries
+        Entries are ``(i, j, k)`` triples or row specifications ``"u=0"``,
+        ``"w=-1"`` (``i/j/k`` are accepted for ``u/v/w``) that freeze a whole
+        layer of the net — the paper's "freezing rows" for local variation.
+    counts : tuple of 3 int
+    """
+    counts = tuple(int(c) for c in counts)
+    g = int(np.prod(counts))
+    mask = np.zeros(counts, dtype=bool)
+    if frozen is None:
+        return mask.ravel()
+    arr = np.asarray(frozen, dtype=object) if not isinstance(frozen, np.ndarray) else frozen
+    if isinstance(frozen, np.ndarray) and frozen.dtype == bool:
+        if frozen.shape == counts:
+            return frozen.ravel().copy()
+        if frozen.shape == (g,):
+            return frozen.copy()
+        raise ValueError(f"frozen mask must have shape ({g},) or {counts}, got {frozen.shape}")
+    del arr
+    for entry in frozen:
+        if isinstance(entry, str):
+            key, _, val = entry.replace(" ", "").partition("=")
+            if key not in _AXES or not val.lstrip("-").isdigit():
+                raise ValueError(f"frozen row {entry!r} not understood; write e.g. 'u=0' or 'w=-1'")
+            axis, idx = _AXES[key], int(val)
+            if not -counts[axis] <= idx < counts[axis]:
+                raise ValueError(f"frozen row {entry!r}: index out of range for {counts[axis]} points along {key}")
+            sl = [slice(None)] * 3
+            sl[axis] = idx
+            mask[tuple(sl)] = True
+        elif isinstance(entry, dict):
+            if set(entry) != {"axis", "index"}:
+                raise ValueError(f"frozen row {entry!r} needs exactly 'axis' and 'index'")
+            mask |= resolve_frozen([f"{entry['axis']}={entry['index']}"], counts).reshape(counts)
+        else:
+            ijk = tuple(entry)
+            if len(ijk) != 3 or not all(isinstance(x, (int, np.integer)) for x in ijk):
+                raise ValueError(f"frozen point {entry!r} must be three integers (i, j, k)")
+            if not all(0 <= x < c for x, c in zip(ijk, counts)):
+                raise ValueError(f"frozen point {tuple(ijk)} out of range for counts {counts}")
+            mask[ijk] = True
+    return mask.ravel()
+
+
+def solve_radii(envelope, points, normals, tolerance, mode="worst_case", eta=3.0,
+                objective="max_volume", frozen=None, max_radius=None, sample_points=None,
+                weights=None) -> RadiiResult:
+    """Largest influence zones that keep the part within tolerance.
+
+    Parameters
+    ----------
+    envelope : Envelope
+    points : array_like, shape (V, 3)
+        Part points (usually all vertices), mm.
+    normals : array_like, shape (V, 3)
+        Outward normals (normalized here; zero length is an error).
+    tolerance : Tolerance, float or array_like (V,)
+        Deviation limits; a number or (V,) array means ``|d| <= t``.
+    mode : {"worst_case", "statistical"}
+    eta : float
+        Reliability coefficient, > 0 (statistical sampling sigma = r / eta).
+    objective : {"max_volume", "uniform", "max_min"}
+    frozen : see :func:`resolve_frozen`
+    max_radius : float, optional
+        Cap on every radius, mm. Control points with little influence get
+        very large radii without it.
+    sample_points : None, int or array_like of int
+        Points where the constraints are imposed: all required points
+        (default), about that many evenly spread points, or these indices.
+        The result reports the utilization at every point.
+    weights : ndarray or sparse, shape (V, g), optional
+        ``envelope.weights(points)`` if already computed.
+
+    Returns
+    -------
+    RadiiResult
+
+    Raises
+    ------
+    ValueError
+        Unknown mode or objective, eta <= 0, bad tolerance (t <= 0, lower > 0),
+        zero-length normals, shape mismatches, all control points frozen.
+    """
+    t0 = time.perf_counter()
+    if mode not in MODES:
+        raise ValueError(f"unknown mode {mode!r}; valid: {', '.join(MODES)}")
+    if objective not in OBJECTIVES:
+        raise ValueError(f"unknown objective {objective!r}; valid: {', '.join(OBJECTIVES)}")
+    eta = float(eta)
+    if not np.isfinite(eta) or eta <= 0:
+        raise ValueError(f"eta must be a finite number > 0, got {eta}")
+    pts = np.asarray(points, dtype=float)
+    if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) == 0:
+        raise ValueError(f"points must be a non-empty (V, 3) array, got shape {pts.shape}")
+    V, g = len(pts), envelope.g
+    N = unit_normals(normals, V)
+    limits = Tolerance.coerce(tolerance).resolve(V)
+    t = limits.t
+    frozen_mask = resolve_frozen(frozen, envelope.counts)
+    if frozen_mask.all():
+        raise ValueError("all control points are frozen: nothing may move, so there is no zone to compute")
+    if max_radius is not None:
+        max_radius = float(max_radius)
+        if not np.isfinite(max_radius) or max_radius <= 0:
+            raise ValueError(f"max_radius must be a finite number > 0 mm, got {max_radius}")
+    W = envelope.weights(pts) if weights is None else weights
+    if W.shape != (V, g):
+        raise ValueError(f"weights must have shape ({V}, {g}), got {W.shape}")
+    rows = _sample_rows(sample_points, limits.required, V)
+
+    free = np.flatnonzero(~frozen_mask)
+    # Constraints G x <= 1 with x = r (worst case) or r^2 (statistical), over
+    # the sample rows and the free columns; G is never copied in full.
+    power = 1 if mode == "worst_case" else 2
+    Wp = _power(W, power)
+    all_rows = len(rows) == V
+    G = _Constraints(Wp if all_rows else Wp[rows], 1.0 / t[rows] ** power, free)
+    no_inf = G.column_max <= 0
+    messages = []
+    uninfluenced = np.zeros(g, dtype=bool)
+    cap_value = max_radius if max_radius is not None else UNINFLUENCED_CAP_FACTOR * float(t[limits.required].max())
+    if np.any(no_inf):
+        uninfluenced[free[no_inf]] = True
+        ijk = [tuple(int(a) for a in envelope.ijk(J)) for J in free[no_inf]]
+        msg = (f"{int(no_inf.sum())} control points influence no sample point and were capped at "
+               f"{cap_value:g} mm: {ijk[:8]}{' ...' if len(ijk) > 8 else ''}")
+        messages.append(msg)
+        warnings.warn(msg, PSEWarning, stacklevel=2)
+    x = np.zeros(len(free))
+    x[no_inf] = cap_value ** power
+    info = {"iterations": 0, "rounds": 0, "n_constraints": 0, "kkt": 0.0, "status": "optimal",
+            "lam_rows": np.zeros(0, dtype=np.int64), "lam": np.zeros(0)}
+    active = ~no_inf
+    if np.any(active):
+        G = G.restrict(active)
+        cap = np.full(G.shape[1], np.inf if max_radius is None else max_radius ** power)
+        solver = {"uniform": _uniform, "max_min": _max_min, "max_volume": _max_volume}[objective]
+        x[active], info = solver(G, cap)
+    radii = np.zeros(g)
+    radii[free] = x ** (1.0 / power)
+    capped = np.zeros(g, dtype=bool)
+    if max_radius is not None:
+        capped[free] = radii[free] >= max_radius * (1 - 1e-9)
+        radii = np.minimum(radii, max_radius)
+    capped |= uninfluenced
+
+    # Utilization at every point (not only the sampled ones).
+    Wp_all = Wp if all_rows or power == 1 else _power(W, power)
+    dev = _matvec(Wp_all, radii ** power) ** (1.0 / power)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        util = np.where(limits.required, dev / t, np.nan)
+    slack = np.where(limits.required, t - dev, np.nan)
+    worst_unsampled = np.nanmax(util)
+    if worst_unsampled > 1 + 1e-9:
+        messages.append(f"sampled constraints hold, but the utilization reaches {worst_unsampled:.4f} "
+                        "at points that were not sampled; use more sample points")
+
+    binding = _binding(G, x[active], rows, info, free[active], g) if np.any(active) else \
+        [np.zeros(0, dtype=np.int64) for _ in range(g)]
+    obj = float(np.sum(np.log(radii[free]))) if np.all(radii[free] > 0) else -np.inf
+    return RadiiResult(radii, mode, objective, eta, frozen_mask, capped, uninfluenced, binding, obj,
+                       info["status"], slack, util, info["kkt"], info["iterations"], info["rounds"],
+                       info["n_constraints"], messages, time.perf_counter() - t0)
+
+
+class _Constraints:
+    """The scaled constraint matrix ``G = diag(scale) M[:, cols]`` as an operator.
+
+    ``M`` (m, g) is W or W o W over the sample rows (dense or sparse). Only
+    the rows the solver asks for are ever formed densely.
+    """
+
+    def __init__(self, M, scale, cols):
+        self.M, self.scale, self.cols = M, scale, np.asarray(cols)
+        self.g = M.shape[1]
+        self._colmax, self._colargmax = _column_max_argmax(M, scale)
+
+    @property
+    def shape(self):
+        return (self.M.shape[0], len(self.cols))
+
+    @property
+    def column_max(self):
+        return self._colmax[self.cols]
+
+    @property
+    def column_argmax(self):
+        return self._colargmax[self.cols]
+
+    def restrict(self, mask) -> "_Constraints":
+        out = object.__new__(_Constraints)
+        out.M, out.scale, out.g = self.M, self.scale, self.g
+        out.cols = self.cols[mask]
+        out._colmax, out._colargmax = self._colmax, self._colargmax
+        return out
+
+    def matvec(self, x) -> np.ndarray:
+        full = np.zeros(self.g)
+        full[self.cols] = x
+        return _matvec(self.M, full) * self.scale
+
+    def rows(self, idx) -> np.ndarray:
+        return _dense(self.M[idx])[:, self.cols] * self.scale[idx, None]
+
+
+# ---------------------------------------------------------------- objectives
+def _uniform(G, cap):
+    """One radius: x = 1 / max row sum (limited by the caps)."""
+    rowsum = G.matvec(np.ones(G.shape[1]))
+    s = int(np.argmax(rowsum))
+    x = np.minimum(np.full(G.shape[1], 1.0 / rowsum[s]), cap)
+    info = {"iterations": 0, "rounds": 1, "n_constraints": 1, "kkt": 0.0, "status": "optimal",
+            "lam_rows": np.array([s]), "lam": np.array([1.0])}
+    return x, info
+
+
+def _max_volume(G, cap, tol=1e-10, max_rounds=60):
+    """maximize sum log x  s.t.  G x <= 1, x <= cap  (constraint generation + IPM)."""
+    m, n = G.shape
+    rows = _initial_rows(G)
+    rowsum = G.matvec(np.ones(n))
+    x0 = np.minimum(np.full(n, 0.5 / rowsum.max()), 0.5 * cap)
+    total_it = 0
+    status = f"stopped after {max_rounds} constraint rounds (feasible after scaling)"
+    for rnd in range(1, max_rounds + 1):
+        solved = rows
+        x, lam, nu, it, kkt = _ipm_log(G.rows(solved), cap, x0, tol)
+        total_it += it
+        u = G.matvec(x)
+        over = np.setdiff1d(np.flatnonzero(u > 1 + _VIOLATION), solved)
+        if len(over) == 0:
+            status = "optimal"
+            break
+        # Drop rows far from active (they cost Newton time and cannot bind soon).
+        rows = np.union1d(solved[u[solved] > _PRUNE_BELOW], _most_violated(G, u, over, n))
+        x0 = 0.9 * x / u.max()
+    x = x / max(1.0, float(u.max()))
+    return x, {"iterations": total_it, "rounds": rnd, "n_constraints": len(solved), "kkt": kkt,
+               "status": status, "lam_rows": solved, "lam": lam}
+
+
+def _ipm_log(G, cap, x0, tol, max_iter=300):
+    """Primal-dual interior point for: min -sum log x  s.t.  G x <= 1, x <= cap.
+
+    Starts from a strictly feasible x0 and stays primal feasible.
+
+    Returns x, lam (per row of G), nu (per capped column), iterations, KKT residual.
+    """
+    m, n = G.shape
+    capped = np.flatnonzero(np.isfinite(cap))
+    c = cap[capped]
+    x = x0.astype(float).copy()
+    s = 1.0 - G @ x
+    z = c - x[capped]
+    lam = (n / max(m, 1)) * s.mean() / s
+    nu = np.full(len(capped), 1e-3) / np.maximum(z, 1e-300) * (z.mean() if len(z) else 1.0)
+    n_dual = m + len(capped)
+    for it in range(1, max_iter + 1):
+        grad = -1.0 / x + G.T @ lam
+        grad[capped] += nu
+        gap = lam @ s + nu @ z
+        stat = np.max(np.abs(x * grad))
+        if gap < tol * n and stat < 1e-8:
+            break
+        mu = gap / n_dual
+        # Predictor (affine) step to choose the centring parameter (Mehrotra).
+        Gd = G * np.sqrt(lam / s)[:, None]
+        H = Gd.T @ Gd             # symmetric rank-k update
+        H[np.diag_indices(n)] += 1.0 / x**2
+        H[capped, capped] += nu / z
+        try:
+            cho = sla.cho_factor(H, check_finite=False)
+        except np.linalg.LinAlgError:
+            cho = None
+
+        def direction(sigma_mu):
+            rhs = -grad - G.T @ ((sigma_mu - lam * s) / s)
+            rhs[capped] -= (sigma_mu - nu * z) / z
+            dx = sla.cho_solve(cho, rhs, check_finite=False) if cho is not None else np.linalg.lstsq(H, rhs, rcond=None)[0]
+            ds = -(G @ dx)
+            dz = -dx[capped]
+            dlam = (sigma_mu - lam * s - lam * ds) / s
+            dnu = (sigma_mu - nu * z - nu * dz) / z
+            return dx, ds, dz, dlam, dnu
+
+        dx, ds, dz, dlam, dnu = direction(0.0)
+        ap = _max_step((x, dx), (s, ds), (z, dz))
+        ad = _max_step((lam, dlam), (nu, dnu))
+        mu_aff = ((lam + ad * dlam) @ (s + ap * ds) + (nu + ad * dnu) @ (z + ap * dz)) / n_dual
+        sigma = min(1.0, max(1e-4, (mu_aff / mu) ** 3))
+        dx, ds, dz, dlam, dnu = direction(sigma * mu)
+        ap = min(1.0, 0.995 * _max_step((x, dx), (s, ds), (z, dz)))
+        ad = min(1.0, 0.995 * _max_step((lam, dlam), (nu, dnu)))
+        x_new = x + ap * dx
+        s_new = 1.0 - G @ x_new   # recomputed, not updated, to avoid drift
+        if s_new.min() <= 0 or x_new.min() <= 0:
+            break                 # round-off floor reached: keep the last interior iterate
+        x, s = x_new, s_new
+        z = c - x[capped]
+        lam = lam + ad * dlam
+        nu = nu + ad * dnu
+    grad = -1.0 / x + G.T @ lam
+    grad[capped] += nu
+    kkt = float(max(np.max(np.abs(x * grad)), np.max(lam * s, initial=0.0),
+                    np.max(nu * z, initial=0.0)))
+    return x, lam, nu, it, kkt
+
+
+def _max_step(*pairs) -> float:
+    """Largest a with v + a dv >= 0 for every (v, dv) pair (inf if unbounded)."""
+    a = np.inf
+    for v, dv in pairs:
+        neg = dv < 0
+        if np.any(neg):
+            a = min(a, float(np.min(-v[neg] / dv[neg])))
+    return a
+
+
+def _max_min(G, cap, max_rounds=60):
+    """maximize min x, then sum x, s.t. G x <= 1, x <= cap (HiGHS, constraint generation)."""
+    m, n = G.shape
+    ub = [(None if not np.isfinite(c) else float(c)) for c in cap]
+    rows = _initial_rows(G)
+    total_it = 0
+    status = f"stopped after {max_rounds} constraint rounds (feasible after scaling)"
+
+    def generate(solve, tol):
+        nonlocal rows, total_it
+        for rnd in range(1, max_rounds + 1):
+            res = solve(G.rows(rows))
+            if res.status != 0:
+                raise RuntimeError(f"max_min LP failed: {res.message}")  # pragma: no cover
+            total_it += int(res.nit)
+            u = G.matvec(np.maximum(res.x[:n], 0.0))
+            over = np.setdiff1d(np.flatnonzero(u > 1 + tol), rows)  # HiGHS is feasible to ~1e-7
+            if len(over) == 0:
+                return res, rnd, True
+            rows = np.union1d(rows, _most_violated(G, u, over, n))
+        return res, rnd, False
+
+    def stage1(Gs):  # max z s.t. Gs x <= 1, z <= x_J
+        A = np.block([[Gs, np.zeros((len(Gs), 1))], [-np.eye(n), np.ones((n, 1))]])
+        b = np.r_[np.ones(len(Gs)), np.zeros(n)]
+        return linprog(np.r_[np.zeros(n), -1.0], A_ub=A, b_ub=b,
+                       bounds=[(0, u) for u in ub] + [(0, None)], method="highs")
+
+    r1, rounds1, ok1 = generate(stage1, _VIOLATION)
+    zmin = float(r1.x[-1]) * (1 - 1e-9)
+
+    def stage2(Gs):  # max sum x s.t. Gs x <= 1, x >= zmin
+        return linprog(-np.ones(n), A_ub=Gs, b_ub=np.ones(len(Gs)),
+                       bounds=[(min(zmin, u if u is not None else zmin), u) for u in ub], method="highs")
+
+    # The second stage is nearly degenerate (many rows almost active at x = zmin);
+    # a looser tolerance ends it, and the final scaling restores exact feasibility.
+    r2, rounds2, ok2 = generate(stage2, 1e-7)
+    if ok1 and ok2:
+        status = "optimal"
+    x = np.maximum(r2.x, 0.0)
+    u = G.matvec(x)
+    x = x / max(1.0, float(u.max()))
+    lam = np.maximum(-np.asarray(r2.ineqlin.marginals), 0.0)
+    return x, {"iterations": total_it, "rounds": rounds1 + rounds2, "n_constraints": len(rows),
+               "kkt": 0.0, "status": status, "lam_rows": rows, "lam": lam}
+
+
+# ---------------------------------------------------------------- helpers
+#: Relative violation below which a constraint counts as satisfied during
+#: constraint generation; the final radii are scaled to satisfy every
+#: constraint exactly.
+_VIOLATION = 1e-9
+
+
+#: Working-set rows with a utilization below this are dropped between rounds.
+_PRUNE_BELOW = 0.9
+
+
+def _most_violated(G, u, over, n):
+    """Rows to add in one constraint-generation round.
+
+    The most violated rows overall, and for each column the violated row it
+    pushes hardest, so that new rows spread over the part instead of
+    clustering where the violation peaks.
+    """
+    top = over[np.argsort(-u[over])[: 2 * n]]
+    chunk = over[np.argsort(-u[over])[: 50 * n]]  # bounded work per round
+    Go = G.rows(chunk) * (u[chunk] - 1.0)[:, None]
+    per_col = chunk[np.argmax(Go, axis=0)][Go.max(axis=0) > 0]
+    return np.union1d(top, per_col)
+
+
+def _sample_rows(sample_points, required, V):
+    req = np.flatnonzero(required)
+    if sample_points is None:
+        return req
+    if np.ndim(sample_points) == 0:
+        k = int(sample_points)
+        if k <= 0:
+            raise ValueError(f"sample_points must be > 0, got {k}")
+        if k >= len(req):
+            return req
+        return req[np.unique(np.linspace(0, len(req) - 1, k).round().astype(np.int64))]
+    idx = np.unique(np.asarray(sample_points, dtype=np.int64))
+    if idx.size == 0 or idx.min() < 0 or idx.max() >= V:
+        raise ValueError(f"sample point indices must lie in 0..{V - 1}")
+    if not np.all(required[idx]):
+        raise ValueError("some sample points are excluded from the tolerance requirement")
+    return idx
+
+
+def _power(M, p):
+    if p == 1:
+        return M
+    return M.power(p) if sp.issparse(M) else M**p
+
+
+def _matvec(M, x):
+    return np.asarray(M @ x).ravel()
+
+
+def _dense(M):
+    return M.toarray() if sp.issparse(M) else np.asarray(M)
+
+
+def _column_max_argmax(M, scale, chunk=8192):
+    """Per column, the largest scaled entry and its row, in row chunks (no full copy)."""
+    m, g = M.shape
+    best = np.zeros(g)
+    arg = np.zeros(g, dtype=np.int64)
+    for lo in range(0, m, chunk):
+        block = _dense(M[lo:lo + chunk]) * scale[lo:lo + chunk, None]
+        i = np.argmax(block, axis=0)
+        v = block[i, np.arange(g)]
+        better = v > best
+        best[better], arg[better] = v[better], i[better] + lo
+    return best, arg
+
+
+def _initial_rows(G, by_sum=64, spread=8):
+    """Rows likely to bind: each column's most influenced row, the largest row
+    sums, and an even subsample of about ``spread * n`` rows."""
+    m, n = G.shape
+    rowsum = G.matvec(np.ones(n))
+    picks = [np.argsort(-rowsum)[:by_sum], G.column_argmax,
+             np.unique(np.linspace(0, m - 1, min(m, spread * n)).round().astype(np.int64))]
+    return np.unique(np.concatenate(picks))
+
+
+def _binding(G, x, rows, info, free, g, top=5):
+    """Per control point, the active sample points it influences, most binding first."""
+    u = G.matvec(x)
+    binding = [np.zeros(0, dtype=np.int64) for _ in range(g)]
+    active = np.flatnonzero(u >= 1 - 1e-6)
+    if len(active) == 0:
+        return binding
+    lam_full = np.zeros(G.shape[0])
+    if len(info["lam_rows"]):
+        lam_full[info["lam_rows"]] = info["lam"]
+    # Rows with a multiplier first, then the tightest; a bounded number of them.
+    order = np.lexsort((-u[active], -lam_full[active]))
+    active = active[order[: 20 * G.shape[1] + 100]]
+    Ga = G.rows(active)
+    score = Ga * (lam_full[active][:, None] + 1e-12)
+    for col, J in enumerate(free):
+        nz = np.flatnonzero(Ga[:, col] > 0)
+        if len(nz):
+            order = nz[np.argsort(-score[nz, col], kind="stable")][:top]
+            binding[J] = rows[active[order]]
+    return binding
