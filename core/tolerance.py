@@ -91,11 +91,13 @@ class Tolerance:
 
     @classmethod
     def coerce(cls, tol) -> "Tolerance":
-        """A Tolerance from a Tolerance, a number or a (V,) array (symmetric limits)."""
+        """A Tolerance from a Tolerance, resolved Limits, a number or a (V,) array (symmetric)."""
         if isinstance(tol, Tolerance):
             return tol
         if isinstance(tol, Limits):
-            return cls(tol.lower, tol.upper, tol.required)
+            # Points that are not required carry +/-inf limits; any finite value does there.
+            return cls(np.where(tol.required, tol.lower, -1.0), np.where(tol.required, tol.upper, 1.0),
+                       tol.required)
         return cls.symmetric(tol)
 
     # -------------------------------------------------------------- editing

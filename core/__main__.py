@@ -1,0 +1,96 @@
+"""Engine command line: run a study preset on the built-in demo part.
+
+    python -m core run PRESET.toml [--out DIR] [--samples Q] [--variants K]
+                                   [--seed S] [--mode worst_case|statistical]
+
+Writes the results bundle (study.npz, summary.json, radii.csv) into DIR.
+Exit codes: 0 success, 2 bad usage or bad input, 1 internal error.
+(The Blender command line, with mesh files, renders and the .blend, is
+``pse_addon/cli.py``.)
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+from . import StudyConfig, hinge_plate, run_study
+
+
+class _Progress:
+    """One line per phase: its name, then 25 % steps, then the elapsed time."""
+
+    def __init__(self, stream=sys.stdout):
+        self.stream, self.phase, self.next, self.t0 = stream, None, 0, time.perf_counter()
+
+    def __call__(self, phase, fraction):
+        if phase != self.phase:
+            self._finish()
+            self.phase, self.next = phase, 25
+            self.stream.write(f"  {phase:<12}")
+        while fraction * 100 >= self.next and self.next <= 100:
+            self.stream.write(f" {self.next:3d}%")
+            self.next += 25
+        self.stream.flush()
+
+    def _finish(self):
+        if self.phase is not None:
+            self.stream.write(f"  ({time.perf_counter() - self.t0:.1f} s)\n")
+            self.phase = None
+
+    def close(self):
+        self._finish()
+        self.stream.flush()
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m core", description=__doc__.split("\n\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    run = sub.add_parser("run", help="run a preset on the built-in demo part")
+    run.add_argument("preset", help="study preset (TOML)")
+    run.add_argument("--out", default="out/study", help="output folder (default: out/study)")
+    run.add_argument("--samples", type=int, help="Q, variants analysed")
+    run.add_argument("--variants", type=int, help="K, variants kept")
+    run.add_argument("--seed", type=int, help="random seed")
+    run.add_argument("--mode", choices=["worst_case", "statistical"], help="zone mode")
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:
+        return 2 if exc.code else 0
+    try:
+        cfg = StudyConfig.from_toml(args.preset, samples=args.samples, variants=args.variants,
+                                    seed=args.seed, mode=args.mode)
+        part = hinge_plate()
+        print(f"PSE Variation: '{cfg.name}' on the built-in {part.name} "
+              f"({len(part.vertices)} vertices), Q = {cfg.sampling.samples}, K = {cfg.sampling.variants}")
+        progress = _Progress()
+        try:
+            result = run_study(cfg, part.vertices, part.faces, part.groups, progress=progress)
+        finally:
+            progress.close()
+        folder = result.save(args.out)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("\ninterrupted: nothing was written", file=sys.stderr)
+        return 1
+    s = result.summary()
+    y = s["yield"]
+    r = s["zones"]["radius_mm"]
+    print(f"radii {r['min']:.3f} .. {r['max']:.3f} mm (mean {r['mean']:.3f}); "
+          f"part-level yield {100 * y['value']:.2f}% (95% CI {100 * y['ci95'][0]:.2f}-{100 * y['ci95'][1]:.2f}%)")
+    if s["calibration"]:
+        c = s["calibration"]
+        print(f"calibrated to {c['target_yield']}: factor {c['factor']:.4f}; fresh check "
+              f"{100 * c['check']['yield']:.2f}% (95% CI {100 * c['check']['ci95'][0]:.2f}-"
+              f"{100 * c['check']['ci95'][1]:.2f}%)")
+    for m in s["messages"]:
+        print(f"note: {m}")
+    print(f"wrote {folder}/study.npz, summary.json, radii.csv in {s['timings_s']['total']:.1f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

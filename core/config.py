@@ -1,0 +1,321 @@
+"""Study settings: the preset schema, TOML loading, overrides and validation.
+
+A preset is a TOML file with the sections ``[envelope]``, ``[tolerance]``,
+``[zones]`` and ``[sampling]`` (plus optional top-level ``name`` and
+``description``). Every field has a default; an unknown section or key, or a
+value of the wrong type or range, is a ``ValueError`` that names it.
+"""
+
+from __future__ import annotations
+
+import copy
+import tomllib
+from dataclasses import dataclass, field, fields, asdict
+from pathlib import Path
+
+from .basis import BASES
+from .sampling import METHODS, DISTRIBUTIONS
+from .zones import MODES, OBJECTIVES
+
+__all__ = ["StudyConfig", "EnvelopeConfig", "ToleranceConfig", "ZonesConfig", "SamplingConfig"]
+
+
+@dataclass
+class EnvelopeConfig:
+    """``[envelope]``: the control volume."""
+
+    counts: list = field(default_factory=lambda: [2, 3, 4])   # control points along u, v, w
+    basis: str = "bezier"                                      # bezier | bspline | nurbs
+    degree: object = None                                      # int or [du, dv, dw]; bspline / nurbs
+    knots: object = None                                       # [[...], [...], [...]] interior knots
+    weights: object = None                                     # NURBS weights, g values
+    frame: str = "aabb"                                        # aabb | oriented
+    padding: float = 0.02                                      # per face, fraction of the largest side
+
+
+@dataclass
+class ToleranceConfig:
+    """``[tolerance]``: deviation limits along the normal, mm.
+
+    Give one of ``limit`` (|d| <= limit), ``profile`` (ISO 1101 zone width:
+    |d| <= profile / 2) or ``lower`` and ``upper``. ``regions`` override the
+    limits on named vertex groups; ``exclude`` lists groups with no requirement.
+    """
+
+    limit: float = 1.0
+    profile: object = None
+    lower: object = None
+    upper: object = None
+    regions: list = field(default_factory=list)   # [{group = "flange", limit = 0.5}, ...]
+    exclude: list = field(default_factory=list)   # ["hole_rims", ...]
+
+
+@dataclass
+class ZonesConfig:
+    """``[zones]``: how the tolerance becomes control-point radii."""
+
+    mode: str = "worst_case"          # worst_case | statistical
+    eta: float = 3.0                  # reliability coefficient: sigma = r / eta
+    objective: str = "max_volume"     # max_volume | uniform | max_min
+    frozen: list = field(default_factory=list)   # [[i, j, k], "w=0", ...]
+    max_radius: float = 10.0          # mm; 0 = no cap
+    sample_points: object = None      # None = every vertex, or a number of points
+
+
+@dataclass
+class SamplingConfig:
+    """``[sampling]``: stage II Monte Carlo."""
+
+    method: str = "gaussian"          # gaussian | uniform | sobol
+    distribution: object = None       # for sobol: gaussian (default) | uniform
+    truncate: object = None           # None = auto: truncated in worst_case, not in statistical
+    samples: int = 10000              # Q, variants analysed
+    variants: int = 50                # K, variants kept (shape keys)
+    seed: int = 0
+    target_yield: object = None       # e.g. 0.9973: calibrate radii to this part-level yield
+    correlation_length: float = 0.0   # mm; 0 = independent control points
+    chunk: int = 1024                 # samples per analysis chunk (memory, not results)
+
+
+_SECTIONS = {"envelope": EnvelopeConfig, "tolerance": ToleranceConfig,
+             "zones": ZonesConfig, "sampling": SamplingConfig}
+_TOP = ("name", "description")
+_LIMIT_KINDS = ("limit", "profile", "lower", "upper")
+
+
+@dataclass
+class StudyConfig:
+    """All settings of a study (see the README for the schema)."""
+
+    name: str = "study"
+    description: str = ""
+    envelope: EnvelopeConfig = field(default_factory=EnvelopeConfig)
+    tolerance: ToleranceConfig = field(default_factory=ToleranceConfig)
+    zones: ZonesConfig = field(default_factory=ZonesConfig)
+    sampling: SamplingConfig = field(default_factory=SamplingConfig)
+
+    def __post_init__(self):
+        # Which of limit / profile / lower / upper the user gave (to catch two kinds at once).
+        self._explicit_tolerance = set()
+
+    # ---------------------------------------------------------------- load
+    @classmethod
+    def from_toml(cls, path, **overrides) -> "StudyConfig":
+        """Read a preset, then apply ``overrides`` (see :meth:`with_overrides`)."""
+        path = Path(path)
+        try:
+            text = path.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            raise ValueError(f"preset not found: {path}") from None
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise ValueError(f"{path.name} is not valid TOML: {exc}") from None
+        try:
+            cfg = cls.from_dict(data)
+        except ValueError as exc:
+            raise ValueError(f"{path.name}: {exc}") from None
+        return cfg.with_overrides(**overrides) if overrides else cfg
+
+    @classmethod
+    def from_dict(cls, data: dict, explicit_tolerance=None) -> "StudyConfig":
+        """Build from nested dicts (the TOML structure); validates everything."""
+        if not isinstance(data, dict):
+            raise ValueError("a preset must be a table of sections")
+        cfg = cls()
+        cfg._explicit_tolerance = set()
+        valid_top = ", ".join(list(_TOP) + [f"[{s}]" for s in _SECTIONS])
+        for key, value in data.items():
+            if key in _TOP:
+                if not isinstance(value, str):
+                    raise ValueError(f"'{key}' must be a string")
+                setattr(cfg, key, value)
+            elif key in _SECTIONS:
+                if not isinstance(value, dict):
+                    raise ValueError(f"'{key}' must be a section [{key}]")
+                section = getattr(cfg, key)
+                names = [f.name for f in fields(section)]
+                for k, v in value.items():
+                    if k not in names:
+                        raise ValueError(f"unknown key '{k}' in [{key}]; valid keys: {', '.join(names)}")
+                    setattr(section, k, copy.deepcopy(v))
+                if key == "tolerance":
+                    cfg._explicit_tolerance = set(value)
+            else:
+                raise ValueError(f"unknown key or section '{key}'; valid: {valid_top}")
+        if explicit_tolerance is not None:
+            cfg._explicit_tolerance = set(explicit_tolerance)
+        cfg.validate()
+        return cfg
+
+    def with_overrides(self, **overrides) -> "StudyConfig":
+        """A copy with some values replaced.
+
+        Keys are field names (``samples=1000``, ``mode="statistical"``) or
+        ``"section.key"`` strings passed through a dict (``**{"zones.eta": 2}``).
+        A value of ``None`` leaves the field as it is.
+        """
+        data = self.to_dict()
+        explicit = set(self._explicit_tolerance)
+        index = {}
+        for section in _SECTIONS:
+            for f in fields(_SECTIONS[section]):
+                index[f.name] = section
+        for key, value in overrides.items():
+            if value is None:
+                continue
+            if "." in key:
+                section, _, name = key.partition(".")
+                if section not in _SECTIONS:
+                    raise ValueError(f"unknown section '{section}' in override '{key}'")
+            elif key in _TOP:
+                data[key] = value
+                continue
+            elif key in index:
+                section, name = index[key], key
+            else:
+                raise ValueError(f"unknown setting '{key}'; valid: {', '.join(sorted(index))}")
+            if section == "tolerance" and name in _LIMIT_KINDS:
+                # An override of the kind of limit replaces the preset's kind.
+                for other in _LIMIT_KINDS:
+                    data["tolerance"][other] = 1.0 if other == "limit" else None
+                explicit -= set(_LIMIT_KINDS)
+                explicit.add("lower" if name == "upper" else name)
+            data[section][name] = value
+        return StudyConfig.from_dict(data, explicit_tolerance=explicit)
+
+    def to_dict(self) -> dict:
+        """Nested plain dict (JSON / TOML friendly)."""
+        return {"name": self.name, "description": self.description,
+                **{s: asdict(getattr(self, s)) for s in _SECTIONS}}
+
+    # ---------------------------------------------------------------- checks
+    def validate(self) -> None:
+        """Raise ``ValueError`` naming the first bad value."""
+        e, t, z, s = self.envelope, self.tolerance, self.zones, self.sampling
+        _int_list(e.counts, "envelope.counts", 3, minimum=2)
+        _choice(e.basis, "envelope.basis", BASES)
+        if e.degree is not None:
+            if isinstance(e.degree, list):
+                _int_list(e.degree, "envelope.degree", 3, minimum=1)
+            else:
+                _integer(e.degree, "envelope.degree", minimum=1)
+        if e.knots is not None and (not isinstance(e.knots, list) or len(e.knots) != 3):
+            raise ValueError("envelope.knots must be a list of three knot lists (u, v, w)")
+        if e.weights is not None and not isinstance(e.weights, list):
+            raise ValueError("envelope.weights must be a list of numbers")
+        _choice(e.frame, "envelope.frame", ("aabb", "oriented"))
+        _number(e.padding, "envelope.padding", minimum=0.0)
+
+        _number(t.limit, "tolerance.limit", positive=True)
+        if t.profile is not None:
+            _number(t.profile, "tolerance.profile", positive=True)
+        if (t.lower is None) != (t.upper is None):
+            raise ValueError("tolerance.lower and tolerance.upper must be given together")
+        if t.lower is not None:
+            _number(t.lower, "tolerance.lower")
+            _number(t.upper, "tolerance.upper")
+            if t.lower > 0 or t.upper < 0:
+                raise ValueError(f"tolerance: need lower <= 0 <= upper, got lower={t.lower}, upper={t.upper}")
+            if min(t.upper, -t.lower) <= 0:
+                raise ValueError("tolerance: both lower and upper must be non-zero (zones are balls)")
+        explicit = getattr(self, "_explicit_tolerance", set())
+        given = [k for k in ("limit", "profile", "lower") if k in explicit]
+        if len(given) > 1:
+            raise ValueError("tolerance: give only one of 'limit', 'profile' or 'lower'/'upper'")
+        if not isinstance(t.regions, list):
+            raise ValueError("tolerance.regions must be a list of tables")
+        for i, reg in enumerate(t.regions):
+            if not isinstance(reg, dict) or "group" not in reg:
+                raise ValueError(f"tolerance.regions[{i}] must be a table with a 'group'")
+            unknown = set(reg) - {"group", "limit", "profile", "lower", "upper"}
+            if unknown:
+                raise ValueError(f"tolerance.regions[{i}]: unknown key '{sorted(unknown)[0]}'; "
+                                 "valid keys: group, limit, profile, lower, upper")
+            kinds = [k for k in ("limit", "profile", "lower") if k in reg]
+            if len(kinds) != 1 or ("lower" in reg) != ("upper" in reg):
+                raise ValueError(f"tolerance.regions[{i}] needs one of 'limit', 'profile' or 'lower'+'upper'")
+            for k in ("limit", "profile"):
+                if k in reg:
+                    _number(reg[k], f"tolerance.regions[{i}].{k}", positive=True)
+        if not isinstance(t.exclude, list) or not all(isinstance(x, str) for x in t.exclude):
+            raise ValueError("tolerance.exclude must be a list of group names")
+
+        _choice(z.mode, "zones.mode", MODES)
+        _number(z.eta, "zones.eta", positive=True)
+        _choice(z.objective, "zones.objective", OBJECTIVES)
+        if not isinstance(z.frozen, list):
+            raise ValueError("zones.frozen must be a list of [i, j, k] or 'u=0'-style rows")
+        _number(z.max_radius, "zones.max_radius", minimum=0.0)
+        if z.sample_points is not None:
+            _integer(z.sample_points, "zones.sample_points", minimum=1)
+
+        _choice(s.method, "sampling.method", METHODS)
+        if s.distribution is not None:
+            _choice(s.distribution, "sampling.distribution", DISTRIBUTIONS)
+            if s.method != "sobol" and s.distribution != s.method:
+                raise ValueError("sampling.distribution applies to method = 'sobol' only")
+        if s.truncate is not None and not isinstance(s.truncate, bool):
+            raise ValueError("sampling.truncate must be true or false")
+        _integer(s.samples, "sampling.samples", minimum=1)
+        _integer(s.variants, "sampling.variants", minimum=0)
+        if s.variants > s.samples:
+            raise ValueError(f"sampling.variants ({s.variants}) cannot exceed sampling.samples ({s.samples})")
+        _integer(s.seed, "sampling.seed", minimum=0)
+        if s.target_yield is not None:
+            _number(s.target_yield, "sampling.target_yield")
+            if not 0 < s.target_yield < 1:
+                raise ValueError(f"sampling.target_yield must lie strictly between 0 and 1, got {s.target_yield}")
+        _number(s.correlation_length, "sampling.correlation_length", minimum=0.0)
+        _integer(s.chunk, "sampling.chunk", minimum=1)
+
+    # ---------------------------------------------------------------- derived
+    @property
+    def truncate(self) -> bool:
+        """Whether Gaussian sampling is truncated to the balls."""
+        if self.sampling.truncate is not None:
+            return self.sampling.truncate
+        return self.zones.mode == "worst_case"
+
+    def tolerance_spec(self) -> dict:
+        """The default limits as ``{"lower": .., "upper": ..}`` in mm."""
+        t = self.tolerance
+        if t.lower is not None:
+            return {"lower": float(t.lower), "upper": float(t.upper)}
+        if t.profile is not None:
+            return {"lower": -0.5 * float(t.profile), "upper": 0.5 * float(t.profile)}
+        return {"lower": -float(t.limit), "upper": float(t.limit)}
+
+
+def _is_number(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def _number(x, name, minimum=None, positive=False):
+    if not _is_number(x):
+        raise ValueError(f"{name} must be a number, got {x!r}")
+    if x != x or x in (float("inf"), float("-inf")):
+        raise ValueError(f"{name} must be finite, got {x!r}")
+    if positive and not x > 0:
+        raise ValueError(f"{name} must be > 0, got {x!r}")
+    if minimum is not None and x < minimum:
+        raise ValueError(f"{name} must be >= {minimum}, got {x!r}")
+
+
+def _integer(x, name, minimum=None):
+    if not isinstance(x, int) or isinstance(x, bool):
+        raise ValueError(f"{name} must be an integer, got {x!r}")
+    if minimum is not None and x < minimum:
+        raise ValueError(f"{name} must be >= {minimum}, got {x!r}")
+
+
+def _int_list(x, name, n, minimum=None):
+    if not isinstance(x, (list, tuple)) or len(x) != n:
+        raise ValueError(f"{name} must be a list of {n} integers, got {x!r}")
+    for v in x:
+        _integer(v, name, minimum)
+
+
+def _choice(x, name, options):
+    if x not in options:
+        raise ValueError(f"{name} must be one of {', '.join(options)}; got {x!r}")

@@ -1,0 +1,212 @@
+"""Stage II: control-point displacements inside the influence zones (paper section V).
+
+Every method draws a standard normal 3-vector per control point and maps it
+through the same chain, so that plain Monte Carlo and Sobol points differ only
+in where the normals come from:
+
+1. standard normals ``Z`` (Q, g, 3): from a seeded PCG64 stream
+   (``gaussian``, ``uniform``), or ``Phi^-1`` of scrambled Sobol points
+   (``sobol``, scipy.stats.qmc, 3 dimensions per control point);
+2. optionally correlated between control points (``Z_c <- L Z_c`` per coordinate, ``C = L L^T``, a squared-exponential
+   kernel of the rest distance with ``correlation_length`` in mm);
+3. per control point, the direction ``Z_J / |Z_J|`` (uniform on the sphere)
+   and a radius from the quantile ``u = F_chi3(|Z_J|)``:
+
+   * ``gaussian``: ``sigma_J F_chi3^-1(u)`` with ``sigma_J = r_J / eta`` —
+     exactly ``N(0, sigma_J^2 I_3)``; when truncated (worst-case zones),
+     ``sigma_J F_chi3^-1(u F_chi3(eta))``, the Gaussian conditioned on the ball;
+   * ``uniform``: ``r_J u^(1/3)``, uniform in the ball.
+
+Without correlation the control points are independent; with it, the
+marginal of each point is unchanged (a Gaussian copula), so truncated
+samples still stay inside their balls. Displacements are proportional to the
+radii, which is what makes calibration by scaling exact.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+from scipy import special, stats
+from scipy.stats import qmc
+
+__all__ = ["Sampler", "correlation_matrix", "chi3_cdf", "chi3_ppf", "METHODS", "DISTRIBUTIONS"]
+
+METHODS = ("gaussian", "uniform", "sobol")
+DISTRIBUTIONS = ("gaussian", "uniform")
+_EPS = 1e-12
+_SQRT_2_PI = np.sqrt(2.0 / np.pi)
+
+
+def chi3_cdf(x):
+    """CDF of the chi distribution with 3 degrees of freedom (the length of a
+    standard 3-D normal vector), closed form."""
+    x = np.asarray(x, dtype=float)
+    return special.erf(x / np.sqrt(2.0)) - _SQRT_2_PI * x * np.exp(-0.5 * x * x)
+
+
+def chi3_ppf(p, upper, x0=None, iterations=60):
+    """Inverse of :func:`chi3_cdf` for ``p <= chi3_cdf(upper)``: safeguarded Newton."""
+    p = np.asarray(p, dtype=float)
+    lo = np.zeros_like(p)
+    hi = np.full_like(p, float(upper))
+    x = np.clip(np.full_like(p, 1.5) if x0 is None else np.asarray(x0, dtype=float), 0.0, upper)
+    for _ in range(iterations):
+        f = chi3_cdf(x) - p
+        lo = np.where(f < 0, x, lo)
+        hi = np.where(f >= 0, x, hi)
+        dens = _SQRT_2_PI * x * x * np.exp(-0.5 * x * x)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            step = x - f / dens
+        bad = ~np.isfinite(step) | (step < lo) | (step > hi)
+        new = np.where(bad, 0.5 * (lo + hi), step)
+        done = np.max(np.abs(new - x), initial=0.0) < 1e-12
+        x = new
+        if done:
+            break
+    return x
+
+
+def correlation_matrix(control_points, length) -> np.ndarray | None:
+    """Squared-exponential correlation between control points.
+
+    Parameters
+    ----------
+    control_points : ndarray, shape (g, 3)
+        Rest positions, mm.
+    length : float
+        Correlation length, mm; 0 means independent (returns ``None``).
+
+    Returns
+    -------
+    ndarray, shape (g, g) or None
+        ``C_JK = exp(-(|P_J - P_K| / length)^2)``.
+    """
+    length = float(length)
+    if not np.isfinite(length) or length < 0:
+        raise ValueError(f"correlation_length must be a number >= 0 mm, got {length}")
+    if length == 0:
+        return None
+    P = np.asarray(control_points, dtype=float)
+    d2 = np.sum((P[:, None, :] - P[None, :, :]) ** 2, axis=-1)
+    return np.exp(-d2 / length**2)
+
+
+class Sampler:
+    """A reproducible stream of control-point displacements.
+
+    Parameters
+    ----------
+    radii : array_like, shape (g,)
+        Ball radii, mm (0 = frozen).
+    eta : float
+        Reliability coefficient: Gaussian sigma = r / eta.
+    method : {"gaussian", "uniform", "sobol"}
+        Where the uniforms come from and, for the first two, the distribution.
+    distribution : {"gaussian", "uniform"}, optional
+        Distribution for ``sobol`` (default ``gaussian``); must match the
+        method otherwise.
+    truncate : bool
+        Condition the Gaussian on the ball (worst-case zones: every variant
+        conforms). Ignored for the uniform distribution.
+    seed : int
+        Same seed, same variants.
+    correlation : ndarray, shape (g, g), optional
+        Correlation matrix between control points (see :func:`correlation_matrix`).
+
+    Notes
+    -----
+    :meth:`draw` continues the stream: ``draw(a)`` then ``draw(b)`` gives the
+    same displacements as ``draw(a + b)``, so chunking never changes results.
+    """
+
+    def __init__(self, radii, eta=3.0, method="gaussian", distribution=None, truncate=True,
+                 seed=0, correlation=None):
+        self.radii = np.asarray(radii, dtype=float).ravel()
+        if np.any(~np.isfinite(self.radii)) or np.any(self.radii < 0):
+            raise ValueError("radii must be finite and >= 0 mm")
+        if method not in METHODS:
+            raise ValueError(f"unknown sampling method {method!r}; valid: {', '.join(METHODS)}")
+        if distribution is None:
+            distribution = "uniform" if method == "uniform" else "gaussian"
+        if distribution not in DISTRIBUTIONS:
+            raise ValueError(f"unknown distribution {distribution!r}; valid: {', '.join(DISTRIBUTIONS)}")
+        if method != "sobol" and distribution != method:
+            raise ValueError(f"method {method!r} samples its own distribution; "
+                             f"use method='sobol' with distribution={distribution!r}")
+        self.eta = float(eta)
+        if not np.isfinite(self.eta) or self.eta <= 0:
+            raise ValueError(f"eta must be > 0, got {eta}")
+        self.method, self.distribution, self.truncate = method, distribution, bool(truncate)
+        self.seed = int(seed)
+        g = len(self.radii)
+        self.g = g
+        self._L = None
+        if correlation is not None:
+            C = np.asarray(correlation, dtype=float)
+            if C.shape != (g, g):
+                raise ValueError(f"correlation must have shape ({g}, {g}), got {C.shape}")
+            vals, vecs = np.linalg.eigh(0.5 * (C + C.T))
+            if vals.min() < -1e-8 * max(1.0, vals.max()):
+                raise ValueError("correlation matrix is not positive semi-definite")
+            L = vecs * np.sqrt(np.clip(vals, 0.0, None))
+            # Renormalize so every control point keeps a unit-variance marginal.
+            L /= np.sqrt(np.sum(L**2, axis=1, keepdims=True))
+            self._L = L
+        if method == "sobol":
+            self._engine = qmc.Sobol(d=3 * g, scramble=True, seed=self.seed)
+        else:
+            self._rng = np.random.Generator(np.random.PCG64(self.seed))
+        self.drawn = 0
+
+    @property
+    def sigma(self) -> np.ndarray:
+        """Gaussian sigma per control point, r / eta, shape (g,), mm."""
+        return self.radii / self.eta
+
+    def uniforms(self, q: int) -> np.ndarray:
+        """Next ``q`` uniform triples, shape (q, g, 3)."""
+        if self.method == "sobol":
+            with warnings.catch_warnings():
+                # Sobol balance is best at powers of two; any q keeps the stream valid.
+                warnings.simplefilter("ignore", UserWarning)
+                U = self._engine.random(q)
+        else:
+            U = self._rng.random((q, 3 * self.g))
+        return U.reshape(q, self.g, 3)
+
+    def draw(self, q: int) -> np.ndarray:
+        """Next ``q`` displacement sets, shape (q, g, 3), mm."""
+        q = int(q)
+        if q < 0:
+            raise ValueError("number of samples must be >= 0")
+        if self.method == "sobol":
+            Z = stats.norm.ppf(np.clip(self.uniforms(q), _EPS, 1 - _EPS))
+        else:
+            # Same law as Phi^-1 of uniforms, several times faster (ziggurat).
+            Z = self._rng.standard_normal((q, self.g, 3))
+        if self._L is not None:
+            Z = np.einsum("jk,qkc->qjc", self._L, Z)
+        self.drawn += q
+        r = self.radii[None, :, None]
+        if self.distribution == "gaussian" and not self.truncate:
+            return Z * (self.sigma[None, :, None])
+        rho = np.linalg.norm(Z, axis=2, keepdims=True)
+        direction = Z / np.maximum(rho, 1e-300)
+        u = chi3_cdf(rho)
+        if self.distribution == "uniform":
+            radius = r * np.cbrt(u)
+        else:
+            # Same quantile of the Gaussian conditioned on |Z| <= eta.
+            radius = self.sigma[None, :, None] * chi3_ppf(u * chi3_cdf(self.eta), self.eta,
+                                                          x0=np.minimum(rho, self.eta))
+        return direction * radius
+
+    def describe(self) -> str:
+        base = {"gaussian": f"Gaussian sigma = r/{self.eta:g}", "uniform": "uniform in the ball"}[self.distribution]
+        if self.distribution == "gaussian":
+            base += ", truncated to the ball" if self.truncate else ", not truncated"
+        src = "scrambled Sobol points" if self.method == "sobol" else "pseudo-random (PCG64)"
+        corr = ", spatially correlated" if self._L is not None else ""
+        return f"{base}; {src}, seed {self.seed}{corr}"

@@ -1,0 +1,504 @@
+"""The study pipeline and its results bundle (DESIGN.md section 3).
+
+``run_study(config, vertices, faces)`` checks the mesh, builds the envelope,
+solves the influence zones, runs the Monte Carlo analysis (calibrating the
+radii to a target part-level yield if asked, and checking the calibration on
+a fresh sample set), and returns a :class:`StudyResult`. ``result.save(folder)``
+writes ``study.npz``, ``summary.json`` and ``radii.csv`` atomically;
+``load_study(folder)`` reads them back. Lengths are millimetres.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import platform
+import shutil
+import tempfile
+import time
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import scipy
+import scipy.sparse as sp
+
+from . import __version__
+from .analysis import (MonteCarloResult, calibration_factor, clopper_pearson, monte_carlo,
+                       riskiest_vertices, variance_shares)
+from .config import StudyConfig
+from .envelope import Envelope
+from .mesh import check_mesh, vertex_normals
+from .sampling import Sampler, correlation_matrix
+from .tolerance import Limits, Tolerance
+from .zones import PSEWarning, RadiiResult, eta_table, resolve_frozen, solve_radii
+
+__all__ = ["run_study", "StudyResult", "StudyBundle", "load_study", "ETA_TABLE"]
+
+#: Reliability coefficients listed in the eta table of every study.
+ETA_TABLE = (1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 4.5, 5.0, 6.0)
+
+#: Seed offsets of the independent sample sets (calibration check, eta table).
+CHECK_SEED_OFFSET = 1_000_003
+ETA_SEED_OFFSET = 2_000_003
+
+_BUNDLE_FILES = ("study.npz", "summary.json", "radii.csv")
+
+
+@dataclass
+class StudyResult:
+    """Everything a study computed (see :meth:`summary` and :meth:`save`)."""
+
+    config: StudyConfig
+    vertices: np.ndarray
+    faces: np.ndarray
+    normals: np.ndarray
+    limits: Limits
+    envelope: Envelope
+    zones: RadiiResult
+    radii: np.ndarray
+    radii_uncalibrated: np.ndarray
+    calibration_factor: float
+    correlation_factor: float
+    mc: MonteCarloResult
+    check: dict | None
+    eta_rows: list
+    contributors: dict
+    timings: dict
+    messages: list = field(default_factory=list)
+    mesh_problems: list = field(default_factory=list)
+
+    @property
+    def displacements(self) -> np.ndarray:
+        """Displacements of the K kept variants, shape (K, g, 3), mm."""
+        return self.mc.displacements
+
+    def summary(self) -> dict:
+        """The content of ``summary.json``."""
+        cfg = self.config
+        mc = self.mc
+        r_used = self.radii[~self.zones.frozen]
+        r_unc = self.radii_uncalibrated[~self.zones.frozen]
+        lo, hi = mc.yield_ci()
+        rho = mc.rho
+        out = {
+            "name": cfg.name,
+            "description": cfg.description,
+            "settings": {
+                "mode": cfg.zones.mode, "eta": cfg.zones.eta, "objective": cfg.zones.objective,
+                "sampling": cfg.sampling.method,
+                "distribution": cfg.sampling.distribution or ("uniform" if cfg.sampling.method == "uniform" else "gaussian"),
+                "truncated": cfg.truncate, "seed": cfg.sampling.seed,
+                "Q": int(mc.n_samples), "K": int(len(mc.displacements)),
+                "target_yield": cfg.sampling.target_yield,
+                "correlation_length_mm": cfg.sampling.correlation_length,
+                "tolerance": cfg.tolerance_spec(), "config": cfg.to_dict(),
+            },
+            "part": {
+                "vertices": int(len(self.vertices)), "faces": int(len(self.faces)),
+                "size_mm": np.ptp(self.vertices, axis=0).round(6).tolist(),
+                "required_vertices": int(self.limits.required.sum()),
+                "mesh_problems": self.mesh_problems,
+            },
+            "envelope": {"counts": list(self.envelope.counts), "basis": self.envelope.basis,
+                         "degrees": list(self.envelope.degrees),
+                         "frame_size_mm": self.envelope.size.round(6).tolist()},
+            "zones": {
+                "status": self.zones.status, "per_point_rate": self.zones.per_point_rate,
+                "kkt_residual": self.zones.kkt_residual, "rounds": self.zones.rounds,
+                "constraints_used": self.zones.n_constraints,
+                "radius_mm": _stats(r_used), "uncalibrated_radius_mm": _stats(r_unc),
+                "frozen": int(self.zones.frozen.sum()), "capped": int(self.zones.capped.sum()),
+                "uninfluenced": int(self.zones.uninfluenced.sum()),
+                "max_utilization": float(np.nanmax(self.zones.utilization)),
+            },
+            "calibration": None if cfg.sampling.target_yield is None else {
+                "target_yield": cfg.sampling.target_yield, "factor": self.calibration_factor,
+                "yield_on_calibration_set": mc.yield_,
+                "check": self.check,
+            },
+            "correlation": {"length_mm": cfg.sampling.correlation_length,
+                            "radius_factor": self.correlation_factor},
+            "yield": {"value": mc.yield_, "ci95": [lo, hi], "samples": int(mc.n_samples),
+                      "conforming": int(mc.conform.sum())},
+            "rho": {"max": float(rho.max()), "mean": float(rho.mean()),
+                    "p50": float(np.quantile(rho, 0.5)), "p99": float(np.quantile(rho, 0.99)),
+                    "worst_sample": int(np.argmax(rho))},
+            "deviation_mm": {"max": float(np.nanmax(mc.dev_max)), "min": float(np.nanmin(mc.dev_min)),
+                             "std_max": float(np.nanmax(mc.dev_std))},
+            "risk": {"max_exceed_prob": float(np.nanmax(mc.exceed_prob)),
+                     "vertices_at_risk": int(np.nansum(mc.exceed_prob > 0)),
+                     "min_cpk": float(np.nanmin(mc.cpk))},
+            "contributors": self.contributors,
+            "eta_table": self.eta_rows,
+            "timings_s": self.timings,
+            "software": _versions(),
+            "messages": self.messages,
+        }
+        return _jsonable(out)
+
+    def bundle(self) -> "StudyBundle":
+        """The results bundle (arrays + summary) of this study."""
+        arrays = {
+            "vertices": self.vertices, "faces": self.faces, "normals": self.normals,
+            "tol_lower": self.limits.lower, "tol_upper": self.limits.upper,
+            "required": self.limits.required,
+            **self.envelope.to_dict(),
+            "control_points": self.envelope.control_points(),
+            "radii": self.radii, "radii_uncalibrated": self.radii_uncalibrated,
+            "frozen": self.zones.frozen, "capped": self.zones.capped,
+            "displacements": self.mc.displacements, "rho": self.mc.rho,
+            "dev_mean": self.mc.dev_mean, "dev_std": self.mc.dev_std,
+            "dev_min": self.mc.dev_min, "dev_max": self.mc.dev_max,
+            "exceed_prob": self.mc.exceed_prob, "cp": self.mc.cp, "cpk": self.mc.cpk,
+        }
+        return StudyBundle(arrays, self.summary())
+
+    def save(self, folder) -> Path:
+        """Write the bundle into ``folder`` (see :meth:`StudyBundle.save`)."""
+        return self.bundle().save(folder)
+
+
+@dataclass
+class StudyBundle:
+    """A results bundle: the arrays of ``study.npz`` and ``summary.json``.
+
+    Arrays are also reachable as attributes (``bundle.radii``).
+    """
+
+    arrays: dict
+    summary: dict
+
+    def __getattr__(self, name):
+        arrays = self.__dict__.get("arrays", {})
+        if name in arrays:
+            return arrays[name]
+        raise AttributeError(name)
+
+    @property
+    def envelope(self) -> Envelope:
+        return Envelope.from_dict(self.arrays)
+
+    def radii_rows(self) -> list:
+        """Rows ``i, j, k, x, y, z, radius_mm, frozen`` (the paper's Table II)."""
+        counts = tuple(int(c) for c in self.arrays["counts"])
+        ijk = np.stack(np.unravel_index(np.arange(int(np.prod(counts))), counts), axis=1)
+        P = self.arrays["control_points"]
+        return [(int(a), int(b), int(c), float(x), float(y), float(z), float(r), int(f))
+                for (a, b, c), (x, y, z), r, f in zip(ijk, P, self.arrays["radii"], self.arrays["frozen"])]
+
+    def save(self, folder) -> Path:
+        """Write ``study.npz``, ``summary.json``, ``radii.csv`` into ``folder``.
+
+        The files are written into a temporary folder beside it and moved into
+        place at the end: a failure never leaves a half-written bundle, and an
+        existing folder is replaced only once the new one is complete.
+        """
+        folder = Path(folder)
+        folder.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", dir=folder.parent))
+        try:
+            umask = os.umask(0)
+            os.umask(umask)
+            os.chmod(tmp, 0o777 & ~umask)  # mkdtemp makes it private; the bundle is not
+            np.savez_compressed(tmp / "study.npz", **self.arrays)
+            (tmp / "summary.json").write_text(json.dumps(self.summary, indent=2) + "\n", encoding="utf-8")
+            with open(tmp / "radii.csv", "w", newline="", encoding="utf-8") as fh:
+                w = csv.writer(fh)
+                w.writerow(["i", "j", "k", "x", "y", "z", "radius_mm", "frozen"])
+                for i, j, k, x, y, z, r, f in self.radii_rows():
+                    w.writerow([i, j, k, f"{x:.6f}", f"{y:.6f}", f"{z:.6f}", f"{r:.6f}", f])
+            _replace_folder(tmp, folder)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        return folder
+
+
+def load_study(folder) -> StudyBundle:
+    """Read a results bundle written by :meth:`StudyResult.save`."""
+    folder = Path(folder)
+    missing = [f for f in _BUNDLE_FILES if not (folder / f).is_file()]
+    if missing:
+        raise ValueError(f"{folder} is not a study folder: missing {', '.join(missing)}")
+    with np.load(folder / "study.npz", allow_pickle=False) as data:
+        arrays = {k: data[k] for k in data.files}
+    summary = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
+    return StudyBundle(arrays, summary)
+
+
+def run_study(config: StudyConfig, vertices, faces, groups=None, progress=None) -> StudyResult:
+    """Run a whole study on a mesh.
+
+    Parameters
+    ----------
+    config : StudyConfig
+    vertices : array_like, shape (V, 3)
+        Nominal part, mm, in the part's own coordinate system.
+    faces : array_like (F, k) or sequence of polygons
+        Faces (consistently wound: normals follow the winding).
+    groups : dict of str -> bool mask (V,), optional
+        Named vertex groups for tolerance regions and exclusions.
+    progress : callable(phase: str, fraction: float), optional
+        Called as each long phase advances.
+
+    Returns
+    -------
+    StudyResult
+
+    Raises
+    ------
+    ValueError
+        Bad mesh (empty, NaN, no faces, non-manifold, vertices without a
+        normal), unknown groups, or bad settings.
+    """
+    config.validate()
+    report = progress or (lambda phase, fraction: None)
+    timings = {}
+    t_all = time.perf_counter()
+    messages = []
+
+    t0 = time.perf_counter()
+    report("mesh", 0.0)
+    V = np.asarray(vertices, dtype=float)
+    mesh_report = check_mesh(V, faces)
+    if mesh_report.orientation.non_manifold_edges:
+        raise ValueError(f"the mesh is non-manifold: {mesh_report.orientation.non_manifold_edges} edges "
+                         "are shared by more than two faces, so its normals are ambiguous")
+    if mesh_report.orientation.inconsistent_edges:
+        o = mesh_report.orientation
+        messages.append(f"inconsistent face winding: {o.flipped_faces} faces ({100 * o.flipped_share:.1f}%) "
+                        "disagree with their neighbours; deviations there use flipped normals")
+    normals = vertex_normals(V, faces)
+    limits = _limits(config, len(V), groups or {})
+    no_normal = (np.linalg.norm(normals, axis=1) == 0) & limits.required
+    if np.any(no_normal):
+        raise ValueError(f"{int(no_normal.sum())} vertices have no normal (unused by any face, or only "
+                         "in degenerate faces); remove them or exclude them from the tolerance")
+    faces_arr = np.asarray(faces) if isinstance(faces, np.ndarray) else _faces_array(faces)
+    normals_safe = np.where(no_normal[:, None] | (np.linalg.norm(normals, axis=1) == 0)[:, None],
+                            [0.0, 0.0, 1.0], normals)
+    timings["mesh"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    report("envelope", 0.0)
+    e = config.envelope
+    env = Envelope.around(V, counts=tuple(e.counts), basis=e.basis,
+                          degree=tuple(e.degree) if isinstance(e.degree, list) else e.degree,
+                          knots=e.knots, weights=e.weights, frame=e.frame, padding=e.padding)
+    W = env.weights(V)
+    timings["envelope"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    report("zones", 0.0)
+    z = config.zones
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", PSEWarning)
+        zones = solve_radii(env, V, normals_safe, limits,
+                            mode=z.mode, eta=z.eta, objective=z.objective,
+                            frozen=_frozen_spec(z.frozen), max_radius=z.max_radius or None,
+                            sample_points=z.sample_points, weights=W)
+    messages += [str(w.message) for w in caught]
+    messages += [m for m in zones.messages if m not in messages]
+    radii = zones.radii.copy()
+    timings["zones"] = time.perf_counter() - t0
+
+    s = config.sampling
+    corr = correlation_matrix(env.control_points(), s.correlation_length)
+    correlation_factor = 1.0
+    if corr is not None and z.mode == "statistical":
+        # Correlated moves add up: scale the radii so that eta sigma_d <= t still holds everywhere.
+        correlation_factor = _correlated_scale(W, radii, corr, limits)
+        radii = radii * correlation_factor
+        messages.append(f"spatial correlation ({s.correlation_length:g} mm): statistical radii scaled by "
+                        f"{correlation_factor:.4f} so the per-point rate still holds")
+
+    def sampler(r, seed):
+        return Sampler(r, eta=z.eta, method=s.method, distribution=s.distribution,
+                       truncate=config.truncate, seed=seed, correlation=corr)
+
+    def run(r, seed, keep, phase):
+        return monte_carlo(W, normals_safe, limits, sampler(r, seed), s.samples, keep=keep,
+                           chunk=s.chunk, progress=lambda f: report(phase, f))
+
+    t0 = time.perf_counter()
+    mc = run(radii, s.seed, s.variants, "monte carlo")
+    timings["monte_carlo"] = time.perf_counter() - t0
+    radii_uncal = radii.copy()
+    factor = 1.0
+    check = None
+    if s.target_yield is not None:
+        t0 = time.perf_counter()
+        # Slightly inside 1 / rho_(k) so float32 rounding cannot push that sample out.
+        factor = calibration_factor(mc.rho, s.target_yield) * (1 - 1e-6)
+        radii = radii_uncal * factor
+        mc = run(radii, s.seed, s.variants, "calibration")
+        fresh = run(radii, s.seed + CHECK_SEED_OFFSET, 0, "check")
+        lo, hi = fresh.yield_ci()
+        check = {"yield": fresh.yield_, "ci95": [lo, hi], "samples": int(fresh.n_samples),
+                 "seed": s.seed + CHECK_SEED_OFFSET,
+                 "target_inside_ci": bool(lo <= s.target_yield <= hi)}
+        timings["calibration"] = time.perf_counter() - t0
+        if check["yield"] < s.target_yield and not check["target_inside_ci"]:
+            messages.append(f"calibration check: yield {check['yield']:.5f} on a fresh sample set is below "
+                            f"the target {s.target_yield}; use more samples")
+
+    t0 = time.perf_counter()
+    report("eta table", 0.0)
+    eta_rows = _eta_rows(config, mc, lambda q: monte_carlo(
+        W, normals_safe, limits, Sampler(radii, eta=1.0, method="sobol" if s.method == "sobol" else "gaussian",
+                                         distribution="gaussian",
+                                         truncate=False, seed=s.seed + ETA_SEED_OFFSET, correlation=corr),
+        q, chunk=s.chunk).rho)
+    contributors = _contributors(env, W, normals_safe, mc, limits)
+    timings["eta_table_contributors"] = time.perf_counter() - t0
+    timings["total"] = time.perf_counter() - t_all
+    return StudyResult(config, V, faces_arr, normals, limits, env, zones, radii, radii_uncal, factor,
+                       correlation_factor, mc, check, eta_rows, contributors, timings, messages,
+                       mesh_report.problems())
+
+
+# ---------------------------------------------------------------- pieces
+def _limits(config: StudyConfig, n: int, groups: dict) -> Limits:
+    spec = config.tolerance_spec()
+    tol = Tolerance(spec["lower"], spec["upper"])
+    for reg in config.tolerance.regions:
+        mask = _group(groups, reg["group"], n)
+        if "limit" in reg:
+            tol = tol.with_region(mask, limit=reg["limit"])
+        elif "profile" in reg:
+            tol = tol.with_region(mask, limit=0.5 * reg["profile"])
+        else:
+            tol = tol.with_region(mask, lower=reg["lower"], upper=reg["upper"])
+    for name in config.tolerance.exclude:
+        tol = tol.excluding(_group(groups, name, n))
+    return tol.resolve(n)
+
+
+def _group(groups, name, n):
+    if name not in groups:
+        have = ", ".join(sorted(groups)) or "none"
+        raise ValueError(f"unknown vertex group '{name}' in the tolerance settings; the part has: {have}")
+    mask = np.asarray(groups[name], dtype=bool)
+    if mask.shape != (n,):
+        raise ValueError(f"vertex group '{name}' has {mask.size} entries for {n} vertices")
+    return mask
+
+
+def _frozen_spec(frozen):
+    return [tuple(f) if isinstance(f, list) else f for f in frozen] or None
+
+
+def _correlated_scale(W, radii, C, limits) -> float:
+    """Largest uniform scale keeping ``sqrt((W r)^T C (W r)) <= t`` at every required vertex."""
+    worst = 0.0
+    req = np.flatnonzero(limits.required)
+    t = limits.t
+    for lo in range(0, len(req), 8192):
+        idx = req[lo:lo + 8192]
+        Wr = W[idx]
+        Wr = (Wr.toarray() if sp.issparse(Wr) else np.asarray(Wr)) * radii
+        q = np.sqrt(np.maximum(np.einsum("vj,jk,vk->v", Wr, C, Wr), 0.0)) / t[idx]
+        worst = max(worst, float(q.max()))
+    return 1.0 / worst if worst > 0 else 1.0
+
+
+def _eta_rows(config, mc, unit_rho_fn):
+    """eta table: per-point rate and measured part-level yield for sigma = r / eta.
+
+    The part-level yield at eta' comes from untruncated Gaussian samples at
+    sigma = r (eta = 1): rho scales as 1 / eta'. In a statistical, untruncated
+    study these are the study's own samples rescaled; otherwise an extra
+    independent set of min(Q, 4000) samples.
+    """
+    table = eta_table(ETA_TABLE)
+    s = config.sampling
+    own = (config.zones.mode == "statistical" and not config.truncate
+           and (s.distribution in (None, "gaussian")) and s.method != "uniform")
+    rho_unit = mc.rho * config.zones.eta if own else unit_rho_fn(min(s.samples, 4000))
+    rows = []
+    for eta, rate, ppm in zip(table["eta"], table["per_point_rate"], table["per_point_ppm_out"]):
+        k = int(np.sum(rho_unit / eta <= 1.0))
+        lo, hi = clopper_pearson(k, len(rho_unit))
+        rows.append({"eta": eta, "per_point_rate": rate, "per_point_ppm_out": ppm,
+                     "part_yield_measured": k / len(rho_unit), "part_yield_ci95": [lo, hi],
+                     "samples": int(len(rho_unit)),
+                     "source": "study samples" if own else "independent untruncated Gaussian samples"})
+    return rows
+
+
+def _contributors(env, W, normals, mc, limits, count=10, top=5):
+    """Control points ranked by their share of the variance at the riskiest vertices."""
+    idx = riskiest_vertices(mc, limits, count)
+    shares = variance_shares(W, normals, mc.cov_x, idx)
+    mean_share = shares.mean(axis=0)
+    order = np.argsort(-mean_share)[:top]
+    ranking = [{"J": int(J), "ijk": [int(a) for a in env.ijk(J)], "share": float(mean_share[J])}
+               for J in order]
+    per_vertex = []
+    for v, row in zip(idx, shares):
+        best = np.argsort(-row)[:top]
+        per_vertex.append({"vertex": int(v), "exceed_prob": float(mc.exceed_prob[v]),
+                           "dev_std_mm": float(mc.dev_std[v]),
+                           "top": [{"J": int(J), "ijk": [int(a) for a in env.ijk(J)], "share": float(row[J])}
+                                   for J in best]})
+    return {"riskiest_vertices": [int(v) for v in idx], "ranking": ranking, "per_vertex": per_vertex}
+
+
+def _faces_array(faces):
+    faces = list(faces)
+    sizes = {len(f) for f in faces}
+    if len(sizes) == 1:
+        return np.asarray(faces, dtype=np.int64)
+    k = max(sizes)  # ragged polygons: pad with -1
+    out = np.full((len(faces), k), -1, dtype=np.int64)
+    for i, f in enumerate(faces):
+        out[i, : len(f)] = f
+    return out
+
+
+def _stats(r):
+    r = np.asarray(r, dtype=float)
+    if r.size == 0:
+        return {"min": None, "mean": None, "max": None}
+    return {"min": float(r.min()), "mean": float(r.mean()), "max": float(r.max())}
+
+
+def _versions():
+    return {"pse_variation": __version__, "python": platform.python_version(),
+            "numpy": np.__version__, "scipy": scipy.__version__}
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    if isinstance(x, (np.floating, float)):
+        v = float(x)
+        return v if np.isfinite(v) else None
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, np.bool_):
+        return bool(x)
+    return x
+
+
+def _replace_folder(new: Path, folder: Path) -> None:
+    """Move ``new`` to ``folder``, replacing an existing folder only at the end."""
+    if folder.exists():
+        old = Path(tempfile.mkdtemp(prefix=f".{folder.name}.old.", dir=folder.parent))
+        os.rmdir(old)
+        os.replace(folder, old)
+        try:
+            os.replace(new, folder)
+        except BaseException:
+            os.replace(old, folder)
+            raise
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        os.replace(new, folder)
