@@ -35,7 +35,8 @@ from .sampling import Sampler, correlation_matrix
 from .tolerance import Limits, Tolerance
 from .zones import PSEWarning, RadiiResult, eta_table, resolve_frozen, solve_radii
 
-__all__ = ["run_study", "StudyResult", "StudyBundle", "load_study", "ETA_TABLE"]
+__all__ = ["run_study", "prepare_study", "solve_study_zones", "PreparedStudy", "StudyResult", "StudyBundle",
+           "load_study", "ETA_TABLE"]
 
 #: Reliability coefficients listed in the eta table of every study.
 ETA_TABLE = (1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 4.5, 5.0, 6.0)
@@ -254,54 +255,18 @@ def run_study(config: StudyConfig, vertices, faces, groups=None, progress=None) 
         Bad mesh (empty, NaN, no faces, non-manifold, vertices without a
         normal), unknown groups, or bad settings.
     """
-    config.validate()
     report = progress or (lambda phase, fraction: None)
     timings = {}
     t_all = time.perf_counter()
-    messages = []
-
-    t0 = time.perf_counter()
-    report("mesh", 0.0)
-    V = np.asarray(vertices, dtype=float)
-    mesh_report = check_mesh(V, faces)
-    if mesh_report.orientation.non_manifold_edges:
-        raise ValueError(f"the mesh is non-manifold: {mesh_report.orientation.non_manifold_edges} edges "
-                         "are shared by more than two faces, so its normals are ambiguous")
-    if mesh_report.orientation.inconsistent_edges:
-        o = mesh_report.orientation
-        messages.append(f"inconsistent face winding: {o.flipped_faces} faces ({100 * o.flipped_share:.1f}%) "
-                        "disagree with their neighbours; deviations there use flipped normals")
-    normals = vertex_normals(V, faces)
-    limits = _limits(config, len(V), groups or {})
-    no_normal = (np.linalg.norm(normals, axis=1) == 0) & limits.required
-    if np.any(no_normal):
-        raise ValueError(f"{int(no_normal.sum())} vertices have no normal (unused by any face, or only "
-                         "in degenerate faces); remove them or exclude them from the tolerance")
-    faces_arr = np.asarray(faces) if isinstance(faces, np.ndarray) else _faces_array(faces)
-    normals_safe = np.where(no_normal[:, None] | (np.linalg.norm(normals, axis=1) == 0)[:, None],
-                            [0.0, 0.0, 1.0], normals)
-    timings["mesh"] = time.perf_counter() - t0
-
-    t0 = time.perf_counter()
-    report("envelope", 0.0)
-    e = config.envelope
-    env = Envelope.around(V, counts=tuple(e.counts), basis=e.basis,
-                          degree=tuple(e.degree) if isinstance(e.degree, list) else e.degree,
-                          knots=e.knots, weights=e.weights, frame=e.frame, padding=e.padding)
-    W = env.weights(V)
-    timings["envelope"] = time.perf_counter() - t0
+    prep = prepare_study(config, vertices, faces, groups, report, timings)
+    messages = list(prep.messages)
+    V, env, W, limits, normals_safe = prep.vertices, prep.envelope, prep.W, prep.limits, prep.normals_safe
 
     t0 = time.perf_counter()
     report("zones", 0.0)
+    zones, zone_messages = solve_study_zones(config, prep)
+    messages += zone_messages
     z = config.zones
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", PSEWarning)
-        zones = solve_radii(env, V, normals_safe, limits,
-                            mode=z.mode, eta=z.eta, objective=z.objective,
-                            frozen=_frozen_spec(z.frozen), max_radius=z.max_radius or None,
-                            sample_points=z.sample_points, weights=W)
-    messages += [str(w.message) for w in caught]
-    messages += [m for m in zones.messages if m not in messages]
     radii = zones.radii.copy()
     timings["zones"] = time.perf_counter() - t0
 
@@ -355,9 +320,77 @@ def run_study(config: StudyConfig, vertices, faces, groups=None, progress=None) 
     contributors = _contributors(env, W, normals_safe, mc, limits)
     timings["eta_table_contributors"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_all
-    return StudyResult(config, V, faces_arr, normals, limits, env, zones, radii, radii_uncal, factor,
+    return StudyResult(config, V, prep.faces, prep.normals, limits, env, zones, radii, radii_uncal, factor,
                        correlation_factor, mc, check, eta_rows, contributors, timings, messages,
-                       mesh_report.problems())
+                       prep.mesh_problems)
+
+
+@dataclass
+class PreparedStudy:
+    """A checked mesh with its normals, limits, envelope and weights."""
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    normals: np.ndarray
+    normals_safe: np.ndarray
+    limits: Limits
+    envelope: Envelope
+    W: object
+    messages: list
+    mesh_problems: list
+
+
+def prepare_study(config: StudyConfig, vertices, faces, groups=None, progress=None, timings=None) -> PreparedStudy:
+    """Check the mesh and build normals, limits, envelope and weights (the first
+    phases of :func:`run_study`; the Blender extension also uses them alone)."""
+    config.validate()
+    report = progress or (lambda phase, fraction: None)
+    timings = {} if timings is None else timings
+    messages = []
+    t0 = time.perf_counter()
+    report("mesh", 0.0)
+    V = np.asarray(vertices, dtype=float)
+    mesh_report = check_mesh(V, faces)
+    if mesh_report.orientation.non_manifold_edges:
+        raise ValueError(f"the mesh is non-manifold: {mesh_report.orientation.non_manifold_edges} edges "
+                         "are shared by more than two faces, so its normals are ambiguous")
+    if mesh_report.orientation.inconsistent_edges:
+        o = mesh_report.orientation
+        messages.append(f"inconsistent face winding: {o.flipped_faces} faces ({100 * o.flipped_share:.1f}%) "
+                        "disagree with their neighbours; deviations there use flipped normals")
+    normals = vertex_normals(V, faces)
+    limits = _limits(config, len(V), groups or {})
+    zero = np.linalg.norm(normals, axis=1) == 0
+    if np.any(zero & limits.required):
+        raise ValueError(f"{int((zero & limits.required).sum())} vertices have no normal (unused by any face, "
+                         "or only in degenerate faces); remove them or exclude them from the tolerance")
+    faces_arr = np.asarray(faces) if isinstance(faces, np.ndarray) else _faces_array(faces)
+    normals_safe = np.where(zero[:, None], [0.0, 0.0, 1.0], normals)
+    timings["mesh"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    report("envelope", 0.0)
+    e = config.envelope
+    env = Envelope.around(V, counts=tuple(e.counts), basis=e.basis,
+                          degree=tuple(e.degree) if isinstance(e.degree, list) else e.degree,
+                          knots=e.knots, weights=e.weights, frame=e.frame, padding=e.padding)
+    W = env.weights(V)
+    timings["envelope"] = time.perf_counter() - t0
+    return PreparedStudy(V, faces_arr, normals, normals_safe, limits, env, W, messages, mesh_report.problems())
+
+
+def solve_study_zones(config: StudyConfig, prep: PreparedStudy):
+    """Influence radii for a prepared study. Returns (RadiiResult, messages)."""
+    z = config.zones
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", PSEWarning)
+        zones = solve_radii(prep.envelope, prep.vertices, prep.normals_safe, prep.limits,
+                            mode=z.mode, eta=z.eta, objective=z.objective,
+                            frozen=_frozen_spec(z.frozen), max_radius=z.max_radius or None,
+                            sample_points=z.sample_points, weights=prep.W)
+    messages = [str(w.message) for w in caught]
+    messages += [m for m in zones.messages if m not in messages]
+    return zones, messages
 
 
 # ---------------------------------------------------------------- pieces

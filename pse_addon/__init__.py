@@ -1,5 +1,23 @@
-"""Blender side of PSE Variation (properties, operators, panels, scene bridge).
+"""Blender side of PSE Variation: properties, operators, panels, scene bridge.
 
-Filled by the extension issue; everything that touches ``bpy`` lives here and
-reaches the engine with ``from .. import core``.
+Everything that touches ``bpy`` lives here and reaches the engine with
+``from .. import core``.
 """
+
+import bpy
+
+from . import operators, props, ui
+
+_CLASSES = props.CLASSES + operators.CLASSES + ui.CLASSES
+
+
+def register():
+    for cls in _CLASSES:
+        bpy.utils.register_class(cls)
+    props.register()
+
+
+def unregister():
+    props.unregister()
+    for cls in reversed(_CLASSES):
+        bpy.utils.unregister_class(cls)

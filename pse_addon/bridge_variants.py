@@ -1,0 +1,101 @@
+"""Variants on the timeline: relative shape keys PSE_0001... on the part and on
+its lattice, keyed 0/1/0 with constant interpolation so that frame f shows
+variant f, and the scene frame range covering them."""
+
+from __future__ import annotations
+
+import bpy
+import numpy as np
+
+from . import compat, names
+from .bridge_lattice import blender_order, local_points
+
+
+def write_variants(part, lattice, env, W, displacements_mm, mm_per_unit, scene) -> None:
+    """Replace the variant shape keys of ``part`` (and ``lattice``) and key them on frames 1..K.
+
+    Parameters
+    ----------
+    W : ndarray or sparse (V, g)
+        Envelope weights of the part's vertices.
+    displacements_mm : ndarray (K, g, 3)
+    """
+    remove_variants(part)
+    K = len(displacements_mm)
+    me = part.data
+    n = len(me.vertices)
+    if part.data.shape_keys is None:
+        part.shape_key_add(name=names.BASIS, from_mix=False)
+    key = me.shape_keys
+    key.use_relative = True
+    basis = key.reference_key
+    rest = np.empty(n * 3, dtype=np.float32)
+    basis.data.foreach_get("co", rest)
+    rest = rest.reshape(-1, 3)
+    # All variants' offsets in one product: (V, g) @ (g, K*3).
+    dP = np.asarray(displacements_mm, dtype=float).transpose(1, 0, 2).reshape(env.g, -1) / mm_per_unit
+    offsets = np.asarray(W @ dP).reshape(n, K, 3)
+    for q in range(K):
+        kb = part.shape_key_add(name=names.SHAPE_KEY.format(q + 1), from_mix=False)
+        kb.relative_key = basis
+        kb.data.foreach_set("co", (rest + offsets[:, q]).astype(np.float32).ravel())
+    _key_frames(key, names.action_name(part.name), K)
+    if lattice is not None:
+        lat = lattice.data
+        if lat.shape_keys is None:
+            lattice.shape_key_add(name=names.BASIS, from_mix=False)
+        order = blender_order(env.counts)
+        for q in range(K):
+            kb = lattice.shape_key_add(name=names.SHAPE_KEY.format(q + 1), from_mix=False)
+            pts = local_points(env, displacements_mm[q])[order]
+            kb.data.foreach_set("co", pts.astype(np.float32).ravel())
+        _key_frames(lat.shape_keys, names.lattice_action_name(part.name), K)
+    scene.frame_start = 1
+    scene.frame_end = max(1, K)
+    if not scene.frame_start <= scene.frame_current <= scene.frame_end:
+        scene.frame_current = 1
+
+
+def _key_frames(key, action_name, K) -> None:
+    """One action: key block PSE_000f is 1 on frame f and 0 on its neighbours."""
+    old = bpy.data.actions.get(action_name)
+    if old is not None:
+        bpy.data.actions.remove(old)
+    ad = key.animation_data or key.animation_data_create()
+    action = bpy.data.actions.new(action_name)
+    ad.action = action
+    constant = compat.interpolation_value("CONSTANT")
+    for q in range(K):
+        f = q + 1
+        fc = compat.fcurve(action, key, f'key_blocks["{names.SHAPE_KEY.format(f)}"].value')
+        fc.keyframe_points.add(3)
+        fc.keyframe_points.foreach_set("co", [f - 1, 0.0, f, 1.0, f + 1, 0.0])
+        fc.keyframe_points.foreach_set("interpolation", [constant] * 3)
+        fc.update()
+
+
+def remove_variants(part) -> None:
+    """Remove the PSE shape keys (the basis stays if other keys remain) and their action."""
+    key = part.data.shape_keys
+    if key is not None:
+        if key.animation_data is not None and key.animation_data.action is not None:
+            action = key.animation_data.action
+            if action.name.startswith(names.action_name(part.name)):
+                key.animation_data.action = None
+                if action.users == 0:
+                    bpy.data.actions.remove(action)
+        for kb in [kb for kb in key.key_blocks if kb.name.startswith(names.PREFIX)]:
+            part.shape_key_remove(kb)
+        key = part.data.shape_keys
+        if key is not None and len(key.key_blocks) == 1 and key.key_blocks[0].name == names.BASIS:
+            part.shape_key_remove(key.key_blocks[0])
+    act = bpy.data.actions.get(names.action_name(part.name))
+    if act is not None and act.users == 0:
+        bpy.data.actions.remove(act)
+
+
+def variant_count(part) -> int:
+    key = part.data.shape_keys
+    if key is None:
+        return 0
+    return sum(1 for kb in key.key_blocks if kb.name.startswith(names.PREFIX))

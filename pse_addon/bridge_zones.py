@@ -1,0 +1,110 @@
+"""Influence zones shown as spheres, one per control point, in a single mesh
+object parented to the part: sized by the radius and coloured by it; frozen
+points are small grey octahedra."""
+
+from __future__ import annotations
+
+import bpy
+import numpy as np
+from mathutils import Matrix
+
+from . import colormaps, names
+from .bridge_mesh import set_color_attribute, set_float_attribute
+
+
+def _sphere(n_lat=8, n_lon=12):
+    """Unit UV sphere: vertices (n, 3) and quads/triangles as an (F, 4) array (tris repeat a vertex)."""
+    lat = np.linspace(0, np.pi, n_lat + 1)[1:-1]
+    lon = np.linspace(0, 2 * np.pi, n_lon, endpoint=False)
+    ring = np.stack([np.outer(np.sin(lat), np.cos(lon)), np.outer(np.sin(lat), np.sin(lon)),
+                     np.outer(np.cos(lat), np.ones_like(lon))], axis=-1).reshape(-1, 3)
+    verts = np.vstack([[0, 0, 1.0], ring, [0, 0, -1.0]])
+    top, bottom = 0, len(verts) - 1
+    quads = []
+    r = lambda a, b: 1 + a * n_lon + (b % n_lon)  # noqa: E731
+    for b in range(n_lon):
+        quads.append([top, r(0, b), r(0, b + 1), top])
+        quads.append([bottom, r(n_lat - 2, b + 1), r(n_lat - 2, b), bottom])
+        for a in range(n_lat - 2):
+            quads.append([r(a, b), r(a + 1, b), r(a + 1, b + 1), r(a, b + 1)])
+    return verts, np.array(quads)
+
+
+_SPHERE = _sphere()
+_OCTA = (np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1.0]]),
+         np.array([[0, 2, 4, 4], [2, 1, 4, 4], [1, 3, 4, 4], [3, 0, 4, 4],
+                   [2, 0, 5, 5], [1, 2, 5, 5], [3, 1, 5, 5], [0, 3, 5, 5]]))
+
+
+def write_zones(part, centres_mm, radii_mm, frozen, mm_per_unit, collection=None):
+    """Create (or replace) the zones object of ``part``."""
+    remove_zones(part)
+    g = len(radii_mm)
+    free_r = radii_mm[~frozen]
+    rmin, rmax = (float(free_r.min()), float(free_r.max())) if len(free_r) else (0.0, 1.0)
+    marker = 0.15 * (float(free_r.mean()) if len(free_r) else 1.0)
+    verts, faces, colors, radius_attr = [], [], [], []
+    offset = 0
+    for J in range(g):
+        if frozen[J]:
+            v, f = _OCTA
+            size = marker
+            col = np.array([0.45, 0.45, 0.5, 1.0])
+        else:
+            v, f = _SPHERE
+            size = radii_mm[J]
+            t = 0.5 if rmax <= rmin else (radii_mm[J] - rmin) / (rmax - rmin)
+            col = colormaps.apply(colormaps.SEQUENTIAL, [t])[0]
+        verts.append((centres_mm[J] + size * v) / mm_per_unit)
+        faces.append(f + offset)
+        colors.append(np.tile(col, (len(v), 1)))
+        radius_attr.append(np.full(len(v), radii_mm[J]))
+        offset += len(v)
+    V = np.vstack(verts)
+    F = np.vstack(faces)
+    name = names.zones_name(part.name)
+    me = bpy.data.meshes.new(name)
+    me.vertices.add(len(V))
+    me.vertices.foreach_set("co", V.astype(np.float32).ravel())
+    # Triangles are quads with a repeated last vertex: write true polygon sizes.
+    tri = F[:, 2] == F[:, 3]
+    sizes = np.where(tri, 3, 4)
+    loops = np.concatenate([F[~tri].ravel(), F[tri][:, :3].ravel()])
+    order = np.r_[np.flatnonzero(~tri), np.flatnonzero(tri)]
+    sizes = sizes[order]
+    me.loops.add(len(loops))
+    me.loops.foreach_set("vertex_index", loops.astype(np.int32))
+    me.polygons.add(len(F))
+    me.polygons.foreach_set("loop_start", np.r_[0, np.cumsum(sizes)[:-1]].astype(np.int32))
+    me.update()
+    me.validate()
+    set_color_attribute(me, "PSE_zone_color", np.vstack(colors))
+    set_float_attribute(me, "PSE_radius_mm", np.concatenate(radius_attr))
+    obj = bpy.data.objects.new(name, me)
+    (collection or _collection_of(part)).objects.link(obj)
+    obj.parent = part
+    obj.matrix_parent_inverse = Matrix.Identity(4)
+    obj.hide_render = True
+    obj.show_wire = True
+    obj.color = (1.0, 1.0, 1.0, 0.35)
+    obj["pse_part"] = part.name
+    return obj
+
+
+def find_zones(part):
+    obj = bpy.data.objects.get(names.zones_name(part.name))
+    return obj if obj is not None and obj.type == "MESH" else None
+
+
+def remove_zones(part) -> None:
+    obj = find_zones(part)
+    if obj is None:
+        return
+    me = obj.data
+    bpy.data.objects.remove(obj)
+    if me.users == 0:
+        bpy.data.meshes.remove(me)
+
+
+def _collection_of(obj):
+    return obj.users_collection[0] if obj.users_collection else bpy.context.scene.collection

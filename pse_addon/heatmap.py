@@ -1,0 +1,144 @@
+"""Heat maps: static colour attributes (risk, std) and the deviation of the
+variant on screen, which follows the playhead with no Python handler.
+
+Per-variant float attributes ``PSE_dev_<f>`` hold deviation / limit. A Geometry
+Nodes modifier picks the one of the current frame — Scene Time -> Value to
+String -> Join Strings -> Named Attribute -> Color Ramp -> Store Named Attribute —
+into the ``PSE_deviation`` colour attribute, so the saved file plays and
+renders its heat map in a Blender without the extension (a render farm).
+"""
+
+from __future__ import annotations
+
+import bpy
+import numpy as np
+
+from . import colormaps, names
+from .bridge_mesh import set_color_attribute, set_float_attribute
+from .compat import new_socket
+
+HEATMAPS = ("DEVIATION", "RISK", "STD", "NONE")
+_ATTRIBUTE = {"DEVIATION": names.DEVIATION, "RISK": names.RISK, "STD": names.STD}
+
+
+def deviation_ratio(d, lower, upper, required) -> np.ndarray:
+    """Signed deviation over its limit: d / upper above, d / |lower| below; 0 where not required."""
+    d = np.asarray(d, dtype=float)
+    up = np.where(required, upper, 1.0)[:, None] if d.ndim == 2 else np.where(required, upper, 1.0)
+    lo = np.where(required, -lower, 1.0)[:, None] if d.ndim == 2 else np.where(required, -lower, 1.0)
+    ratio = np.where(d >= 0, d / up, d / lo)
+    mask = required[:, None] if d.ndim == 2 else required
+    return np.where(mask, ratio, 0.0)
+
+
+def write_heatmaps(part, ratios, exceed_prob, dev_std, t, stats) -> None:
+    """Write all heat-map data of a study onto the part's mesh.
+
+    Parameters
+    ----------
+    ratios : ndarray (V, K)
+        Deviation / limit of each kept variant.
+    exceed_prob, dev_std, t : ndarray (V,)
+    stats : dict of str -> ndarray (V,)
+        Per-vertex statistics stored as float attributes.
+    """
+    me = part.data
+    remove_heatmaps(part)
+    K = ratios.shape[1]
+    for q in range(K):
+        set_float_attribute(me, names.DEV_ATTRIBUTE.format(q + 1), ratios[:, q])
+    for name, values in stats.items():
+        set_float_attribute(me, name, np.nan_to_num(values, nan=0.0))
+    risk = np.nan_to_num(exceed_prob, nan=0.0)
+    peak = max(float(risk.max()), 1e-12)
+    set_color_attribute(me, names.RISK, colormaps.apply(colormaps.SEQUENTIAL, risk / peak))
+    rel = np.where(np.isfinite(t), dev_std / np.where(np.isfinite(t), t, 1.0), 0.0)
+    set_color_attribute(me, names.STD, colormaps.apply(colormaps.SEQUENTIAL, rel / max(float(rel.max()), 1e-12)))
+    # Placeholder the modifier overwrites on evaluation; its stored value is variant 1.
+    set_color_attribute(me, names.DEVIATION, colormaps.deviation_colors(ratios[:, 0] if K else np.zeros(len(t))))
+    _add_modifier(part)
+    show(part, "DEVIATION")
+
+
+def show(part, which: str) -> None:
+    """Make one heat map the active (and rendered) colour attribute."""
+    me = part.data
+    if which == "NONE" or _ATTRIBUTE.get(which) not in me.color_attributes:
+        return
+    name = _ATTRIBUTE[which]
+    me.color_attributes.active_color_name = name
+    names_list = [a.name for a in me.color_attributes]
+    me.color_attributes.render_color_index = names_list.index(name)
+
+
+def remove_heatmaps(part) -> None:
+    mod = part.modifiers.get(names.HEATMAP_MODIFIER)
+    if mod is not None:
+        part.modifiers.remove(mod)
+    tree = bpy.data.node_groups.get(names.heatmap_group_name(part.name))
+    if tree is not None and tree.users == 0:
+        bpy.data.node_groups.remove(tree)
+    me = part.data
+    for name in [a.name for a in me.attributes if a.name.startswith(names.PREFIX)]:
+        attr = me.attributes.get(name)
+        if attr is not None:
+            me.attributes.remove(attr)
+
+
+def _add_modifier(part) -> None:
+    tree = bpy.data.node_groups.get(names.heatmap_group_name(part.name))
+    if tree is not None:
+        bpy.data.node_groups.remove(tree)
+    tree = _build_tree(names.heatmap_group_name(part.name))
+    mod = part.modifiers.new(names.HEATMAP_MODIFIER, "NODES")
+    mod.node_group = tree
+
+
+def _build_tree(name):
+    tree = bpy.data.node_groups.new(name, "GeometryNodeTree")
+    new_socket(tree, "Geometry", "INPUT", "NodeSocketGeometry")
+    new_socket(tree, "Geometry", "OUTPUT", "NodeSocketGeometry")
+    nodes, links = tree.nodes, tree.links
+    gin = nodes.new("NodeGroupInput")
+    gout = nodes.new("NodeGroupOutput")
+    time = nodes.new("GeometryNodeInputSceneTime")
+    to_str = nodes.new("FunctionNodeValueToString")
+    to_str.inputs["Decimals"].default_value = 0
+    prefix = nodes.new("FunctionNodeInputString")
+    prefix.string = names.DEV_ATTRIBUTE.format("")
+    join = nodes.new("GeometryNodeStringJoin")
+    join.inputs["Delimiter"].default_value = ""
+    read = nodes.new("GeometryNodeInputNamedAttribute")
+    read.data_type = "FLOAT"
+    to_unit = nodes.new("ShaderNodeMath")            # [-1, 1] -> [0, 1]
+    to_unit.operation = "MULTIPLY_ADD"
+    to_unit.inputs[1].default_value = 0.5
+    to_unit.inputs[2].default_value = 0.5
+    ramp = nodes.new("ShaderNodeValToRGB")
+    _set_ramp(ramp.color_ramp, colormaps.DIVERGING)
+    store = nodes.new("GeometryNodeStoreNamedAttribute")
+    store.data_type = "FLOAT_COLOR"
+    store.domain = "POINT"
+    store.inputs["Name"].default_value = names.DEVIATION
+    links.new(time.outputs["Frame"], to_str.inputs["Value"])
+    # Join Strings takes its linked strings in reverse link order: link the number first.
+    links.new(to_str.outputs["String"], join.inputs["Strings"])
+    links.new(prefix.outputs["String"], join.inputs["Strings"])
+    links.new(join.outputs["String"], read.inputs["Name"])
+    links.new(read.outputs["Attribute"], to_unit.inputs[0])
+    links.new(to_unit.outputs["Value"], ramp.inputs["Fac"])
+    links.new(gin.outputs[0], store.inputs["Geometry"])
+    links.new(ramp.outputs["Color"], store.inputs["Value"])
+    links.new(store.outputs["Geometry"], gout.inputs[0])
+    return tree
+
+
+def _set_ramp(ramp, stops) -> None:
+    ramp.interpolation = "LINEAR"
+    ramp.color_mode = "RGB"
+    els = ramp.elements          # starts with two elements, at 0 and 1
+    els[0].position, els[-1].position = stops[0][0], stops[-1][0]
+    for pos, _ in stops[1:-1]:
+        els.new(pos)             # kept sorted by position
+    for el, (_, col) in zip(els, stops):
+        el.color = col

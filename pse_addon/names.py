@@ -1,0 +1,35 @@
+"""Names of everything the extension creates, so that re-running and clearing
+find exactly what an earlier run made (and nothing else)."""
+
+PREFIX = "PSE_"
+SHAPE_KEY = "PSE_{:04d}"                 # variant shape keys, frame f shows PSE_000f
+BASIS = "Basis"
+DEV_ATTRIBUTE = "PSE_dev_{}"             # per-variant deviation / limit, picked by frame
+DEVIATION = "PSE_deviation"              # colour of the variant on screen (written by Geometry Nodes)
+RISK = "PSE_risk"                        # colour: exceedance probability
+STD = "PSE_std"                          # colour: standard deviation / limit
+STAT_ATTRIBUTES = ("PSE_dev_mean", "PSE_dev_std", "PSE_dev_min", "PSE_dev_max", "PSE_exceed_prob")
+INFLUENCE_GROUP = "PSE_P{}_{}_{}"        # vertex group of control point (i, j, k)
+HEATMAP_MODIFIER = "PSE heat map"
+RESULTS = "pse_results"                  # ID property holding the stored study
+FROZEN = "pse_frozen"                    # ID property: frozen flags (g,)
+
+
+def lattice_name(part_name: str) -> str:
+    return f"{part_name}_PSE_envelope"
+
+
+def zones_name(part_name: str) -> str:
+    return f"{part_name}_PSE_zones"
+
+
+def action_name(part_name: str) -> str:
+    return f"{part_name}_PSE_variants"
+
+
+def lattice_action_name(part_name: str) -> str:
+    return f"{part_name}_PSE_envelope_variants"
+
+
+def heatmap_group_name(part_name: str) -> str:
+    return f"{part_name}_PSE_heatmap"

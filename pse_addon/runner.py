@@ -1,0 +1,150 @@
+"""What the operators compute: read the part, run the engine, write the scene.
+
+Every function first computes everything (where bad input raises
+``ValueError``) and only then touches the scene, so a user error leaves the
+scene as it was.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import bpy
+import numpy as np
+
+from .. import core
+from . import bridge_lattice, bridge_mesh, bridge_variants, bridge_zones, heatmap, names, presets, store
+
+
+class Progress:
+    """Window-manager progress, and one line per phase on stdout in background mode."""
+
+    def __init__(self, context):
+        self.wm = context.window_manager if context is not None else None
+        self.phase = None
+        self.t0 = time.perf_counter()
+        self.echo = bpy.app.background
+        if self.wm is not None:
+            self.wm.progress_begin(0, 100)
+
+    def __call__(self, phase, fraction):
+        if self.wm is not None:
+            self.wm.progress_update(int(100 * fraction))
+        if self.echo and phase != self.phase:
+            self.phase = phase
+            print(f"  {phase} ({time.perf_counter() - self.t0:.1f} s)", flush=True)
+
+    def end(self):
+        if self.wm is not None:
+            self.wm.progress_end()
+
+
+def part_from_context(context):
+    obj = context.active_object
+    if obj is None:
+        raise ValueError("no active object: select the part (a mesh object)")
+    if obj.type != "MESH":
+        raise ValueError(f"'{obj.name}' is a {obj.type.lower()}, not a mesh: select the part (a mesh object)")
+    if obj.mode != "OBJECT":
+        raise ValueError("switch the part to Object Mode first")
+    return obj
+
+
+def _prepare(context, part, samples=None, variants=None, progress=None):
+    geo = bridge_mesh.read_part(part, context.evaluated_depsgraph_get(), context.scene)
+    counts = tuple(part.pse.counts)
+    cfg = presets.config_from_settings(part.pse, store.frozen_list(part, counts), samples, variants)
+    prep = core.study.prepare_study(cfg, geo.vertices, geo.faces, geo.groups, progress)
+    return geo, cfg, prep
+
+
+def create_envelope(context, part):
+    """Build the lattice from the part and the envelope settings."""
+    geo, cfg, prep = _prepare(context, part, samples=1, variants=1)
+    lattice = bridge_lattice.ensure_lattice(part, prep.envelope, geo.mm_per_unit)
+    return lattice, prep.envelope, geo.notes
+
+
+def compute_zones(context, part, progress=None):
+    """Influence radii: lattice, zone spheres, influence vertex groups."""
+    geo, cfg, prep = _prepare(context, part, samples=1, variants=1, progress=progress)
+    zones, messages = core.study.solve_study_zones(cfg, prep)
+    env = prep.envelope
+    # Scene writes from here on.
+    bridge_lattice.ensure_lattice(part, env, geo.mm_per_unit)
+    bridge_zones.write_zones(part, env.control_points(), zones.radii, zones.frozen, geo.mm_per_unit)
+    if part.pse.influence_groups:
+        bridge_mesh.write_influence_groups(part, prep.W, env.counts)
+    store.save_zones(part, zones, env, geo.mm_per_unit)
+    s = part.pse
+    r = zones.radii[~zones.frozen]
+    s.radius_min, s.radius_mean, s.radius_max = float(r.min()), float(r.mean()), float(r.max())
+    s.has_zones = True
+    return zones, geo.notes + messages
+
+
+def generate_variants(context, part, progress=None):
+    """The whole study: zones, Q analysed variants, K kept on the timeline, heat maps."""
+    geo = bridge_mesh.read_part(part, context.evaluated_depsgraph_get(), context.scene)
+    counts = tuple(part.pse.counts)
+    cfg = presets.config_from_settings(part.pse, store.frozen_list(part, counts))
+    result = core.run_study(cfg, geo.vertices, geo.faces, geo.groups, progress=progress)
+    W = result.envelope.weights(result.vertices)
+    d = core.deviations(W, result.normals, result.displacements)            # (V, K)
+    ratios = heatmap.deviation_ratio(d, result.limits.lower, result.limits.upper, result.limits.required)
+    # Scene writes from here on.
+    mm = geo.mm_per_unit
+    env = result.envelope
+    lattice = bridge_lattice.ensure_lattice(part, env, mm)
+    bridge_zones.write_zones(part, env.control_points(), result.radii, result.zones.frozen, mm)
+    if part.pse.influence_groups:
+        bridge_mesh.write_influence_groups(part, W, env.counts)
+    bridge_variants.write_variants(part, lattice, env, W, result.displacements, mm, context.scene)
+    mc = result.mc
+    stats = dict(zip(names.STAT_ATTRIBUTES, (mc.dev_mean, mc.dev_std, mc.dev_min, mc.dev_max, mc.exceed_prob)))
+    heatmap.write_heatmaps(part, ratios, mc.exceed_prob, mc.dev_std, result.limits.t, stats)
+    store.save_results(part, result, mm)
+    s = part.pse
+    r = result.radii[~result.zones.frozen]
+    s.radius_min, s.radius_mean, s.radius_max = float(r.min()), float(r.mean()), float(r.max())
+    s.yield_value = mc.yield_
+    s.yield_lo, s.yield_hi = mc.yield_ci()
+    s.calibration_factor = result.calibration_factor
+    s.has_zones = s.has_variants = True
+    s.heatmap = "DEVIATION"
+    _vertex_color_shading(context)
+    return result, geo.notes + result.messages
+
+
+def clear_results(part) -> None:
+    """Remove everything a study put on the part and around it."""
+    bridge_variants.remove_variants(part)
+    heatmap.remove_heatmaps(part)
+    bridge_mesh.remove_influence_groups(part)
+    bridge_zones.remove_zones(part)
+    bridge_lattice.remove_lattice(part)
+    for key in (names.RESULTS,):
+        if key in part:
+            del part[key]
+    s = part.pse
+    s.has_zones = s.has_variants = False
+    s.yield_value = s.yield_lo = s.yield_hi = 0.0
+    s.radius_min = s.radius_mean = s.radius_max = 0.0
+    s.calibration_factor = 1.0
+
+
+def _vertex_color_shading(context) -> None:
+    """Show colour attributes in Workbench (renders, and 3D views when there is a screen)."""
+    context.scene.display.shading.color_type = "VERTEX"
+    screen = getattr(context, "screen", None)
+    for area in (screen.areas if screen else []):
+        if area.type == "VIEW_3D":
+            for space in area.spaces:
+                if space.type == "VIEW_3D" and space.shading.type == "SOLID":
+                    space.shading.color_type = "VERTEX"
+
+
+def log(message: str) -> None:
+    if bpy.app.background:
+        print(message, file=sys.stdout, flush=True)
