@@ -23,8 +23,8 @@ def _sphere(n_lat=8, n_lon=12):
     quads = []
     r = lambda a, b: 1 + a * n_lon + (b % n_lon)  # noqa: E731
     for b in range(n_lon):
-        quads.append([top, r(0, b), r(0, b + 1), top])
-        quads.append([bottom, r(n_lat - 2, b + 1), r(n_lat - 2, b), bottom])
+        quads.append([top, r(0, b), r(0, b + 1), r(0, b + 1)])           # triangles repeat the last vertex
+        quads.append([bottom, r(n_lat - 2, b + 1), r(n_lat - 2, b), r(n_lat - 2, b)])
         for a in range(n_lat - 2):
             quads.append([r(a, b), r(a + 1, b), r(a + 1, b + 1), r(a, b + 1)])
     return verts, np.array(quads)

@@ -7,9 +7,9 @@ import numpy as np
 
 #: Diverging map for signed deviation / limit, positions over [-1, 1] mapped to [0, 1]:
 #: blue (at the lower limit) -> white (nominal) -> red (at the upper limit).
-DIVERGING = [(0.0, (0.05, 0.19, 0.57, 1.0)), (0.25, (0.40, 0.60, 0.95, 1.0)),
-             (0.5, (0.95, 0.95, 0.95, 1.0)), (0.75, (0.98, 0.55, 0.35, 1.0)),
-             (1.0, (0.70, 0.02, 0.10, 1.0))]
+DIVERGING = [(0.0, (0.02, 0.10, 0.45, 1.0)), (0.3, (0.20, 0.45, 0.90, 1.0)),
+             (0.5, (0.92, 0.92, 0.92, 1.0)), (0.7, (0.95, 0.40, 0.20, 1.0)),
+             (1.0, (0.60, 0.00, 0.05, 1.0))]
 
 #: Sequential map for magnitudes in [0, 1] (risk, std / limit, radius).
 SEQUENTIAL = [(0.0, (0.18, 0.09, 0.33, 1.0)), (0.25, (0.13, 0.37, 0.56, 1.0)),
