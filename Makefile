@@ -21,7 +21,7 @@ test: $(STAMP)
 	$(PY) -m pytest
 
 demo: $(STAMP)
-	$(PY) -m core run presets/hinge_plate_six_sigma.toml --out out/demo
+	$(PY) pse_addon/cli.py run presets/hinge_plate_six_sigma.toml --out out/demo
 
 bench: $(STAMP)
 	$(PY) bench/run_all.py

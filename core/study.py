@@ -35,7 +35,7 @@ from .sampling import Sampler, correlation_matrix
 from .tolerance import Limits, Tolerance
 from .zones import PSEWarning, RadiiResult, eta_table, resolve_frozen, solve_radii
 
-__all__ = ["run_study", "prepare_study", "solve_study_zones", "PreparedStudy", "StudyResult", "StudyBundle",
+__all__ = ["run_study", "staging_folder", "prepare_study", "solve_study_zones", "PreparedStudy", "StudyResult", "StudyBundle",
            "load_study", "ETA_TABLE"]
 
 #: Reliability coefficients listed in the eta table of every study.
@@ -190,6 +190,17 @@ class StudyBundle:
         return [(int(a), int(b), int(c), float(x), float(y), float(z), float(r), int(f))
                 for (a, b, c), (x, y, z), r, f in zip(ijk, P, self.arrays["radii"], self.arrays["frozen"])]
 
+    def write_files(self, folder) -> None:
+        """Write ``study.npz``, ``summary.json``, ``radii.csv`` into an existing folder (not atomic)."""
+        folder = Path(folder)
+        np.savez_compressed(folder / "study.npz", **self.arrays)
+        (folder / "summary.json").write_text(json.dumps(self.summary, indent=2) + "\n", encoding="utf-8")
+        with open(folder / "radii.csv", "w", newline="", encoding="utf-8") as fh:
+            w = csv.writer(fh)
+            w.writerow(["i", "j", "k", "x", "y", "z", "radius_mm", "frozen"])
+            for i, j, k, x, y, z, r, f in self.radii_rows():
+                w.writerow([i, j, k, f"{x:.6f}", f"{y:.6f}", f"{z:.6f}", f"{r:.6f}", f])
+
     def save(self, folder) -> Path:
         """Write ``study.npz``, ``summary.json``, ``radii.csv`` into ``folder``.
 
@@ -198,24 +209,39 @@ class StudyBundle:
         existing folder is replaced only once the new one is complete.
         """
         folder = Path(folder)
-        folder.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", dir=folder.parent))
-        try:
-            umask = os.umask(0)
-            os.umask(umask)
-            os.chmod(tmp, 0o777 & ~umask)  # mkdtemp makes it private; the bundle is not
-            np.savez_compressed(tmp / "study.npz", **self.arrays)
-            (tmp / "summary.json").write_text(json.dumps(self.summary, indent=2) + "\n", encoding="utf-8")
-            with open(tmp / "radii.csv", "w", newline="", encoding="utf-8") as fh:
-                w = csv.writer(fh)
-                w.writerow(["i", "j", "k", "x", "y", "z", "radius_mm", "frozen"])
-                for i, j, k, x, y, z, r, f in self.radii_rows():
-                    w.writerow([i, j, k, f"{x:.6f}", f"{y:.6f}", f"{z:.6f}", f"{r:.6f}", f])
-            _replace_folder(tmp, folder)
-        except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
+        with staging_folder(folder) as tmp:
+            self.write_files(tmp)
         return folder
+
+
+class staging_folder:
+    """A temporary folder beside ``target`` that replaces it on success.
+
+    ``with staging_folder(out) as tmp: ...write into tmp...`` — on any exception
+    (or Ctrl-C) the temporary folder is removed and ``out`` is left as it was.
+    """
+
+    def __init__(self, target):
+        self.target = Path(target)
+
+    def __enter__(self) -> Path:
+        self.target.parent.mkdir(parents=True, exist_ok=True)
+        self.tmp = Path(tempfile.mkdtemp(prefix=f".{self.target.name}.", dir=self.target.parent))
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(self.tmp, 0o777 & ~umask)  # mkdtemp makes it private; the results are not
+        return self.tmp
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is None:
+            try:
+                _replace_folder(self.tmp, self.target)
+            except BaseException:
+                shutil.rmtree(self.tmp, ignore_errors=True)
+                raise
+        else:
+            shutil.rmtree(self.tmp, ignore_errors=True)
+        return False
 
 
 def load_study(folder) -> StudyBundle:

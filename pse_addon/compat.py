@@ -36,3 +36,10 @@ def interpolation_value(name: str) -> int:
 def new_socket(tree, name: str, in_out: str, socket_type: str):
     """Add a group input / output socket (node tree interface API)."""
     return tree.interface.new_socket(name=name, in_out=in_out, socket_type=socket_type)
+
+
+def strips(sequence_editor):
+    """The strip collection of a sequence editor (``strips`` in 5.0, ``sequences`` before)."""
+    if hasattr(sequence_editor, "strips"):
+        return sequence_editor.strips
+    return sequence_editor.sequences  # pragma: no cover - Blender < 4.4

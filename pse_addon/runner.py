@@ -17,6 +17,10 @@ from .. import core
 from . import bridge_lattice, bridge_mesh, bridge_variants, bridge_zones, heatmap, names, presets, store
 
 
+#: The last full study result per part name (the command line saves its bundle).
+LAST_RESULTS = {}
+
+
 class Progress:
     """Window-manager progress, and one line per phase on stdout in background mode."""
 
@@ -114,6 +118,8 @@ def generate_variants(context, part, progress=None):
     s.has_zones = s.has_variants = True
     s.heatmap = "DEVIATION"
     _vertex_color_shading(context)
+    LAST_RESULTS.clear()
+    LAST_RESULTS[part.name] = result
     return result, geo.notes + result.messages
 
 

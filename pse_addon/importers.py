@@ -1,0 +1,97 @@
+"""Meshes from files through Blender's own importers, keeping the file's coordinates."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import bpy
+from mathutils import Matrix
+
+UNITS_MM = {"mm": 1.0, "m": 1000.0, "in": 25.4}
+
+
+def import_part(spec: str, scene):
+    """Import a part: ``file.stl|obj|ply|gltf|glb`` or ``file.blend:ObjectName``.
+
+    Returns (object, mm_per_unit from the file or None).
+
+    Raises
+    ------
+    ValueError
+        Missing file, unknown format, a file that holds no mesh, or an object
+        name not in the .blend.
+    """
+    path_text, _, obj_name = spec.partition(".blend:")
+    if obj_name:
+        return _from_blend(Path(path_text + ".blend"), obj_name, scene)
+    path = Path(spec)
+    if not path.is_file():
+        raise ValueError(f"mesh file not found: {path}")
+    ext = path.suffix.lower()
+    before = set(bpy.data.objects)
+    try:
+        if ext == ".stl":
+            bpy.ops.wm.stl_import(filepath=str(path), forward_axis="Y", up_axis="Z")
+        elif ext == ".obj":
+            bpy.ops.wm.obj_import(filepath=str(path), forward_axis="Y", up_axis="Z")
+        elif ext == ".ply":
+            bpy.ops.wm.ply_import(filepath=str(path), forward_axis="Y", up_axis="Z")
+        elif ext in (".gltf", ".glb"):
+            bpy.ops.import_scene.gltf(filepath=str(path))
+        elif ext == ".blend":
+            raise ValueError(f"name the object inside the .blend: {path}:ObjectName")
+        else:
+            raise ValueError(f"unknown mesh format '{ext}' ({path.name}); use STL, OBJ, PLY, glTF or file.blend:Object")
+    except RuntimeError as exc:
+        raise ValueError(f"could not read {path.name}: {str(exc).strip()}") from None
+    new = [o for o in bpy.data.objects if o not in before]
+    meshes = [o for o in new if o.type == "MESH" and len(o.data.vertices)]
+    for o in new:
+        if o not in meshes:
+            bpy.data.objects.remove(o)
+    if not meshes:
+        raise ValueError(f"{path.name} holds no mesh (or only empty ones)")
+    obj = _join(meshes)
+    if ext in (".gltf", ".glb"):
+        # glTF is Y-up by definition and Blender turns it Z-up; undo that to keep the file's axes.
+        obj.data.transform(Matrix(((1, 0, 0, 0), (0, 0, 1, 0), (0, -1, 0, 0), (0, 0, 0, 1))))
+        obj.matrix_world = Matrix.Identity(4)
+    else:
+        obj.data.transform(obj.matrix_basis)      # bake any importer transform into the data
+        obj.matrix_basis = Matrix.Identity(4)
+    obj.name = path.stem
+    return obj, None
+
+
+def _join(meshes):
+    if len(meshes) == 1:
+        return meshes[0]
+    with bpy.context.temp_override(active_object=meshes[0], selected_editable_objects=meshes,
+                                   selected_objects=meshes):
+        bpy.ops.object.join()
+    return meshes[0]
+
+
+def _from_blend(path: Path, name: str, scene):
+    if not path.is_file():
+        raise ValueError(f".blend file not found: {path}")
+    try:
+        with bpy.data.libraries.load(str(path), link=False) as (src, dst):
+            if name not in src.objects:
+                have = ", ".join(sorted(src.objects)[:10]) or "none"
+                raise ValueError(f"no object '{name}' in {path.name}; it has: {have}")
+            dst.objects = [name]
+            dst.scenes = src.scenes[:1]
+    except OSError as exc:
+        raise ValueError(f"could not read {path.name}: {exc}") from None
+    obj = dst.objects[0]
+    mm = None
+    if dst.scenes:
+        mm = 1000.0 * dst.scenes[0].unit_settings.scale_length
+        for sc in dst.scenes:
+            bpy.data.scenes.remove(sc)
+    if obj is None or obj.type != "MESH":
+        raise ValueError(f"'{name}' in {path.name} is not a mesh object")
+    if obj.name not in scene.collection.objects:
+        scene.collection.objects.link(obj)
+    return obj, mm

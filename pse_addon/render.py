@@ -1,0 +1,195 @@
+"""Turntable, contact sheet and risk-map renders of a study (Workbench by
+default, Cycles on the CPU as an option). Everything the file needs to play
+and render is keyframed data: no Python handler."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import bpy
+import numpy as np
+from mathutils import Matrix, Vector
+
+from . import compat, heatmap
+
+CAMERA = "PSE_camera"
+PIVOT = "PSE_turntable"
+
+
+def _bounds(part):
+    co = np.empty(len(part.data.vertices) * 3, dtype=np.float32)
+    part.data.vertices.foreach_get("co", co)
+    co = co.reshape(-1, 3)
+    M = np.array(part.matrix_world)
+    world = co @ M[:3, :3].T + M[:3, 3]
+    lo, hi = world.min(axis=0), world.max(axis=0)
+    return 0.5 * (lo + hi), float(np.linalg.norm(hi - lo))
+
+
+def setup_turntable(scene, part, frames=36, engine="workbench", resolution=(640, 480)):
+    """Camera orbiting the part once over ``frames`` frames (keyframed), render settings."""
+    for name in (CAMERA, PIVOT):
+        old = bpy.data.objects.get(name)
+        if old is not None:
+            bpy.data.objects.remove(old)
+    centre, diag = _bounds(part)
+    pivot = bpy.data.objects.new(PIVOT, None)
+    scene.collection.objects.link(pivot)
+    pivot.location = Vector(centre.tolist())
+    cam_data = bpy.data.cameras.new(CAMERA)
+    cam = bpy.data.objects.new(CAMERA, cam_data)
+    scene.collection.objects.link(cam)
+    cam.parent = pivot
+    dist = 1.45 * diag
+    elev = math.radians(32)
+    cam.location = (0.0, -dist * math.cos(elev), dist * math.sin(elev))
+    direction = -Vector(cam.location)
+    cam.rotation_euler = direction.to_track_quat("-Z", "Y").to_euler()
+    cam_data.lens = 50
+    cam_data.clip_start = diag * 0.01
+    cam_data.clip_end = diag * 20
+    scene.camera = cam
+    # One full turn: frame 1 at 0 degrees, frame frames + 1 back at 360 (linear).
+    ad = pivot.animation_data_create()
+    action = bpy.data.actions.new(PIVOT)
+    ad.action = action
+    fc = compat.fcurve(action, pivot, "rotation_euler", index=2)
+    fc.keyframe_points.add(2)
+    fc.keyframe_points.foreach_set("co", [1.0, 0.0, float(frames + 1), 2 * math.pi])
+    fc.keyframe_points.foreach_set("interpolation", [compat.interpolation_value("LINEAR")] * 2)
+    fc.update()
+    r = scene.render
+    r.resolution_x, r.resolution_y = resolution
+    r.resolution_percentage = 100
+    r.image_settings.file_format = "PNG"
+    if engine == "cycles":
+        r.engine = "CYCLES"
+        scene.cycles.device = "CPU"
+        scene.cycles.samples = 16
+        _cycles_material(part)
+    else:
+        r.engine = "BLENDER_WORKBENCH"
+        sh = scene.display.shading
+        sh.light = "STUDIO"
+        sh.color_type = "VERTEX"
+        sh.show_cavity = False
+    world = scene.world or bpy.data.worlds.new("PSE_world")
+    scene.world = world
+    world.color = (0.9, 0.9, 0.92)
+    return cam
+
+
+def _cycles_material(part):
+    """A material showing the active heat map (colour attribute) for Cycles."""
+    mat = bpy.data.materials.get("PSE heat map") or bpy.data.materials.new("PSE heat map")
+    mat.use_nodes = True
+    nt = mat.node_tree
+    bsdf = next(n for n in nt.nodes if n.type == "BSDF_PRINCIPLED")
+    attr = nt.nodes.get("PSE attribute") or nt.nodes.new("ShaderNodeAttribute")
+    attr.name = "PSE attribute"
+    attr.attribute_name = "PSE_deviation"
+    nt.links.new(attr.outputs["Color"], bsdf.inputs["Base Color"])
+    if not part.data.materials:
+        part.data.materials.append(mat)
+    else:
+        part.data.materials[0] = mat
+
+
+def render_frames(scene, folder: Path, frames, progress=None) -> list:
+    """Render frames 1..frames to ``folder/frame_0001.png`` ...; returns the paths."""
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for f in range(1, frames + 1):
+        scene.frame_set(f)
+        path = folder / f"frame_{f:04d}.png"
+        scene.render.filepath = str(path)
+        bpy.ops.render.render(write_still=True)
+        paths.append(path)
+        if progress:
+            progress(f, frames)
+    return paths
+
+
+def encode_mp4(frames_folder: Path, n_frames: int, out_path: Path, resolution=(640, 480), fps=12) -> Path:
+    """Encode the PNG frames into an H.264 MP4 with the sequencer (no 3-D render)."""
+    sc = bpy.data.scenes.new("PSE_encode")
+    try:
+        se = sc.sequence_editor_create()
+        first = frames_folder / "frame_0001.png"
+        strip = compat.strips(se).new_image(name="turntable", filepath=str(first), channel=1, frame_start=1)
+        for f in range(2, n_frames + 1):
+            strip.elements.append(f"frame_{f:04d}.png")
+        sc.frame_start, sc.frame_end = 1, n_frames
+        sc.render.fps = fps
+        sc.render.resolution_x, sc.render.resolution_y = resolution
+        sc.render.resolution_percentage = 100
+        compat.set_ffmpeg_output(sc.render.image_settings)
+        sc.render.ffmpeg.format = "MPEG4"
+        sc.render.ffmpeg.codec = "H264"
+        sc.render.ffmpeg.constant_rate_factor = "MEDIUM"
+        sc.render.filepath = str(out_path)
+        with bpy.context.temp_override(scene=sc):
+            bpy.ops.render.render(animation=True, scene=sc.name)
+    finally:
+        bpy.data.scenes.remove(sc)
+    produced = sorted(out_path.parent.glob(out_path.stem + "*.mp4"))
+    if produced and produced[0] != out_path:
+        produced[0].rename(out_path)
+    return out_path
+
+
+def render_still(scene, path: Path, frame=None, resolution=None) -> Path:
+    """One image from the current camera (optionally at a frame / size)."""
+    r = scene.render
+    saved = (r.resolution_x, r.resolution_y, scene.frame_current)
+    if resolution:
+        r.resolution_x, r.resolution_y = resolution
+    if frame is not None:
+        scene.frame_set(frame)
+    r.filepath = str(path)
+    bpy.ops.render.render(write_still=True)
+    r.resolution_x, r.resolution_y = saved[0], saved[1]
+    scene.frame_set(saved[2])
+    return path
+
+
+def render_contact_sheet(scene, part, folder: Path, rho, count=12) -> list:
+    """Stills of the first ``count`` variants from a fixed angle (the camera at frame 1)."""
+    pivot = bpy.data.objects.get(PIVOT)
+    saved_action = pivot.animation_data.action if pivot and pivot.animation_data else None
+    if pivot is not None and pivot.animation_data:
+        pivot.animation_data.action = None
+        pivot.rotation_euler[2] = math.radians(25)
+    paths = []
+    try:
+        for q in range(min(count, len(rho))):
+            paths.append(render_still(scene, folder / f"variant_{q + 1:04d}.png", frame=q + 1,
+                                      resolution=(400, 300)))
+    finally:
+        if pivot is not None and saved_action is not None:
+            pivot.animation_data.action = saved_action
+    return paths
+
+
+def render_risk_map(scene, part, path: Path, which="RISK") -> Path:
+    """A static heat map (``RISK``: exceedance probability, ``STD``: std / limit) on the nominal part."""
+    key = part.data.shape_keys
+    saved = part.show_only_shape_key, part.active_shape_key_index
+    pivot = bpy.data.objects.get(PIVOT)
+    saved_action = pivot.animation_data.action if pivot and pivot.animation_data else None
+    try:
+        if key is not None:
+            part.active_shape_key_index = 0
+            part.show_only_shape_key = True
+        if pivot is not None and pivot.animation_data:
+            pivot.animation_data.action = None
+            pivot.rotation_euler[2] = math.radians(25)
+        heatmap.show(part, which)
+        render_still(scene, path, frame=1)
+    finally:
+        heatmap.show(part, "DEVIATION")
+        part.show_only_shape_key, part.active_shape_key_index = saved
+        if pivot is not None and saved_action is not None:
+            pivot.animation_data.action = saved_action
+    return path

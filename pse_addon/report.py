@@ -1,0 +1,169 @@
+"""The self-contained study report (report.html, images inlined) and the
+contact sheet, with matplotlib (plots are left out, with a note, without it)."""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+from pathlib import Path
+
+import numpy as np
+
+try:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+except ImportError:  # pragma: no cover - a Blender without matplotlib
+    plt = None
+
+
+def contact_sheet(images, rho, path: Path, columns=4) -> Path | None:
+    """A grid of variant renders labelled with their rho; None without matplotlib."""
+    if plt is None or not images:
+        return None
+    rows = -(-len(images) // columns)
+    fig, axes = plt.subplots(rows, columns, figsize=(3.2 * columns, 2.6 * rows), dpi=100)
+    axes = np.atleast_1d(axes).ravel()
+    for ax in axes:
+        ax.axis("off")
+    for q, (ax, img) in enumerate(zip(axes, images)):
+        ax.imshow(plt.imread(str(img)))
+        ok = rho[q] <= 1.0
+        ax.set_title(f"variant {q + 1}   ρ = {rho[q]:.3f}" + ("" if ok else "  (out)"),
+                     fontsize=10, color="black" if ok else "firebrick")
+    fig.suptitle("Variants (frame f shows variant f); ρ = largest deviation / limit", fontsize=11)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def _png(fig) -> str:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100, bbox_inches="tight")
+    plt.close(fig)
+    return base64.b64encode(buf.getvalue()).decode()
+
+
+def _img_file(path) -> str | None:
+    if path is None or not Path(path).is_file():
+        return None
+    return base64.b64encode(Path(path).read_bytes()).decode()
+
+
+def _rho_histogram(rho) -> str | None:
+    if plt is None:
+        return None
+    fig, ax = plt.subplots(figsize=(6.4, 3.2))
+    ax.hist(rho, bins=60, color="#4a78c2")
+    ax.axvline(1.0, color="firebrick", lw=2, label="limit (ρ = 1)")
+    ax.set_xlabel("ρ = max deviation / limit over the part")
+    ax.set_ylabel("variants")
+    ax.legend()
+    return _png(fig)
+
+
+def _table(headers, rows) -> str:
+    head = "".join(f"<th>{html.escape(str(h))}</th>" for h in headers)
+    body = "".join("<tr>" + "".join(f"<td>{c}</td>" for c in r) + "</tr>" for r in rows)
+    return f"<table><tr>{head}</tr>{body}</table>"
+
+
+def radii_table(counts, radii, frozen) -> str:
+    """The layout of the paper's Table II: one (CP, radius) column pair per j."""
+    l1, m1, n1 = counts
+    R = np.asarray(radii).reshape(counts)
+    F = np.asarray(frozen).reshape(counts)
+    headers = []
+    for j in range(m1):
+        headers += ["CP", "Radius (mm)"]
+    rows = []
+    for i in range(l1):
+        for k in range(n1):
+            row = []
+            for j in range(m1):
+                row += [f"P<sub>{i}{j}{k}</sub>", "frozen" if F[i, j, k] else f"{R[i, j, k]:.3f}"]
+            rows.append(row)
+    return _table(headers, rows)
+
+
+def write_report(path: Path, summary: dict, bundle, images: dict) -> Path:
+    """Write report.html. ``images``: name -> PNG path (turntable, contact_sheet, risk_map)."""
+    s = summary
+    y = s["yield"]
+    z = s["zones"]
+    parts = [f"<h1>PSE Variation — {html.escape(s.get('name', 'study'))}</h1>",
+             f"<p>{html.escape(s.get('description') or '')}</p>"]
+    img = _img_file(images.get("turntable"))
+    if img:
+        parts.append(f'<img class="hero" src="data:image/png;base64,{img}" alt="a variant">')
+    st = s["settings"]
+    tol = st["tolerance"]
+    parts.append("<h2>Settings</h2>" + _table(["setting", "value"], [
+        ("part", f"{s['part']['vertices']} vertices, {s['part']['faces']} faces, "
+                 f"{' × '.join(f'{x:.1f}' for x in s['part']['size_mm'])} mm"),
+        ("tolerance", f"{tol['lower']:g} mm ≤ d ≤ {tol['upper']:g} mm along the normal"),
+        ("envelope", f"{' × '.join(map(str, s['envelope']['counts']))} {s['envelope']['basis']}, degrees "
+                     f"{s['envelope']['degrees']}"),
+        ("zones", f"{st['mode']}, {st['objective']}, η = {st['eta']:g} (per-point rate "
+                  f"{100 * z['per_point_rate']:.3f} %)"),
+        ("sampling", f"{st['sampling']} ({st['distribution']}{', truncated' if st['truncated'] else ''}), "
+                     f"seed {st['seed']}, Q = {st['Q']}, K = {st['K']}"),
+        ("target yield", "—" if st["target_yield"] is None else f"{st['target_yield']}"),
+    ]))
+    lo, hi = y["ci95"]
+    parts.append(f"<h2>Part-level yield</h2><p class='big'>{100 * y['value']:.2f} % of variant parts "
+                 f"conform everywhere (95 % CI {100 * lo:.2f} – {100 * hi:.2f} %, "
+                 f"{y['conforming']} of {y['samples']})</p>")
+    cal = s.get("calibration")
+    if cal:
+        c = cal["check"]
+        parts.append(f"<p>Radii calibrated to a part-level yield of {cal['target_yield']}: factor "
+                     f"{cal['factor']:.4f}; on a fresh, independent sample set the yield is "
+                     f"{100 * c['yield']:.2f} % (95 % CI {100 * c['ci95'][0]:.2f} – {100 * c['ci95'][1]:.2f} %).</p>")
+    hist = _rho_histogram(bundle.rho)
+    if hist:
+        parts.append(f'<img src="data:image/png;base64,{hist}" alt="histogram of rho">')
+    r = z["radius_mm"]
+    parts.append(f"<h2>Influence radii (Table II layout)</h2><p>min {r['min']:.3f}, mean {r['mean']:.3f}, "
+                 f"max {r['max']:.3f} mm; {z['capped']} capped at the maximum radius, {z['frozen']} frozen.</p>")
+    parts.append(radii_table(tuple(int(c) for c in bundle.counts), bundle.radii, bundle.frozen))
+    parts.append("<h2>η table</h2><p>Per-point rate 2Φ(η) − 1 against the measured part-level yield "
+                 "when every control point moves as N(0, (r/η)²).</p>")
+    parts.append(_table(["η", "per-point rate", "part-level yield (measured)", "95 % CI", "samples"], [
+        (f"{row['eta']:g}", f"{100 * row['per_point_rate']:.4f} %", f"{100 * row['part_yield_measured']:.2f} %",
+         f"{100 * row['part_yield_ci95'][0]:.2f} – {100 * row['part_yield_ci95'][1]:.2f} %", row["samples"])
+        for row in s["eta_table"]]))
+    img = _img_file(images.get("risk_map"))
+    parts.append("<h2>Risk map</h2>")
+    risk = s["risk"]
+    parts.append(f"<p>Largest exceedance probability {100 * (risk['max_exceed_prob'] or 0):.3f} %, "
+                 f"{risk['vertices_at_risk']} vertices ever out of tolerance, smallest Cpk "
+                 f"{(risk['min_cpk'] or 0):.2f}.</p>")
+    if img:
+        kind = images.get("risk_kind", "RISK")
+        caption = ("exceedance probability, dark = never out, bright = most often out" if kind == "RISK" else
+                   "no vertex ever left the tolerance: standard deviation / limit, bright = largest spread")
+        parts.append(f'<img src="data:image/png;base64,{img}" alt="risk map"><p class="small">{caption}</p>')
+    contrib = s["contributors"]
+    parts.append("<h2>Contributors</h2><p>Share of the deviation variance at the riskiest vertices.</p>")
+    parts.append(_table(["control point", "share of variance"], [
+        (f"P<sub>{''.join(map(str, c['ijk']))}</sub>", f"{100 * c['share']:.1f} %") for c in contrib["ranking"]]))
+    img = _img_file(images.get("contact_sheet"))
+    if img:
+        parts.append("<h2>Variants</h2>" + f'<img src="data:image/png;base64,{img}" alt="contact sheet">')
+    if s.get("messages"):
+        parts.append("<h2>Notes</h2><ul>" + "".join(f"<li>{html.escape(m)}</li>" for m in s["messages"]) + "</ul>")
+    if plt is None:
+        parts.append("<p><em>matplotlib is not available: plots are left out.</em></p>")
+    sw = s["software"]
+    parts.append(f"<p class='small'>PSE Variation {sw['pse_variation']}, Python {sw['python']}, numpy "
+                 f"{sw['numpy']}, scipy {sw['scipy']}; total {s['timings_s']['total']:.1f} s.</p>")
+    style = ("body{font-family:sans-serif;max-width:980px;margin:2em auto;color:#222}"
+             "table{border-collapse:collapse;margin:0.5em 0}td,th{border:1px solid #ccc;padding:3px 8px;"
+             "text-align:right}th{background:#eee}img{max-width:100%}.big{font-size:1.3em}"
+             ".small{color:#777;font-size:0.85em}.hero{border:1px solid #ddd}")
+    path.write_text(f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>PSE Variation report</title>"
+                    f"<style>{style}</style></head><body>{''.join(parts)}</body></html>", encoding="utf-8")
+    return path
