@@ -1,24 +1,39 @@
 # PSE Variation — developer entry points.
-#   make test    set up .venv (Python 3.11, pinned bpy/numpy/scipy) and run every test
-#   make demo    set up .venv and run the main study on the built-in demo part into out/demo/
-#   make bench   run the benchmarks in bench/ (results as JSON in bench/results/)
+#   make test       set up .venv (Blender 5.0) and .venv42 (Blender 4.2 LTS), build the extension zips,
+#                   run every test on 5.0 and the add-on tests on 4.2
+#   make demo       set up .venv and run the main study on the built-in demo part into out/demo/
+#   make extension  download the scipy wheels and build the per-platform zips into dist/
+#   make bench      run the benchmarks in bench/ (results as JSON in bench/results/)
 PYTHON ?= python3.11
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
+VENV42 := .venv42
+PY42   := $(VENV42)/bin/python
+STAMP42 := $(VENV42)/.installed
+PIP_FLAGS := --quiet --disable-pip-version-check
 
-.PHONY: test demo bench venv clean
+.PHONY: test demo bench extension venv clean
 
 venv: $(STAMP)
 
 $(STAMP): requirements.txt
 	@$(PYTHON) -c 'import sys; assert sys.version_info[:2] == (3, 11), "Python 3.11 is required (bpy wheels are cp311 only): set PYTHON=/path/to/python3.11"'
 	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --disable-pip-version-check -r requirements.txt
+	$(PY) -m pip install $(PIP_FLAGS) -r requirements.txt
 	@touch $(STAMP)
 
-test: $(STAMP)
+$(STAMP42): requirements-blender42.txt
+	$(PYTHON) -m venv $(VENV42)
+	$(PY42) -m pip install $(PIP_FLAGS) -r requirements-blender42.txt
+	@touch $(STAMP42)
+
+extension: $(STAMP)
+	$(PY) tools/build_extension.py
+
+test: $(STAMP) $(STAMP42) extension
 	$(PY) -m pytest
+	$(PY42) -m pytest tests/addon
 
 demo: $(STAMP)
 	$(PY) pse_addon/cli.py run presets/hinge_plate_six_sigma.toml --out out/demo
@@ -27,4 +42,4 @@ bench: $(STAMP)
 	$(PY) bench/run_all.py
 
 clean:
-	rm -rf out bench/results .pytest_cache
+	rm -rf out dist bench/results .pytest_cache

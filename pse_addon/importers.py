@@ -23,8 +23,8 @@ def import_part(spec: str, scene):
     """
     path_text, _, obj_name = spec.partition(".blend:")
     if obj_name:
-        return _from_blend(Path(path_text + ".blend"), obj_name, scene)
-    path = Path(spec)
+        return _from_blend(Path(path_text + ".blend").resolve(), obj_name, scene)
+    path = Path(spec).resolve()
     if not path.is_file():
         raise ValueError(f"mesh file not found: {path}")
     ext = path.suffix.lower()

@@ -78,7 +78,7 @@ def main(argv) -> int:
 def _run(args, t0) -> int:
     cfg = core.StudyConfig.from_toml(args.preset, samples=args.samples, variants=args.variants,
                                      seed=args.seed, mode=args.mode)
-    out = Path(args.out)
+    out = Path(args.out).resolve()     # Blender may resolve relative paths against other folders
     bpy.ops.wm.read_homefile(use_empty=True)
     scene = bpy.context.scene
     say(f"PSE Variation: preset '{cfg.name}'")
@@ -109,7 +109,8 @@ def _run(args, t0) -> int:
         say("  report")
         report.write_report(tmp / "report.html", bundle.summary, bundle, images)
         scene.frame_set(1)
-        bpy.ops.wm.save_as_mainfile(filepath=str(tmp / "study.blend"), copy=True, check_existing=False)
+        bpy.ops.wm.save_as_mainfile(filepath=str(tmp / "study.blend"), copy=True, check_existing=False,
+                                    compress=True)
         for leftover in tmp.glob("*.blend1"):
             leftover.unlink()
     s = bundle.summary
@@ -118,7 +119,7 @@ def _run(args, t0) -> int:
         f"radii {s['zones']['radius_mm']['min']:.3f}-{s['zones']['radius_mm']['max']:.3f} mm")
     for m in s["messages"]:
         say(f"note: {m}")
-    say(f"wrote {out}/ in {time.perf_counter() - t0:.1f} s:")
+    say(f"wrote {args.out}/ in {time.perf_counter() - t0:.1f} s:")
     for p in sorted(out.iterdir()):
         say(f"  {p.name}{'/' if p.is_dir() else ''}")
     return EXIT_OK

@@ -41,7 +41,7 @@ def setup_turntable(scene, part, frames=36, engine="workbench", resolution=(640,
     cam = bpy.data.objects.new(CAMERA, cam_data)
     scene.collection.objects.link(cam)
     cam.parent = pivot
-    dist = 1.45 * diag
+    dist = 2.0 * diag
     elev = math.radians(32)
     cam.location = (0.0, -dist * math.cos(elev), dist * math.sin(elev))
     direction = -Vector(cam.location)

@@ -66,7 +66,7 @@ def snapshot():
                 "keys": [k.name for k in me.shape_keys.key_blocks] if me.shape_keys else [],
                 "groups": [g.name for g in o.vertex_groups],
                 "modifiers": [m.name for m in o.modifiers],
-                "props": sorted(o.keys()),
+                "props": sorted(k for k in o.keys() if k != "pse"),   # the settings group appears on first read
             }
     return out
 

@@ -1,0 +1,48 @@
+"""The linux-x64 zip installs the Blender way and works from the installed copy,
+with scipy from its bundled wheel (runs on each Blender version under test)."""
+
+import json
+import os
+import subprocess
+import sys
+
+import bpy
+
+from addon_helpers import ROOT
+
+DIST = ROOT / "dist"
+
+
+def linux_zip():
+    zips = sorted(DIST.glob("pse_variation-*-linux_x64.zip"))
+    if not zips:   # `make test` builds it first; build it here when run alone
+        subprocess.run([sys.executable, str(ROOT / "tools" / "build_extension.py")], check=True)
+        zips = sorted(DIST.glob("pse_variation-*-linux_x64.zip"))
+    return zips[-1]
+
+
+def test_linux_zip_installs_and_runs_from_the_installed_copy_with_bundled_scipy():
+    env = {k: v for k, v in os.environ.items() if k != "BLENDER_USER_RESOURCES"}
+    run = subprocess.run([sys.executable, str(ROOT / "tests" / "addon" / "install_check.py"), str(linux_zip())],
+                         capture_output=True, text=True, timeout=600, env=env)
+    line = [ln for ln in run.stdout.splitlines() if ln.startswith("RESULT")]
+    assert line, run.stdout[-3000:] + run.stderr[-3000:]
+    out = json.loads(line[0][6:])
+    assert out["blender"] == ".".join(map(str, bpy.app.version))
+    assert out["install"] == ["FINISHED"] and out["enabled"]
+    assert out["scipy_bundled"], out["scipy"]
+    assert out["core_installed"], out["core"]
+    assert out["zones"] == ["FINISHED"] and out["variants"] == ["FINISHED"]
+    assert out["keys"] == 5 and out["yield"] == 1.0
+
+
+def test_zips_hold_only_what_the_extension_needs():
+    import zipfile
+    linux_zip()
+    for z in sorted(DIST.glob("pse_variation-*.zip")):
+        names = zipfile.ZipFile(z).namelist()
+        tops = {n.split("/")[0] for n in names}
+        assert tops <= {"blender_manifest.toml", "__init__.py", "README.md", "core", "pse_addon", "presets",
+                        "wheels"}, (z.name, tops)
+        wheels = [n for n in names if n.endswith(".whl")]
+        assert len(wheels) == 1 and "scipy" in wheels[0]
