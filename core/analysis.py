@@ -21,6 +21,8 @@ import numpy as np
 import scipy.sparse as sp
 from scipy import stats
 
+from .tolerance import deformation_matrix
+
 __all__ = ["MonteCarloResult", "monte_carlo", "clopper_pearson", "variance_shares",
            "calibration_factor", "riskiest_vertices"]
 
@@ -301,15 +303,9 @@ def riskiest_vertices(result: MonteCarloResult, limits, count: int = 10) -> np.n
 def _scaled_block_T(W, N, scale, lo, hi):
     """``(diag(scale) A)[lo:hi].T`` in float32, shape (3g, hi - lo); sparse if W is."""
     Wb = W[lo:hi]
-    if sp.issparse(Wb):
-        Wc = sp.csr_array(Wb).tocoo()
-        r = np.repeat(Wc.row, 3)
-        c = 3 * np.repeat(Wc.col, 3) + np.tile(np.arange(3), Wc.nnz)
-        v = ((Wc.data * scale[lo + Wc.row])[:, None] * N[lo + Wc.row]).ravel().astype(np.float32)
-        return sp.csr_array((v, (c, r)), shape=(3 * W.shape[1], hi - lo))
-    Ws = (np.asarray(Wb).T * scale[lo:hi]).astype(np.float32)           # (g, n)
-    Nt = N[lo:hi].T.astype(np.float32)                                     # (3, n)
-    return (Ws[:, None, :] * Nt[None, :, :]).reshape(-1, hi - lo)
+    Wb = sp.csr_array(sp.diags_array(scale[lo:hi]) @ Wb) if sp.issparse(Wb) else np.asarray(Wb) * scale[lo:hi, None]
+    A = deformation_matrix(Wb, N[lo:hi], dtype=np.float32)
+    return A.T.tocsr() if sp.issparse(A) else np.ascontiguousarray(A.T)
 
 
 def _quadratic_T(At, C):

@@ -13,6 +13,7 @@ import numpy as np
 from mathutils import Matrix
 
 from . import names
+from .bridge_mesh import collection_of
 
 
 def blender_order(counts) -> np.ndarray:
@@ -47,7 +48,7 @@ def ensure_lattice(part, env, mm_per_unit, collection=None):
     remove_lattice(part)
     lat = bpy.data.lattices.new(name)
     obj = bpy.data.objects.new(name, lat)
-    (collection or _collection_of(part)).objects.link(obj)
+    (collection or collection_of(part)).objects.link(obj)
     # Point counts must be set once the object exists (and before any shape key).
     lat.points_u, lat.points_v, lat.points_w = env.counts
     lat.interpolation_type_u = lat.interpolation_type_v = lat.interpolation_type_w = "KEY_LINEAR"
@@ -88,7 +89,3 @@ def selected_points(lattice_obj, counts) -> np.ndarray:
     sel = np.zeros(len(lat.points), dtype=bool)
     lat.points.foreach_get("select", sel)
     return np.sort(blender_order(counts)[sel])
-
-
-def _collection_of(obj):
-    return obj.users_collection[0] if obj.users_collection else bpy.context.scene.collection

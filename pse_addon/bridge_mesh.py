@@ -201,6 +201,11 @@ def create_part_object(name, vertices_mm, faces, scene, groups=None, collection=
     return obj
 
 
+def collection_of(obj):
+    """The collection new helper objects of ``obj`` go into (its own, else the scene's)."""
+    return obj.users_collection[0] if obj.users_collection else bpy.context.scene.collection
+
+
 def set_float_attribute(mesh, name, values, domain="POINT"):
     """Create or replace a float attribute with ``values`` (V,)."""
     attr = mesh.attributes.get(name)

@@ -9,7 +9,7 @@ import numpy as np
 from mathutils import Matrix
 
 from . import colormaps, names
-from .bridge_mesh import set_color_attribute, set_float_attribute
+from .bridge_mesh import collection_of, set_color_attribute, set_float_attribute
 
 
 def _sphere(n_lat=8, n_lon=12):
@@ -81,7 +81,7 @@ def write_zones(part, centres_mm, radii_mm, frozen, mm_per_unit, collection=None
     set_color_attribute(me, "PSE_zone_color", np.vstack(colors))
     set_float_attribute(me, "PSE_radius_mm", np.concatenate(radius_attr))
     obj = bpy.data.objects.new(name, me)
-    (collection or _collection_of(part)).objects.link(obj)
+    (collection or collection_of(part)).objects.link(obj)
     obj.parent = part
     obj.matrix_parent_inverse = Matrix.Identity(4)
     obj.hide_render = True
@@ -104,7 +104,3 @@ def remove_zones(part) -> None:
     bpy.data.objects.remove(obj)
     if me.users == 0:
         bpy.data.meshes.remove(me)
-
-
-def _collection_of(obj):
-    return obj.users_collection[0] if obj.users_collection else bpy.context.scene.collection

@@ -63,21 +63,39 @@ def setup_turntable(scene, part, frames=36, engine="workbench", resolution=(640,
     r.resolution_x, r.resolution_y = resolution
     r.resolution_percentage = 100
     r.image_settings.file_format = "PNG"
+    world = scene.world or bpy.data.worlds.new("PSE_world")
+    scene.world = world
+    world.color = (0.9, 0.9, 0.92)
+    scene.view_settings.view_transform = "Standard"     # heat-map colours as the ramp defines them
     if engine == "cycles":
         r.engine = "CYCLES"
         scene.cycles.device = "CPU"
         scene.cycles.samples = 16
         _cycles_material(part)
+        _cycles_lights(scene, pivot, diag)
     else:
         r.engine = "BLENDER_WORKBENCH"
         sh = scene.display.shading
         sh.light = "STUDIO"
         sh.color_type = "VERTEX"
         sh.show_cavity = False
-    world = scene.world or bpy.data.worlds.new("PSE_world")
-    scene.world = world
-    world.color = (0.9, 0.9, 0.92)
     return cam
+
+
+def _cycles_lights(scene, pivot, diag):
+    """A sun over the part and a light grey world, for Cycles (Workbench needs neither)."""
+    old = bpy.data.objects.get("PSE_sun")
+    if old is not None:
+        bpy.data.objects.remove(old)
+    sun = bpy.data.objects.new("PSE_sun", bpy.data.lights.new("PSE_sun", "SUN"))
+    scene.collection.objects.link(sun)
+    sun.data.energy = 1.2
+    sun.rotation_euler = (math.radians(35), 0.0, math.radians(30))
+    world = scene.world
+    world.use_nodes = True
+    bg = next(n for n in world.node_tree.nodes if n.type == "BACKGROUND")
+    bg.inputs["Color"].default_value = (0.8, 0.8, 0.82, 1.0)
+    bg.inputs["Strength"].default_value = 0.35
 
 
 def _cycles_material(part):

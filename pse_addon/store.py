@@ -23,19 +23,24 @@ def save_results(part, result, mm_per_unit) -> None:
         "n_variants": int(len(result.displacements)),
         "rho": result.mc.rho.tolist(),
     }
+    data.update(_envelope_fields(env))
+    part[names.RESULTS] = data
+
+
+def _envelope_fields(env) -> dict:
+    """The envelope as flat ID-property values (``env_`` keys)."""
+    out = {}
     for k, v in env.to_dict().items():
         arr = np.asarray(v)
-        data["env_" + k] = str(arr) if arr.dtype.kind in "US" else arr.ravel().tolist()
-    part[names.RESULTS] = data
+        out["env_" + k] = str(arr) if arr.dtype.kind in "US" else arr.ravel().tolist()
+    return out
 
 
 def save_zones(part, zones, env, mm_per_unit) -> None:
     """Store radii alone (zones computed, no variants yet)."""
     data = {"radii": zones.radii.tolist(), "frozen": zones.frozen.astype(int).tolist(),
             "mm_per_unit": float(mm_per_unit), "n_variants": 0}
-    for k, v in env.to_dict().items():
-        arr = np.asarray(v)
-        data["env_" + k] = str(arr) if arr.dtype.kind in "US" else arr.ravel().tolist()
+    data.update(_envelope_fields(env))
     part[names.RESULTS] = data
 
 

@@ -160,3 +160,14 @@ def test_failure_part_way_leaves_no_output_and_keeps_an_existing_one(tmp_path):
     out = run_cli("run", frozen_all, "--out", "res", cwd=tmp_path)
     assert out.returncode == 2
     assert (tmp_path / "res" / "keep.txt").read_text() == "earlier results"
+
+
+def test_cycles_cpu_option_renders_the_heat_map(tmp_path):
+    out = run_cli("run", PRESET, "--out", "res", "--samples", "200", "--variants", "2", "--frames", "1",
+                  "--engine", "cycles", cwd=tmp_path)
+    assert out.returncode == 0, out.stdout + out.stderr
+    img = bpy.data.images.load(str(tmp_path / "res" / "turntable" / "frame_0001.png"))
+    px = np.empty(img.size[0] * img.size[1] * 4, dtype=np.float32)
+    img.pixels.foreach_get(px)
+    rgb = px.reshape(-1, 4)[:, :3]
+    assert rgb.std() > 0.02 and 0.05 < rgb.mean() < 0.95          # lit, neither black nor blown out

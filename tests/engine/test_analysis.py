@@ -104,7 +104,7 @@ def test_results_do_not_depend_on_chunk_size(setup):
     np.testing.assert_allclose(a.rho, b.rho, rtol=1e-5)
     np.testing.assert_array_equal(a.displacements, b.displacements)
     assert a.yield_ == b.yield_
-    np.testing.assert_allclose(a.dev_std, b.dev_std, rtol=1e-9)
+    np.testing.assert_allclose(a.dev_std, b.dev_std, rtol=1e-6)    # float32 tiles, summed in another order
     np.testing.assert_allclose(a.dev_max, b.dev_max, rtol=1e-5)
     assert np.nanmax(np.abs(a.exceed_prob - b.exceed_prob)) <= 1 / 2000
 
