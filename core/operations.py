@@ -1,0 +1,134 @@
+"""Operation-driven variation (paper section VIII): named displacement patterns
+of the control net — bend, twist, stretch, punch — scaled to the largest
+amplitude that fits inside the zones, and the labelling of random variants by
+how much of their shape each pattern explains.
+
+Patterns are built on the control points' local coordinates ``xi`` in [0, 1]^3
+(u, v, w of the envelope frame) and moved along the frame axes:
+
+* ``bend``    along ``direction`` by ``(2 xi_axis - 1)^2``: a bend about the
+  other in-plane axis (ends up, middle down);
+* ``twist``   along ``direction`` by ``(2 xi_axis - 1)(2 xi_other - 1)``;
+* ``stretch`` along ``axis`` by ``(2 xi_axis - 1)``: lengthening;
+* ``punch``   along ``direction`` by a Gaussian bump of the distance to ``point``
+  (mm), of width ``width`` (mm).
+
+Each pattern is normalized to a largest control displacement of 1 mm.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+__all__ = ["PATTERNS", "pattern", "max_amplitude", "operation_variants", "label_variants"]
+
+PATTERNS = ("bend", "twist", "stretch", "punch")
+_AXES = {"u": 0, "v": 1, "w": 2}
+
+
+def _axis(name, default):
+    if name is None:
+        return default
+    if name not in _AXES:
+        raise ValueError(f"axis must be u, v or w, got {name!r}")
+    return _AXES[name]
+
+
+def pattern(envelope, kind, axis=None, direction=None, point=None, width=None, frozen=None) -> np.ndarray:
+    """Unit displacement pattern of the control net, shape (g, 3), mm.
+
+    Parameters
+    ----------
+    kind : {"bend", "twist", "stretch", "punch"}
+    axis, direction : {"u", "v", "w"}, optional
+        Default: ``axis`` the longest frame axis, ``direction`` the shortest
+        (the sheet's normal for a flat-ish part).
+    point : array_like (3,), optional
+        Punch centre, mm (default: the frame centre).
+    width : float, optional
+        Punch width, mm (default: a quarter of the largest side).
+    frozen : bool array (g,), optional
+        Frozen control points do not move.
+    """
+    if kind not in PATTERNS:
+        raise ValueError(f"unknown operation {kind!r}; valid: {', '.join(PATTERNS)}")
+    order = np.argsort(-envelope.size)
+    a = _axis(axis, int(order[0]))
+    d = _axis(direction, int(order[-1]))
+    xi = envelope.parameters()
+    s = 2.0 * xi - 1.0
+    dirs = envelope.axes
+    if kind == "bend":
+        amp = s[:, a] ** 2
+        vec = dirs[d]
+    elif kind == "twist":
+        other = next(i for i in range(3) if i not in (a, d))
+        amp = s[:, a] * s[:, other]
+        vec = dirs[d]
+    elif kind == "stretch":
+        amp = s[:, a]
+        vec = dirs[a]
+    else:
+        P = envelope.control_points()
+        centre = envelope.origin + envelope.axes.T @ (0.5 * envelope.size) if point is None else np.asarray(point, float)
+        w = 0.25 * envelope.size.max() if width is None else float(width)
+        if not w > 0:
+            raise ValueError("punch width must be > 0 mm")
+        amp = np.exp(-0.5 * np.sum((P - centre) ** 2, axis=1) / w**2)
+        vec = dirs[d]
+    U = amp[:, None] * vec[None, :]
+    if frozen is not None:
+        U = np.where(np.asarray(frozen, bool)[:, None], 0.0, U)
+    peak = np.linalg.norm(U, axis=1).max()
+    if not peak > 0:
+        raise ValueError(f"the {kind} pattern does not move any free control point")
+    return U / peak
+
+
+def max_amplitude(U, radii) -> float:
+    """Largest a with ``|a U_J| <= r_J`` for every control point (inside every ball)."""
+    n = np.linalg.norm(U, axis=1)
+    moving = n > 1e-12
+    if not np.any(moving):
+        return 0.0
+    return float(np.min(np.asarray(radii)[moving] / n[moving]))
+
+
+def operation_variants(U, radii, count=9) -> tuple[np.ndarray, np.ndarray]:
+    """``count`` variants of one pattern, amplitudes evenly from -a_max to +a_max.
+
+    Returns (displacements (count, g, 3), amplitudes (count,) in mm).
+    """
+    a = max_amplitude(U, radii)
+    amps = np.linspace(-a, a, int(count))
+    return amps[:, None, None] * U[None], amps
+
+
+def label_variants(W, normals, patterns: dict, displacements) -> dict:
+    """How much of each variant's normal deviation the patterns explain.
+
+    Least squares of each variant's deviation field on the patterns' fields
+    (the *shape*, not the control displacements).
+
+    Returns
+    -------
+    dict with ``names`` (P,), ``coefficients`` (K, P) in pattern units (mm),
+    ``shares`` (K, P) of the deviation variance attributed to each pattern
+    (they sum to ``explained``), and ``explained`` (K,) = R^2.
+    """
+    N = np.asarray(normals, dtype=float)
+    names = list(patterns)
+
+    def field(dP):
+        return np.einsum("vc,vc->v", np.asarray(W @ dP), N)
+
+    B = np.stack([field(patterns[n]) for n in names], axis=1)            # (V, P)
+    D = np.stack([field(dP) for dP in np.asarray(displacements)], axis=1)  # (V, K)
+    coef, *_ = np.linalg.lstsq(B, D, rcond=None)                        # (P, K)
+    fitted = B @ coef
+    total = np.sum(D**2, axis=0)
+    explained = np.where(total > 0, 1.0 - np.sum((D - fitted) ** 2, axis=0) / np.maximum(total, 1e-300), 0.0)
+    energy = (coef**2) * np.sum(B**2, axis=0)[:, None]                  # (P, K)
+    shares = energy / np.maximum(energy.sum(axis=0, keepdims=True), 1e-300) * np.clip(explained, 0, 1)
+    return {"names": names, "coefficients": coef.T, "shares": shares.T, "explained": explained}
