@@ -32,3 +32,8 @@ from .study import run_study, load_study, StudyResult, StudyBundle
 __all__ += ["Sampler", "correlation_matrix", "monte_carlo", "MonteCarloResult", "clopper_pearson",
             "calibration_factor", "variance_shares", "StudyConfig", "run_study", "load_study",
             "StudyResult", "StudyBundle"]
+
+from . import fitting, operations, sweep
+from .fitting import fit_measured, FitResult
+
+__all__ += ["fitting", "operations", "sweep", "fit_measured", "FitResult"]

@@ -15,9 +15,11 @@ def register():
     for cls in _CLASSES:
         bpy.utils.register_class(cls)
     props.register()
+    bpy.types.TOPBAR_MT_file_import.append(operators.menu_import)
 
 
 def unregister():
+    bpy.types.TOPBAR_MT_file_import.remove(operators.menu_import)
     props.unregister()
     for cls in reversed(_CLASSES):
         bpy.utils.unregister_class(cls)

@@ -175,20 +175,22 @@ def create_part_object(name, vertices_mm, faces, scene, groups=None, collection=
     Parameters
     ----------
     vertices_mm : ndarray (V, 3)
-    faces : ndarray (F, k) of int
+    faces : ndarray (F, k) of int, or a list of such arrays (mixed polygon sizes)
     groups : dict of str -> bool mask (V,), optional
     """
     mm = mm_per_unit(scene)
     V = np.asarray(vertices_mm, dtype=float) / mm
-    F = np.asarray(faces, dtype=np.int64)
+    blocks = [np.asarray(faces, dtype=np.int64)] if isinstance(faces, np.ndarray) else \
+        [np.asarray(f, dtype=np.int64) for f in faces]          # one (F, k) array per polygon size
+    loops = np.concatenate([b.ravel() for b in blocks])
+    sizes = np.concatenate([np.full(len(b), b.shape[1]) for b in blocks])
     me = bpy.data.meshes.new(name)
     me.vertices.add(len(V))
     me.vertices.foreach_set("co", V.astype(np.float32).ravel())
-    k = F.shape[1]
-    me.loops.add(F.size)
-    me.loops.foreach_set("vertex_index", F.astype(np.int32).ravel())
-    me.polygons.add(len(F))
-    me.polygons.foreach_set("loop_start", np.arange(0, F.size, k, dtype=np.int32))
+    me.loops.add(len(loops))
+    me.loops.foreach_set("vertex_index", loops.astype(np.int32))
+    me.polygons.add(len(sizes))
+    me.polygons.foreach_set("loop_start", np.r_[0, np.cumsum(sizes)[:-1]].astype(np.int32))
     me.update()
     me.validate()
     obj = bpy.data.objects.new(name, me)

@@ -7,11 +7,13 @@ from pathlib import Path
 import bpy
 from mathutils import Matrix
 
+from . import cae
+
 UNITS_MM = {"mm": 1.0, "m": 1000.0, "in": 25.4}
 
 
 def import_part(spec: str, scene):
-    """Import a part: ``file.stl|obj|ply|gltf|glb`` or ``file.blend:ObjectName``.
+    """Import a part: ``file.stl|obj|ply|gltf|glb``, a CAE deck ``file.inp|bdf|nas`` or ``file.blend:ObjectName``.
 
     Returns (object, mm_per_unit from the file or None).
 
@@ -28,6 +30,16 @@ def import_part(spec: str, scene):
     if not path.is_file():
         raise ValueError(f"mesh file not found: {path}")
     ext = path.suffix.lower()
+    if ext in cae.FORMATS:
+        vertices, faces, notes = cae.read_deck(path)
+        from .bridge_mesh import create_part_object
+        # Decks carry no unit: create the part in deck units, one unit per scene unit.
+        saved = scene.unit_settings.scale_length
+        scene.unit_settings.scale_length = 0.001
+        obj = create_part_object(path.stem, vertices, faces, scene)
+        scene.unit_settings.scale_length = saved
+        obj["pse_import_notes"] = notes
+        return obj, None
     before = set(bpy.data.objects)
     try:
         if ext == ".stl":
@@ -41,7 +53,8 @@ def import_part(spec: str, scene):
         elif ext == ".blend":
             raise ValueError(f"name the object inside the .blend: {path}:ObjectName")
         else:
-            raise ValueError(f"unknown mesh format '{ext}' ({path.name}); use STL, OBJ, PLY, glTF or file.blend:Object")
+            raise ValueError(f"unknown mesh format '{ext}' ({path.name}); use STL, OBJ, PLY, glTF, "
+                             ".inp, .bdf, .nas or file.blend:Object")
     except RuntimeError as exc:
         raise ValueError(f"could not read {path.name}: {str(exc).strip()}") from None
     new = [o for o in bpy.data.objects if o not in before]

@@ -5,6 +5,7 @@ the report into a staging folder that replaces ``--out`` only when complete."""
 from __future__ import annotations
 
 import argparse
+import json
 import shutil
 import sys
 import time
@@ -12,6 +13,7 @@ import traceback
 from pathlib import Path
 
 import bpy
+import numpy as np
 
 from .. import core
 from . import bridge_mesh, importers, presets, render, report, runner, store
@@ -44,6 +46,31 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--no-render", action="store_true", help="skip the turntable and images")
     run.add_argument("--engine", choices=["workbench", "cycles"], default="workbench", help="render engine")
     run.add_argument("--frames", type=int, default=36, help="turntable frames (default 36)")
+    run.add_argument("--sweep", action="store_true", help="add the resolution sweep to the report")
+
+    fit = sub.add_parser("fit", help="fit a measured part (mesh or scan) to a study's zones")
+    fit.add_argument("study", help="study folder (written by run)")
+    fit.add_argument("--measured", required=True,
+                     help="measured part: mesh file, file.blend:Object, or a point cloud (.xyz, .csv, .txt, .npy)")
+    fit.add_argument("--unit", choices=sorted(importers.UNITS_MM), help="unit of the measured file (default mm)")
+    fit.add_argument("--out", help="output folder (default STUDY/fit)")
+    fit.add_argument("--noise", type=float, default=0.01, help="measurement noise, mm (capture threshold)")
+
+    ops = sub.add_parser("operations", help="variants of a manufacturing operation, inside a study's zones")
+    ops.add_argument("study", help="study folder (written by run)")
+    ops.add_argument("--pattern", required=True, choices=list(core.operations.PATTERNS))
+    ops.add_argument("--count", type=int, default=9, help="variants, amplitudes from -max to +max (default 9)")
+    ops.add_argument("--axis", choices=["u", "v", "w"], help="pattern axis (default: the longest)")
+    ops.add_argument("--direction", choices=["u", "v", "w"], help="move direction (default: the shortest axis)")
+    ops.add_argument("--out", help="output folder (default STUDY/operations_PATTERN)")
+
+    sw = sub.add_parser("sweep", help="resolution sweep: counts 2..6, Bezier and B-spline envelopes")
+    sw.add_argument("preset", help="study preset (TOML): tolerance and zone settings")
+    sw.add_argument("--mesh", help="part (default: the built-in hinge plate)")
+    sw.add_argument("--unit", choices=sorted(importers.UNITS_MM), help="unit of the mesh file (default mm)")
+    sw.add_argument("--max-count", type=int, default=6, help="largest control-point count per axis (default 6)")
+    sw.add_argument("--samples", type=int, default=300, help="variants sampled per envelope (default 300)")
+    sw.add_argument("--out", default="out/sweep", help="output folder (default out/sweep)")
     return p
 
 
@@ -55,9 +82,19 @@ def main(argv) -> int:
     t0 = time.perf_counter()
     try:
         args = parser().parse_args(argv)
-        if args.frames < 1:
-            raise UsageError("--frames must be >= 1")
-        return _run(args, t0)
+        if args.command == "run":
+            if args.frames < 1:
+                raise UsageError("--frames must be >= 1")
+            return _run(args, t0)
+        if args.command == "fit":
+            return _fit(args, t0)
+        if args.command == "operations":
+            if args.count < 1:
+                raise UsageError("--count must be >= 1")
+            return _operations(args, t0)
+        if args.max_count < 2 or args.samples < 1:
+            raise UsageError("--max-count must be >= 2 and --samples >= 1")
+        return _sweep(args, t0)
     except UsageError as exc:
         print(f"error: {exc}\n(see: pse_addon/cli.py run --help)", file=sys.stderr)
         return EXIT_USAGE
@@ -106,8 +143,13 @@ def _run(args, t0) -> int:
         images = {}
         if not args.no_render:
             images = _render(args, scene, part, result, tmp)
+        extras = {"labels": _pattern_labels(result)}
+        if args.sweep:
+            say("  resolution sweep")
+            extras["sweep"] = _sweep_rows(cfg, result.vertices, result.normals, result.limits)
+            extras["sweep_plot"] = report.sweep_plot(extras["sweep"], tmp / "sweep.png")
         say("  report")
-        report.write_report(tmp / "report.html", bundle.summary, bundle, images)
+        report.write_report(tmp / "report.html", bundle.summary, bundle, images, extras)
         scene.frame_set(1)
         bpy.ops.wm.save_as_mainfile(filepath=str(tmp / "study.blend"), copy=True, check_existing=False,
                                     compress=True)
@@ -159,3 +201,123 @@ def _render(args, scene, part, result, tmp: Path) -> dict:
     risk = render.render_risk_map(scene, part, tmp / "risk_map.png", which)
     scene.frame_end = len(result.displacements)
     return {"turntable": paths[0], "contact_sheet": sheet, "risk_map": risk, "risk_kind": which}
+
+
+def _pattern_labels(result, count=12):
+    """Share of bend / twist / stretch / punch in the first kept variants' shapes."""
+    ops = core.operations
+    env = result.envelope
+    pats = {}
+    for k in ops.PATTERNS:
+        try:
+            pats[k] = ops.pattern(env, k, frozen=result.zones.frozen)
+        except ValueError:       # every point the pattern would move is frozen
+            continue
+    D = result.displacements[:count]
+    if not pats or not len(D):
+        return None
+    W = env.weights(result.vertices)
+    return ops.label_variants(W, result.normals, pats, D)
+
+
+def _sweep_rows(cfg, vertices, normals, limits, max_count=6, samples=300):
+    z = cfg.zones
+    return core.sweep.resolution_sweep(vertices, normals, limits, envelopes=core.sweep.default_envelopes(max_count),
+                                       mode=z.mode, eta=z.eta, max_radius=z.max_radius or None,
+                                       padding=cfg.envelope.padding, samples=samples, seed=cfg.sampling.seed)
+
+
+def _read_points(spec, unit, scene):
+    """A measured part as points (N, 3) in mm: a mesh (its vertices) or a point cloud file."""
+    ext = Path(spec).suffix.lower()
+    mm = importers.UNITS_MM[unit or "mm"]
+    if ext in (".xyz", ".csv", ".txt", ".npy"):
+        p = Path(spec).resolve()
+        if not p.is_file():
+            raise ValueError(f"measured file not found: {p}")
+        try:
+            pts = np.load(p) if ext == ".npy" else np.loadtxt(p, delimiter="," if ext == ".csv" else None, ndmin=2)
+        except Exception as exc:
+            raise ValueError(f"could not read {p.name} as points: {exc}") from None
+        pts = np.asarray(pts, dtype=float)
+        if pts.ndim != 2 or pts.shape[1] < 3:
+            raise ValueError(f"{p.name} must hold x y z per line (got shape {pts.shape})")
+        return pts[:, :3] * mm
+    obj, file_mm = importers.import_part(spec, scene)
+    co = np.empty(len(obj.data.vertices) * 3, dtype=np.float32)
+    obj.data.vertices.foreach_get("co", co)
+    scale = importers.UNITS_MM[unit] if unit else (file_mm or 1.0)
+    return co.reshape(-1, 3).astype(float) * scale
+
+
+def _fit(args, t0) -> int:
+    study = Path(args.study).resolve()
+    bundle = core.load_study(study)
+    bpy.ops.wm.read_homefile(use_empty=True)
+    measured = _read_points(args.measured, args.unit, bpy.context.scene)
+    say(f"PSE Variation: fitting {len(measured)} measured points to the study in {args.study}")
+    env = bundle.envelope
+    fit = core.fitting.fit_measured(env, bundle.vertices, bundle.normals, measured, bundle.radii,
+                                    variants=bundle.displacements, noise_mm=args.noise)
+    out = Path(args.out).resolve() if args.out else study / "fit"
+    with core.study.staging_folder(out) as tmp:
+        info = fit.to_json()
+        if fit.nearest_variant is not None:
+            info["nearest_variant_key"] = f"PSE_{fit.nearest_variant + 1:04d}"   # frame = index + 1
+        info["study"] = str(study)
+        (tmp / "fit.json").write_text(json.dumps(info, indent=2) + "\n", encoding="utf-8")
+        np.savez_compressed(tmp / "fit.npz", displacements=fit.displacements, residual=fit.residual,
+                            free_displacements=fit.free_displacements)
+    say(f"{fit.mode} fit: residual RMS {fit.residual_rms_mm:.4f} mm (max {fit.residual_max_mm:.4f}); "
+        f"unconstrained {fit.free_rms_mm:.4f} mm; {'captured' if fit.captured else 'NOT captured'} by the zones")
+    for v in fit.violations[:5]:
+        say(f"  zone of P{''.join(map(str, v['ijk']))} exceeded: {v['displacement_mm']:.3f} mm > "
+            f"{v['radius_mm']:.3f} mm")
+    if fit.nearest_variant is not None:
+        say(f"  nearest simulated variant: {fit.nearest_variant + 1} ({fit.nearest_variant_rms_mm:.4f} mm RMS)")
+    say(f"wrote {out}/fit.json, fit.npz in {time.perf_counter() - t0:.1f} s")
+    return EXIT_OK
+
+
+def _operations(args, t0) -> int:
+    study = Path(args.study).resolve()
+    bundle = core.load_study(study)
+    env = bundle.envelope
+    U = core.operations.pattern(env, args.pattern, axis=args.axis, direction=args.direction,
+                                frozen=bundle.frozen.astype(bool))
+    D, amps = core.operations.operation_variants(U, bundle.radii, args.count)
+    W = env.weights(bundle.vertices)
+    d = core.deviations(W, bundle.normals, D)
+    t = np.where(bundle.required, np.minimum(bundle.tol_upper, -bundle.tol_lower), np.inf)
+    rho = np.max(np.abs(d) / t[:, None], axis=0)
+    out = Path(args.out).resolve() if args.out else study / f"operations_{args.pattern}"
+    with core.study.staging_folder(out) as tmp:
+        np.savez_compressed(tmp / "operations.npz", displacements=D, amplitudes=amps, pattern=U, rho=rho)
+        (tmp / "operations.json").write_text(json.dumps({
+            "pattern": args.pattern, "count": args.count,
+            "max_amplitude_mm": float(amps[-1]), "amplitudes_mm": amps.tolist(), "rho": rho.tolist(),
+            "all_conform": bool(np.all(rho <= 1.0 + 1e-9))}, indent=2) + "\n", encoding="utf-8")
+    say(f"{args.count} {args.pattern} variants, amplitude up to {amps[-1]:.3f} mm; largest rho {rho.max():.3f}")
+    say(f"wrote {out}/operations.json, operations.npz in {time.perf_counter() - t0:.1f} s")
+    return EXIT_OK
+
+
+def _sweep(args, t0) -> int:
+    cfg = core.StudyConfig.from_toml(args.preset)
+    bpy.ops.wm.read_homefile(use_empty=True)
+    scene = bpy.context.scene
+    part = _load_part(argparse.Namespace(mesh=args.mesh, unit=args.unit), scene)
+    geo = bridge_mesh.read_part(part, bpy.context.evaluated_depsgraph_get(), scene)
+    prep = core.study.prepare_study(cfg, geo.vertices, geo.faces, geo.groups)
+    say(f"PSE Variation: resolution sweep on '{part.name}' ({len(geo.vertices)} vertices)")
+    rows = _sweep_rows(cfg, prep.vertices, prep.normals_safe, prep.limits, args.max_count, args.samples)
+    out = Path(args.out).resolve()
+    with core.study.staging_folder(out) as tmp:
+        (tmp / "sweep.json").write_text(json.dumps(rows, indent=2) + "\n", encoding="utf-8")
+        plot = report.sweep_plot(rows, tmp / "sweep.png")
+        report.write_sweep_report(tmp / "sweep.html", rows, plot)
+    for r in rows:
+        say(f"  {r['label']:<18} g={r['g']:<4} radius mean {r['radius_mean_mm']:.3f} mm, variation RMS "
+            f"{r['rms_variation_mm']:.4f} mm, reference fit RMS {r['reference_fit_rms_mm']:.4f} mm")
+    say(f"wrote {args.out}/sweep.json, sweep.png, sweep.html in {time.perf_counter() - t0:.1f} s")
+    return EXIT_OK

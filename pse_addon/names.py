@@ -11,6 +11,9 @@ STD = "PSE_std"                          # colour: standard deviation / limit
 STAT_ATTRIBUTES = ("PSE_dev_mean", "PSE_dev_std", "PSE_dev_min", "PSE_dev_max", "PSE_exceed_prob")
 INFLUENCE_GROUP = "PSE_P{}_{}_{}"        # vertex group of control point (i, j, k)
 HEATMAP_MODIFIER = "PSE heat map"
+FIT_KEY = "PSE_fit"                      # shape key of the fitted measured part
+FIT_RESIDUAL = "PSE_fit_residual"        # per-vertex residual of the fit, mm
+FIT_COLOR = "PSE_fit_color"              # colour: |residual| / its maximum
 RESULTS = "pse_results"                  # ID property holding the stored study
 FROZEN = "pse_frozen"                    # ID property: frozen flags (g,)
 

@@ -5,10 +5,11 @@ from __future__ import annotations
 
 import tomllib
 import traceback
+from pathlib import Path
 
 import bpy
 import numpy as np
-from bpy.props import BoolProperty, StringProperty
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 
 from .. import core
 from . import bridge_lattice, bridge_zones, names, presets, runner, store
@@ -209,6 +210,89 @@ class PSE_OT_preset_save(_PSEOperator, bpy.types.Operator):
         return {"FINISHED"}
 
 
+class PSE_OT_measured_fit(_PSEOperator, bpy.types.Operator):
+    """Fit the zones to a measured part: select the measured object, then the part (active)"""
+
+    bl_idname = "pse.measured_fit"
+    bl_label = "Fit Measured Part"
+
+    noise: FloatProperty(name="Noise (mm)", default=0.01, min=0.0, description="Measurement noise, mm")
+
+    @classmethod
+    def poll(cls, context):
+        return _mesh_poll(context) and len(context.selected_objects) >= 2
+
+    def run(self, context, progress):
+        part = runner.part_from_context(context)
+        others = [o for o in context.selected_objects if o is not part and o.type == "MESH"]
+        if len(others) != 1:
+            raise ValueError("select exactly one measured mesh, then the part (active)")
+        fit = runner.measured_fit(context, part, others[0], self.noise)
+        verdict = "captured by the zones" if fit.captured else "NOT captured by the zones"
+        self.report({"INFO"}, f"fit residual RMS {fit.residual_rms_mm:.4f} mm (max {fit.residual_max_mm:.4f}); "
+                              f"{verdict}; shape key {names.FIT_KEY}")
+        for v in fit.violations[:3]:
+            self.report({"WARNING"}, f"zone of P{''.join(map(str, v['ijk']))} exceeded: "
+                                     f"{v['displacement_mm']:.3f} > {v['radius_mm']:.3f} mm")
+        return {"FINISHED"}
+
+
+class PSE_OT_operation_variants(_PSEOperator, bpy.types.Operator):
+    """Variants of a manufacturing operation (bend, twist, stretch, punch) inside the zones, on the timeline"""
+
+    bl_idname = "pse.operation_variants"
+    bl_label = "Operation Variants"
+
+    pattern: EnumProperty(name="Operation", items=[(k, k.title(), f"{k} pattern of the control net")
+                                                    for k in core.operations.PATTERNS])
+    count: IntProperty(name="Variants", default=9, min=1, max=200)
+
+    @classmethod
+    def poll(cls, context):
+        return _mesh_poll(context)
+
+    def run(self, context, progress):
+        part = runner.part_from_context(context)
+        amps, rho = runner.operation_variants(context, part, self.pattern, self.count)
+        self.report({"INFO"}, f"{self.count} {self.pattern} variants on frames 1-{self.count}, amplitude up to "
+                              f"{amps[-1]:.3f} mm (largest deviation {rho.max():.2f} of the limit)")
+        return {"FINISHED"}
+
+
+class PSE_OT_import_cae(_PSEOperator, bpy.types.Operator):
+    """Import a shell mesh from an Abaqus (.inp) or Nastran (.bdf, .nas) deck"""
+
+    bl_idname = "pse.import_cae"
+    bl_label = "Import CAE Shell Mesh"
+    bl_options = {"REGISTER", "UNDO"}
+
+    filepath: StringProperty(subtype="FILE_PATH")
+    filter_glob: StringProperty(default="*.inp;*.bdf;*.nas", options={"HIDDEN"})
+    unit: EnumProperty(name="Deck unit", default="mm",
+                       items=[("mm", "Millimetres", ""), ("m", "Metres", ""), ("in", "Inches", "")])
+
+    def invoke(self, context, event):
+        context.window_manager.fileselect_add(self)
+        return {"RUNNING_MODAL"}
+
+    def run(self, context, progress):
+        from . import cae, bridge_mesh, importers
+        vertices, faces, notes = cae.read_deck(self.filepath)
+        scene = context.scene
+        mm = importers.UNITS_MM[self.unit]
+        obj = bridge_mesh.create_part_object(Path(self.filepath).stem, vertices * mm, faces, scene,
+                                             collection=context.collection)
+        context.view_layer.objects.active = obj
+        obj.select_set(True)
+        self.note(notes)
+        self.report({"INFO"}, f"imported {len(vertices)} nodes, {sum(len(f) for f in faces)} shell elements")
+        return {"FINISHED"}
+
+
+def menu_import(self, context):
+    self.layout.operator(PSE_OT_import_cae.bl_idname, text="CAE Shell Mesh (.inp, .bdf, .nas)")
+
+
 class PSE_OT_results_clear(_PSEOperator, bpy.types.Operator):
     """Remove the envelope, zones, variants and heat maps of the active part"""
 
@@ -228,4 +312,4 @@ class PSE_OT_results_clear(_PSEOperator, bpy.types.Operator):
 
 CLASSES = (PSE_OT_envelope_create, PSE_OT_zones_compute, PSE_OT_variants_generate,
            PSE_OT_points_freeze, PSE_OT_points_unfreeze, PSE_OT_preset_apply, PSE_OT_preset_save,
-           PSE_OT_results_clear)
+           PSE_OT_measured_fit, PSE_OT_operation_variants, PSE_OT_import_cae, PSE_OT_results_clear)

@@ -18,6 +18,12 @@ except ImportError:  # pragma: no cover - a Blender without matplotlib
     plt = None
 
 
+_STYLE = ("body{font-family:sans-serif;max-width:980px;margin:2em auto;color:#222}"
+          "table{border-collapse:collapse;margin:0.5em 0}td,th{border:1px solid #ccc;padding:3px 8px;"
+          "text-align:right}th{background:#eee}img{max-width:100%}.big{font-size:1.3em}"
+          ".small{color:#777;font-size:0.85em}.hero{border:1px solid #ddd}")
+
+
 def contact_sheet(images, rho, path: Path, columns=4) -> Path | None:
     """A grid of variant renders labelled with their rho; None without matplotlib."""
     if plt is None or not images:
@@ -88,8 +94,66 @@ def radii_table(counts, radii, frozen) -> str:
     return _table(headers, rows)
 
 
-def write_report(path: Path, summary: dict, bundle, images: dict) -> Path:
-    """Write report.html. ``images``: name -> PNG path (turntable, contact_sheet, risk_map)."""
+def sweep_plot(rows, path: Path) -> Path | None:
+    """Reference-fit residual and variation amplitude against the number of control points."""
+    if plt is None or not rows:
+        return None
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 3.6))
+    for basis, marker in (("bezier", "o"), ("bspline", "s")):
+        rs = [r for r in rows if r["basis"] == basis]
+        if not rs:
+            continue
+        g = [r["g"] for r in rs]
+        a1.plot(g, [r["reference_fit_rms_mm"] for r in rs], marker=marker, label=basis)
+        a2.plot(g, [r["rms_variation_mm"] for r in rs], marker=marker, label=basis)
+    a1.set_xscale("log"); a1.set_yscale("log")
+    a1.set_xlabel("control points g"); a1.set_ylabel("reference fit residual RMS (mm)")
+    a2.set_xscale("log")
+    a2.set_xlabel("control points g"); a2.set_ylabel("variation RMS (mm)")
+    for a in (a1, a2):
+        a.grid(True, alpha=0.3)
+        a.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def _sweep_section(rows, plot_path) -> str:
+    parts = ["<h2>Resolution sweep</h2><p>Each envelope: its radii, the RMS normal deviation of its sampled "
+             "variants, and how closely it can reproduce a smooth reference deformation (unconstrained fit).</p>"]
+    parts.append(_table(["envelope", "g", "radius min / mean / max (mm)", "variation RMS (mm)",
+                         "reference fit RMS (mm)"], [
+        (html.escape(r["label"]), r["g"],
+         f"{r['radius_min_mm']:.3f} / {r['radius_mean_mm']:.3f} / {r['radius_max_mm']:.3f}",
+         f"{r['rms_variation_mm']:.4f}", f"{r['reference_fit_rms_mm']:.4f}") for r in rows]))
+    img = _img_file(plot_path)
+    if img:
+        parts.append(f'<img src="data:image/png;base64,{img}" alt="sweep">')
+    return "".join(parts)
+
+
+def _labels_section(labels) -> str:
+    names = labels["names"]
+    rows = []
+    for q, (sh, ex) in enumerate(zip(labels["shares"], labels["explained"])):
+        rows.append([f"{q + 1}"] + [f"{100 * v:.0f} %" for v in sh] + [f"{100 * max(ex, 0):.0f} %"])
+    return ("<h2>Variants by manufacturing operation</h2><p>Share of each variant's deviation field "
+            "explained by the bend, twist, stretch and punch patterns of the control net (least squares on "
+            "the shape).</p>" + _table(["variant"] + names + ["explained"], rows))
+
+
+def write_sweep_report(path: Path, rows, plot_path) -> Path:
+    path.write_text("<!DOCTYPE html><html><head><meta charset='utf-8'><title>PSE resolution sweep</title>"
+                    f"<style>{_STYLE}</style></head><body><h1>PSE Variation — resolution sweep</h1>"
+                    f"{_sweep_section(rows, plot_path)}</body></html>", encoding="utf-8")
+    return path
+
+
+def write_report(path: Path, summary: dict, bundle, images: dict, extras=None) -> Path:
+    """Write report.html. ``images``: name -> PNG path (turntable, contact_sheet, risk_map);
+    ``extras``: ``labels`` (operation shares of the variants), ``sweep`` rows and ``sweep_plot``."""
+    extras = extras or {}
     s = summary
     y = s["yield"]
     z = s["zones"]
@@ -153,6 +217,10 @@ def write_report(path: Path, summary: dict, bundle, images: dict) -> Path:
     img = _img_file(images.get("contact_sheet"))
     if img:
         parts.append("<h2>Variants</h2>" + f'<img src="data:image/png;base64,{img}" alt="contact sheet">')
+    if extras.get("labels"):
+        parts.append(_labels_section(extras["labels"]))
+    if extras.get("sweep"):
+        parts.append(_sweep_section(extras["sweep"], extras.get("sweep_plot")))
     if s.get("messages"):
         parts.append("<h2>Notes</h2><ul>" + "".join(f"<li>{html.escape(m)}</li>" for m in s["messages"]) + "</ul>")
     if plt is None:
@@ -160,10 +228,6 @@ def write_report(path: Path, summary: dict, bundle, images: dict) -> Path:
     sw = s["software"]
     parts.append(f"<p class='small'>PSE Variation {sw['pse_variation']}, Python {sw['python']}, numpy "
                  f"{sw['numpy']}, scipy {sw['scipy']}; total {s['timings_s']['total']:.1f} s.</p>")
-    style = ("body{font-family:sans-serif;max-width:980px;margin:2em auto;color:#222}"
-             "table{border-collapse:collapse;margin:0.5em 0}td,th{border:1px solid #ccc;padding:3px 8px;"
-             "text-align:right}th{background:#eee}img{max-width:100%}.big{font-size:1.3em}"
-             ".small{color:#777;font-size:0.85em}.hero{border:1px solid #ddd}")
     path.write_text(f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>PSE Variation report</title>"
-                    f"<style>{style}</style></head><body>{''.join(parts)}</body></html>", encoding="utf-8")
+                    f"<style>{_STYLE}</style></head><body>{''.join(parts)}</body></html>", encoding="utf-8")
     return path

@@ -154,3 +154,80 @@ def _vertex_color_shading(context) -> None:
 def log(message: str) -> None:
     if bpy.app.background:
         print(message, file=sys.stdout, flush=True)
+
+
+def _study_inputs(context, part):
+    """Stored zones + the part's geometry: what fitting and operations need."""
+    results = store.load_results(part)
+    if results is None:
+        raise ValueError(f"'{part.name}' has no zones yet: compute the zones (or generate variants) first")
+    geo = bridge_mesh.read_part(part, context.evaluated_depsgraph_get(), context.scene)
+    env = results["envelope"]
+    W = env.weights(geo.vertices, outside="clamp")
+    N = core.vertex_normals(geo.vertices, geo.faces)
+    return results, geo, env, W, N
+
+
+def measured_fit(context, part, measured_obj, noise_mm=0.01):
+    """Fit the zones to a measured object: a PSE_fit shape key and a residual heat map."""
+    if measured_obj is None or measured_obj.type != "MESH":
+        raise ValueError("select the measured part (a mesh), then the part (active)")
+    results, geo, env, W, N = _study_inputs(context, part)
+    me = measured_obj.evaluated_get(context.evaluated_depsgraph_get()).to_mesh()
+    try:
+        co = np.empty(len(me.vertices) * 3, dtype=np.float32)
+        me.vertices.foreach_get("co", co)
+    finally:
+        measured_obj.evaluated_get(context.evaluated_depsgraph_get()).to_mesh_clear()
+    if not len(co):
+        raise ValueError(f"the measured object '{measured_obj.name}' is empty")
+    # Into the part's own coordinates (mm): measured object space -> world -> part space.
+    M = np.array(part.matrix_world.inverted() @ measured_obj.matrix_world)
+    pts = co.reshape(-1, 3).astype(float) @ M[:3, :3].T + M[:3, 3]
+    pts *= geo.mm_per_unit
+    fit = core.fit_measured(env, geo.vertices, N, pts, results["radii"], weights=W,
+                            variants=results.get("displacements"), noise_mm=noise_mm)
+    # Scene writes from here on.
+    mm = geo.mm_per_unit
+    if part.data.shape_keys is None:
+        part.shape_key_add(name=names.BASIS, from_mix=False)
+    key = part.data.shape_keys
+    old = key.key_blocks.get(names.FIT_KEY)
+    if old is not None:
+        part.shape_key_remove(old)
+    kb = part.shape_key_add(name=names.FIT_KEY, from_mix=False)
+    kb.relative_key = key.reference_key
+    rest = np.empty(len(geo.vertices) * 3, dtype=np.float32)
+    key.reference_key.data.foreach_get("co", rest)
+    kb.data.foreach_set("co", (rest.reshape(-1, 3) + np.asarray(W @ fit.displacements) / mm).astype(np.float32).ravel())
+    bridge_mesh.set_float_attribute(part.data, names.FIT_RESIDUAL, fit.residual)
+    scale = max(float(np.max(np.abs(fit.residual))), 1e-12)
+    from . import colormaps
+    bridge_mesh.set_color_attribute(part.data, names.FIT_COLOR,
+                                    colormaps.apply(colormaps.SEQUENTIAL, np.abs(fit.residual) / scale))
+    return fit
+
+
+def operation_variants(context, part, kind, count, axis=None, direction=None):
+    """Variants of one manufacturing operation on the timeline, in place of the random ones."""
+    results, geo, env, W, N = _study_inputs(context, part)
+    U = core.operations.pattern(env, kind, axis=axis, direction=direction, frozen=results["frozen"])
+    D, amps = core.operations.operation_variants(U, results["radii"], count)
+    d = core.deviations(W, N, D)
+    cfg = presets.config_from_settings(part.pse, store.frozen_list(part, tuple(env.counts)))
+    spec = cfg.tolerance_spec()
+    lim = core.Tolerance(spec["lower"], spec["upper"]).resolve(len(N))
+    ratios = heatmap.deviation_ratio(d, lim.lower, lim.upper, lim.required)
+    # Scene writes from here on.
+    lattice = bridge_lattice.ensure_lattice(part, env, geo.mm_per_unit)
+    bridge_variants.write_variants(part, lattice, env, W, D, geo.mm_per_unit, context.scene)
+    stats = {}
+    for name in names.STAT_ATTRIBUTES:      # keep the Monte Carlo statistics of the study
+        values = bridge_mesh.get_float_attribute(part.data, name)
+        if values is not None:
+            stats[name] = values
+    exceed = stats.get("PSE_exceed_prob", np.zeros(len(N)))
+    std = stats.get("PSE_dev_std", np.zeros(len(N)))
+    heatmap.write_heatmaps(part, ratios, exceed, std, lim.t, stats)
+    part.pse.has_variants = True
+    return amps, np.abs(ratios).max(axis=0)

@@ -163,6 +163,9 @@ class PSE_PT_analysis(_Panel, bpy.types.Panel):
         part = _part(context)
         s = part.pse
         layout.prop(s, "heatmap", expand=True)
+        row = layout.row(align=True)
+        row.operator_menu_enum("pse.operation_variants", "pattern", text="Operation Variants", icon="MOD_SIMPLEDEFORM")
+        row.operator("pse.measured_fit", icon="SNAP_ON")
         results = part.get(names.RESULTS)
         summary = _summary(part) if results is not None else None
         if not summary:

@@ -29,6 +29,8 @@ PLATFORMS = {             # Blender platform -> pip platform tag of the wheel
     "macos-arm64": "macosx_12_0_arm64",
     "macos-x64": "macosx_10_9_x86_64",
 }
+#: Pure-Python wheels every platform gets: meshio (CAE decks) and what it needs.
+COMMON = ["meshio==5.3.5", "rich==15.0.0", "markdown-it-py==4.3.0", "mdurl==0.1.2", "pygments==2.21.0"]
 PAYLOAD = ["__init__.py", "core", "pse_addon", "presets", "README.md"]
 
 
@@ -51,6 +53,18 @@ def download_wheels(dest: Path) -> list[Path]:
             have = sorted(dest.glob(f"scipy-{SCIPY}-cp311-cp311-*{tag}*.whl"))
         if not have:
             raise SystemExit(f"no scipy {SCIPY} wheel found for {plat} ({tag})")
+        wheels.append(have[0])
+    for req in COMMON:
+        name, _, version = req.partition("==")
+        stem = name.replace("-", "_")
+        have = sorted(dest.glob(f"{stem}-{version}-*.whl")) + sorted(dest.glob(f"{stem.lower()}-{version}-*.whl"))
+        if not have:
+            print(f"downloading {req}", flush=True)
+            subprocess.run([sys.executable, "-m", "pip", "download", "--quiet", "--disable-pip-version-check",
+                            req, "--only-binary=:all:", "--no-deps", "-d", str(dest)], check=True)
+            have = sorted(dest.glob(f"{stem}-{version}-*.whl")) + sorted(dest.glob(f"{stem.lower()}-{version}-*.whl"))
+        if not have:
+            raise SystemExit(f"no wheel found for {req}")
         wheels.append(have[0])
     return wheels
 

@@ -20,14 +20,14 @@ EXT_SITE = USER / "extensions" / ".local" / "lib" / f"python{sys.version_info[0]
 
 
 class OnlyBundledScipy:
-    """Find ``scipy`` in the extension's site-packages only."""
+    """Find ``scipy`` and ``meshio`` in the extension's site-packages only."""
 
     def find_spec(self, name, path=None, target=None):
-        if name != "scipy":
+        if name not in ("scipy", "meshio"):
             return None
         spec = importlib.machinery.PathFinder.find_spec(name, [str(EXT_SITE)])
         if spec is None:
-            raise ModuleNotFoundError("scipy is not installed from the extension's wheel")
+            raise ModuleNotFoundError(f"{name} is not installed from the extension's wheel")
         return spec
 
 
@@ -45,6 +45,9 @@ def main(zip_path):
     import scipy
     out["scipy"] = scipy.__file__
     out["scipy_bundled"] = Path(scipy.__file__).resolve().is_relative_to(EXT_SITE.resolve())
+    import meshio
+    out["meshio"] = meshio.__file__
+    out["meshio_bundled"] = Path(meshio.__file__).resolve().is_relative_to(EXT_SITE.resolve())
     core = sys.modules[f"{module}.core"]
     out["core"] = core.__file__
     out["core_installed"] = Path(core.__file__).resolve().is_relative_to(USER.resolve())

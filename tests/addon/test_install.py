@@ -31,6 +31,7 @@ def test_linux_zip_installs_and_runs_from_the_installed_copy_with_bundled_scipy(
     assert out["blender"] == ".".join(map(str, bpy.app.version))
     assert out["install"] == ["FINISHED"] and out["enabled"]
     assert out["scipy_bundled"], out["scipy"]
+    assert out["meshio_bundled"], out["meshio"]
     assert out["core_installed"], out["core"]
     assert out["zones"] == ["FINISHED"] and out["variants"] == ["FINISHED"]
     assert out["keys"] == 5 and out["yield"] == 1.0
@@ -44,5 +45,6 @@ def test_zips_hold_only_what_the_extension_needs():
         tops = {n.split("/")[0] for n in names}
         assert tops <= {"blender_manifest.toml", "__init__.py", "README.md", "core", "pse_addon", "presets",
                         "wheels"}, (z.name, tops)
-        wheels = [n for n in names if n.endswith(".whl")]
-        assert len(wheels) == 1 and "scipy" in wheels[0]
+        wheels = [n.split("/")[-1] for n in names if n.endswith(".whl")]
+        assert len([w for w in wheels if w.startswith("scipy-")]) == 1          # this platform's only
+        assert any(w.startswith("meshio-") for w in wheels)
