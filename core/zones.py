@@ -153,14 +153,12 @@ def resolve_frozen(frozen, counts) -> np.ndarray:
     mask = np.zeros(counts, dtype=bool)
     if frozen is None:
         return mask.ravel()
-    arr = np.asarray(frozen, dtype=object) if not isinstance(frozen, np.ndarray) else frozen
     if isinstance(frozen, np.ndarray) and frozen.dtype == bool:
         if frozen.shape == counts:
             return frozen.ravel().copy()
         if frozen.shape == (g,):
             return frozen.copy()
         raise ValueError(f"frozen mask must have shape ({g},) or {counts}, got {frozen.shape}")
-    del arr
     for entry in frozen:
         if isinstance(entry, str):
             key, _, val = entry.replace(" ", "").partition("=")

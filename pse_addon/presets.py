@@ -40,7 +40,8 @@ def config_from_settings(s, frozen=None, samples=None, variants=None) -> "core.S
     if s.basis != "bezier":
         env["degree"] = [min(d, c - 1) for d, c in zip(s.degree, s.counts)]
     data = {
-        "name": "blender_study",
+        "name": s.study_name or "study",
+        "description": s.study_description,
         "envelope": env,
         "tolerance": {**tol, "regions": regions, "exclude": exclude},
         "zones": {"mode": s.mode, "eta": s.eta, "objective": s.objective,
@@ -57,6 +58,7 @@ def config_from_settings(s, frozen=None, samples=None, variants=None) -> "core.S
 
 def apply_config(s, cfg) -> list:
     """Set the settings ``s`` from a StudyConfig. Returns the frozen entries of the preset."""
+    s.study_name, s.study_description = cfg.name, cfg.description
     t = cfg.tolerance
     if t.lower is not None:
         s.tolerance_kind, s.lower, s.upper = "LOWER_UPPER", t.lower, t.upper
@@ -106,7 +108,8 @@ def to_toml(s, name: str, frozen=None) -> str:
             return "{ " + ", ".join(f"{k} = {value(x)}" for k, x in v.items()) + " }"
         return repr(v)
 
-    lines = ["# Saved from Blender (PSE Variation).", f"name = {value(name)}", ""]
+    lines = ["# Saved from Blender (PSE Variation).", f"name = {value(name)}",
+             f"description = {value(s.study_description)}", ""]
     for section in ("envelope", "tolerance", "zones", "sampling"):
         lines.append(f"[{section}]")
         for k, v in d[section].items():

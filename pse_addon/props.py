@@ -25,6 +25,8 @@ class PSE_Region(bpy.types.PropertyGroup):
 
 
 class PSE_Settings(bpy.types.PropertyGroup):
+    study_name: StringProperty(name="Study", default="study", description="Name of the study (from its preset)")
+    study_description: StringProperty(name="Description", default="")
     # ------------------------------------------------------------ tolerance
     tolerance_kind: EnumProperty(
         name="Tolerance", default="LIMIT",
