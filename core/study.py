@@ -70,6 +70,7 @@ class StudyResult:
     timings: dict
     messages: list = field(default_factory=list)
     mesh_problems: list = field(default_factory=list)
+    weights: object = None          # W (V, g) of the vertices, kept so callers need not rebuild it
 
     @property
     def displacements(self) -> np.ndarray:
@@ -348,7 +349,7 @@ def run_study(config: StudyConfig, vertices, faces, groups=None, progress=None) 
     timings["total"] = time.perf_counter() - t_all
     return StudyResult(config, V, prep.faces, prep.normals, limits, env, zones, radii, radii_uncal, factor,
                        correlation_factor, mc, check, eta_rows, contributors, timings, messages,
-                       prep.mesh_problems)
+                       prep.mesh_problems, W)
 
 
 @dataclass

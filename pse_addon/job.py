@@ -216,7 +216,7 @@ def _pattern_labels(result, count=12):
     D = result.displacements[:count]
     if not pats or not len(D):
         return None
-    W = env.weights(result.vertices)
+    W = result.weights
     return ops.label_variants(W, result.normals, pats, D)
 
 

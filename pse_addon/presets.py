@@ -11,14 +11,18 @@ from .. import core
 SHIPPED = Path(__file__).resolve().parents[1] / "presets"
 
 
+#: Blender's preset subfolder (``scripts/presets/pse_variation`` of the user's resources).
+PRESET_SUBDIR = "pse_variation"
+
+
 def user_dir(create: bool = False) -> Path:
-    """Folder of the user's saved presets."""
-    root = __package__.rpartition(".")[0]
-    try:
-        path = Path(bpy.utils.extension_path_user(root, path="presets", create=create))
-    except (ValueError, AttributeError, RuntimeError):
-        path = Path(bpy.utils.user_resource("CONFIG", path="pse_variation/presets", create=create))
-    return path
+    """Folder of the user's saved presets: Blender's own preset location for this tool."""
+    return Path(bpy.utils.user_resource("SCRIPTS", path=f"presets/{PRESET_SUBDIR}", create=create))
+
+
+def search_paths() -> list[str]:
+    """Where the preset menu looks: the shipped presets, then every preset folder Blender knows."""
+    return [str(SHIPPED)] + [p for p in bpy.utils.preset_paths(PRESET_SUBDIR) if Path(p) != SHIPPED]
 
 
 def list_presets() -> list[tuple[str, Path, bool]]:

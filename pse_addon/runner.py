@@ -94,7 +94,7 @@ def generate_variants(context, part, progress=None):
     counts = tuple(part.pse.counts)
     cfg = presets.config_from_settings(part.pse, store.frozen_list(part, counts))
     result = core.run_study(cfg, geo.vertices, geo.faces, geo.groups, progress=progress)
-    W = result.envelope.weights(result.vertices)
+    W = result.weights
     d = core.deviations(W, result.normals, result.displacements)            # (V, K)
     ratios = heatmap.deviation_ratio(d, result.limits.lower, result.limits.upper, result.limits.required)
     # Scene writes from here on.

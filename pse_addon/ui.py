@@ -19,13 +19,10 @@ class PSE_MT_presets(bpy.types.Menu):
     bl_label = "Presets"
 
     def draw(self, context):
+        # Blender's preset menu machinery, over TOML files (the same presets as the command line).
+        self.path_menu(presets.search_paths(), "pse.preset_apply",
+                       filter_ext=lambda ext: ext.lower() == ".toml")
         layout = self.layout
-        items = presets.list_presets()
-        for name, path, is_user in items:
-            op = layout.operator("pse.preset_apply", text=name + ("  (yours)" if is_user else ""))
-            op.filepath = str(path)
-        if not items:
-            layout.label(text="No presets found")
         layout.separator()
         layout.operator("pse.preset_save", text="Save Current Settings...", icon="ADD")
 

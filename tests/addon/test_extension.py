@@ -201,6 +201,9 @@ def test_presets_apply_and_save(part, tmp_path):
     assert bpy.ops.pse.preset_save(name="my flange") == {"FINISHED"}
     mine = {name: path for name, path, user in presets.list_presets() if user}
     assert "my_flange" in mine
+    # the menu draws with Blender's preset machinery over these folders (shipped first, then the user's)
+    folders = [Path(p).resolve() for p in presets.search_paths()]
+    assert folders[0] == presets.SHIPPED.resolve() and mine["my_flange"].parent.resolve() in folders
     cfg = core.StudyConfig.from_toml(mine["my_flange"])
     assert cfg.tolerance.limit == pytest.approx(0.7) and len(cfg.zones.frozen) == 12
     with pytest.raises(RuntimeError, match="exists"):
