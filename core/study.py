@@ -301,11 +301,13 @@ def run_study(config: StudyConfig, vertices, faces, groups=None, progress=None) 
     corr = correlation_matrix(env.control_points(), s.correlation_length)
     correlation_factor = 1.0
     if corr is not None and z.mode == "statistical":
-        # Correlated moves add up: scale the radii so that eta sigma_d <= t still holds everywhere.
-        correlation_factor = _correlated_scale(W, radii, corr, limits)
-        radii = radii * correlation_factor
-        messages.append(f"spatial correlation ({s.correlation_length:g} mm): statistical radii scaled by "
-                        f"{correlation_factor:.4f} so the per-point rate still holds")
+        # Correlated moves add up: the zones above solve the correlated per-point condition;
+        # report how much smaller they are than independent ones (geometric mean ratio).
+        independent, _ = solve_study_zones(config, prep, correlation=False)
+        free = ~zones.frozen
+        correlation_factor = float(np.exp(np.mean(np.log(radii[free] / independent.radii[free]))))
+        messages.append(f"spatial correlation ({s.correlation_length:g} mm): statistical radii solved for "
+                        f"correlated moves, {correlation_factor:.3f} x the independent ones (geometric mean)")
 
     def sampler(r, seed):
         return Sampler(r, eta=z.eta, method=s.method, distribution=s.distribution,
@@ -406,15 +408,20 @@ def prepare_study(config: StudyConfig, vertices, faces, groups=None, progress=No
     return PreparedStudy(V, faces_arr, normals, normals_safe, limits, env, W, messages, mesh_report.problems())
 
 
-def solve_study_zones(config: StudyConfig, prep: PreparedStudy):
-    """Influence radii for a prepared study. Returns (RadiiResult, messages)."""
+def solve_study_zones(config: StudyConfig, prep: PreparedStudy, correlation: bool = True):
+    """Influence radii for a prepared study. Returns (RadiiResult, messages).
+
+    With ``correlation`` (default) a spatial correlation of the sampling is
+    accounted for in statistical mode."""
     z = config.zones
+    corr = correlation_matrix(prep.envelope.control_points(), config.sampling.correlation_length) \
+        if correlation else None
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", PSEWarning)
         zones = solve_radii(prep.envelope, prep.vertices, prep.normals_safe, prep.limits,
                             mode=z.mode, eta=z.eta, objective=z.objective,
                             frozen=_frozen_spec(z.frozen), max_radius=z.max_radius or None,
-                            sample_points=z.sample_points, weights=prep.W)
+                            sample_points=z.sample_points, weights=prep.W, correlation=corr)
     messages = [str(w.message) for w in caught]
     messages += [m for m in zones.messages if m not in messages]
     return zones, messages
@@ -449,20 +456,6 @@ def _group(groups, name, n):
 
 def _frozen_spec(frozen):
     return [tuple(f) if isinstance(f, list) else f for f in frozen] or None
-
-
-def _correlated_scale(W, radii, C, limits) -> float:
-    """Largest uniform scale keeping ``sqrt((W r)^T C (W r)) <= t`` at every required vertex."""
-    worst = 0.0
-    req = np.flatnonzero(limits.required)
-    t = limits.t
-    for lo in range(0, len(req), 8192):
-        idx = req[lo:lo + 8192]
-        Wr = W[idx]
-        Wr = (Wr.toarray() if sp.issparse(Wr) else np.asarray(Wr)) * radii
-        q = np.sqrt(np.maximum(np.einsum("vj,jk,vk->v", Wr, C, Wr), 0.0)) / t[idx]
-        worst = max(worst, float(q.max()))
-    return 1.0 / worst if worst > 0 else 1.0
 
 
 def _eta_rows(config, mc, unit_rho_fn):

@@ -186,7 +186,7 @@ def resolve_frozen(frozen, counts) -> np.ndarray:
 
 def solve_radii(envelope, points, normals, tolerance, mode="worst_case", eta=3.0,
                 objective="max_volume", frozen=None, max_radius=None, sample_points=None,
-                weights=None) -> RadiiResult:
+                weights=None, correlation=None) -> RadiiResult:
     """Largest influence zones that keep the part within tolerance.
 
     Parameters
@@ -212,6 +212,13 @@ def solve_radii(envelope, points, normals, tolerance, mode="worst_case", eta=3.0
         The result reports the utilization at every point.
     weights : ndarray or sparse, shape (V, g), optional
         ``envelope.weights(points)`` if already computed.
+    correlation : ndarray, shape (g, g), optional
+        Correlation between control points of the statistical sampling (see
+        :func:`core.sampling.correlation_matrix`). In ``statistical`` mode the
+        per-point condition becomes ``(W_s o r)^T C (W_s o r) <= t_s^2``
+        (convex; solved by cutting planes over the independent solution).
+        Worst-case zones hold for any distribution inside the balls and
+        ignore it.
 
     Returns
     -------
@@ -278,6 +285,20 @@ def solve_radii(envelope, points, normals, tolerance, mode="worst_case", eta=3.0
         cap = np.full(G.shape[1], np.inf if max_radius is None else max_radius ** power)
         solver = {"uniform": _uniform, "max_min": _max_min, "max_volume": _max_volume}[objective]
         x[active], info = solver(G, cap)
+    correlated = correlation is not None and mode == "statistical"
+    if correlated:
+        C = np.asarray(correlation, dtype=float)
+        if C.shape != (g, g):
+            raise ValueError(f"correlation must have shape ({g}, {g}), got {C.shape}")
+        if objective == "max_min":
+            raise ValueError("objective 'max_min' is not available with a spatial correlation; "
+                             "use 'max_volume' or 'uniform'")
+        cols = free[active]
+        Wc = _dense(_columns_of(W, cols))
+        Wc = Wc if all_rows else Wc[rows]
+        r_cap = np.full(len(cols), np.inf if max_radius is None else max_radius)
+        r_act, info = _correlated(Wc, t[rows], C[np.ix_(cols, cols)], r_cap, np.sqrt(x[active]), objective)
+        x[active] = r_act**2
     radii = np.zeros(g)
     radii[free] = x ** (1.0 / power)
     capped = np.zeros(g, dtype=bool)
@@ -287,8 +308,11 @@ def solve_radii(envelope, points, normals, tolerance, mode="worst_case", eta=3.0
     capped |= uninfluenced
 
     # Utilization at every point (not only the sampled ones).
-    Wp_all = Wp if all_rows or power == 1 else _power(W, power)
-    dev = _matvec(Wp_all, radii ** power) ** (1.0 / power)
+    if correlated:
+        dev = np.sqrt(_correlated_quadratic(W, radii, C))
+    else:
+        Wp_all = Wp if all_rows or power == 1 else _power(W, power)
+        dev = _matvec(Wp_all, radii ** power) ** (1.0 / power)
     with np.errstate(divide="ignore", invalid="ignore"):
         util = np.where(limits.required, dev / t, np.nan)
     slack = np.where(limits.required, t - dev, np.nan)
@@ -297,8 +321,12 @@ def solve_radii(envelope, points, normals, tolerance, mode="worst_case", eta=3.0
         messages.append(f"sampled constraints hold, but the utilization reaches {worst_unsampled:.4f} "
                         "at points that were not sampled; use more sample points")
 
-    binding = _binding(G, x[active], rows, info, free[active], g) if np.any(active) else \
-        [np.zeros(0, dtype=np.int64) for _ in range(g)]
+    if correlated:
+        binding = _binding_by_utilization(W, radii, util, frozen_mask)
+    elif np.any(active):
+        binding = _binding(G, x[active], rows, info, free[active], g)
+    else:
+        binding = [np.zeros(0, dtype=np.int64) for _ in range(g)]
     obj = float(np.sum(np.log(radii[free]))) if np.all(radii[free] > 0) else -np.inf
     return RadiiResult(radii, mode, objective, eta, frozen_mask, capped, uninfluenced, binding, obj,
                        info["status"], slack, util, info["kkt"], info["iterations"], info["rounds"],
@@ -504,6 +532,83 @@ def _max_min(G, cap, max_rounds=60):
     lam = np.maximum(-np.asarray(r2.ineqlin.marginals), 0.0)
     return x, {"iterations": total_it, "rounds": rounds1 + rounds2, "n_constraints": len(rows),
                "kkt": 0.0, "status": status, "lam_rows": rows, "lam": lam}
+
+
+def _correlated_quadratic(W, r, C, block=8192):
+    """``(W_s o r)^T C (W_s o r)`` for every row s of W, in blocks."""
+    out = np.empty(W.shape[0])
+    for lo in range(0, W.shape[0], block):
+        Wr = _dense(W[lo:lo + block]) * r
+        out[lo:lo + block] = np.einsum("vj,vj->v", Wr @ C, Wr)
+    return np.maximum(out, 0.0)
+
+
+def _correlated(W, t, C, cap, r_start, objective, max_rounds=200, tol=1e-7):
+    """maximize sum log r  s.t.  ||W_s o r||_C <= t_s, r <= cap  (Kelley cutting planes + IPM).
+
+    ``g_s(r) = ||W_s o r||_C / t_s`` is a norm of r, so at any r_bar the cut
+    ``a_s . r <= 1`` with ``a_s = W_s o (C (W_s o r_bar)) / (||W_s o r_bar||_C t_s)``
+    holds for every feasible r (Cauchy-Schwarz) and is tight at r_bar.
+    """
+    m, n = W.shape
+
+    def util(r):
+        return np.sqrt(_correlated_quadratic(W, r, C)) / t
+
+    def cuts(r, idx):
+        Wr = W[idx] * r
+        CWr = Wr @ C
+        norm = np.sqrt(np.maximum(np.einsum("vj,vj->v", CWr, Wr), 1e-300))
+        return W[idx] * CWr / (norm * t[idx])[:, None]
+
+    r = np.where(r_start > 0, r_start, 1.0)
+    u = util(r)
+    r = r / u.max()                                  # feasible start: the independent radii, scaled
+    if objective == "uniform":
+        r1 = np.ones(n)
+        r = r1 / util(r1).max()
+        r = np.minimum(r, cap)
+        return r, {"iterations": 0, "rounds": 1, "n_constraints": 1, "kkt": 0.0, "status": "optimal",
+                   "lam_rows": np.zeros(0, dtype=np.int64), "lam": np.zeros(0)}
+    u = util(r)
+    first = np.unique(np.r_[np.argsort(-u)[: 8 * n], np.argmax(W, axis=0)])
+    A = cuts(r, first)
+    total_it = 0
+    status = f"stopped after {max_rounds} cutting-plane rounds (feasible after scaling)"
+    for rnd in range(1, max_rounds + 1):
+        x0 = np.minimum(0.5 * r / max(1.0, util(r).max()), 0.5 * cap)
+        r_new, lam, nu, it, kkt = _ipm_log(A, cap, x0, 1e-10)
+        total_it += it
+        u = util(r_new)
+        worst = float(u.max())
+        r = r_new
+        if worst <= 1 + tol:
+            status = "optimal"
+            break
+        over = np.flatnonzero(u > 1 + tol)
+        add = over[np.argsort(-u[over])[: 4 * n]]
+        A = np.vstack([A, cuts(r, add)])
+    r = r / max(1.0, float(util(r).max()))
+    return r, {"iterations": total_it, "rounds": rnd, "n_constraints": len(A), "kkt": kkt, "status": status,
+               "lam_rows": np.zeros(0, dtype=np.int64), "lam": np.zeros(0)}
+
+
+def _binding_by_utilization(W, radii, util, frozen, top=5):
+    """Per control point, the vertices at their limit it influences most (correlated case)."""
+    g = W.shape[1]
+    binding = [np.zeros(0, dtype=np.int64) for _ in range(g)]
+    active = np.flatnonzero(np.nan_to_num(util, nan=0.0) >= 1 - 1e-6)
+    if not len(active):
+        return binding
+    Wa = _dense(W[active]) * radii
+    for J in np.flatnonzero(~frozen):
+        nz = np.flatnonzero(Wa[:, J] > 0)
+        binding[J] = active[nz[np.argsort(-Wa[nz, J], kind="stable")][:top]]
+    return binding
+
+
+def _columns_of(M, cols):
+    return sp.csr_array(M)[:, cols] if sp.issparse(M) else np.asarray(M)[:, cols]
 
 
 # ---------------------------------------------------------------- helpers

@@ -299,3 +299,41 @@ def test_scalar_tolerance_errors_at_construction():
         Tolerance.symmetric(np.nan)
     with pytest.raises(ValueError, match="tolerance must be > 0"):
         Tolerance.profile(0.0)
+
+
+def test_correlated_statistical_zones_are_optimal_and_hold_the_per_point_rate(plate):
+    from core.sampling import Sampler, correlation_matrix
+    part, N, env = plate
+    C = correlation_matrix(env.control_points(), 60.0)
+    W = dense(env.weights(part.vertices))
+    ind = solve_radii(env, part.vertices, N, 1.0, mode="statistical", eta=2.0, max_radius=10.0)
+    cor = solve_radii(env, part.vertices, N, 1.0, mode="statistical", eta=2.0, max_radius=10.0, correlation=C)
+    assert cor.status == "optimal"
+    q = np.einsum("vj,jk,vk->v", W * cor.radii, C, W * cor.radii)
+    assert np.sqrt(q).max() <= 1.0 * (1 + 1e-9)
+    # better than the independent radii scaled down until they are feasible
+    scale = 1.0 / np.sqrt(np.einsum("vj,jk,vk->v", W * ind.radii, C, W * ind.radii)).max()
+    assert cor.objective_value > np.log(scale * ind.radii).sum() + 1.0
+    # optimality against a brute-force solver on the same convex problem (caps as bounds)
+    from scipy.optimize import minimize
+
+    def cons(y):
+        r = np.exp(y)
+        return 1.0 - np.einsum("vj,jk,vk->v", W * r, C, W * r)
+
+    sol = minimize(lambda y: -np.sum(y), np.log(cor.radii) - 0.05, jac=lambda y: -np.ones_like(y),
+                   method="SLSQP", bounds=[(None, np.log(10.0))] * env.g,
+                   constraints=[{"type": "ineq", "fun": cons}], options={"maxiter": 300, "ftol": 1e-12})
+    assert cons(sol.x).min() > -1e-6                                  # the brute-force point is feasible
+    assert -sol.fun <= cor.objective_value + 1e-5                     # and no better than ours
+    assert cor.objective_value - (-sol.fun) < 1e-3
+    # Monte Carlo with correlated sampling: the binding vertices leave at the two-sided rate
+    Q = 100_000
+    X = Sampler(cor.radii, eta=2.0, truncate=False, seed=7, correlation=C).draw(Q)
+    p = 2 * stats.norm.sf(2.0)
+    se = np.sqrt(p * (1 - p) / Q)
+    for s in np.unique(np.concatenate([b[:1] for b in cor.binding if len(b)]))[:3]:
+        d = X @ N[s] @ W[s]                    # (Q, g) . N_s -> per control point, then weights
+        assert abs(np.mean(np.abs(d) > 1.0) - p) < 4 * se
+    with pytest.raises(ValueError, match="max_min"):
+        solve_radii(env, part.vertices, N, 1.0, mode="statistical", objective="max_min", correlation=C)
