@@ -169,17 +169,9 @@ class _group_reader:
         return False
 
 
-def create_part_object(name, vertices_mm, faces, scene, groups=None, collection=None):
-    """A new mesh object from arrays (mm -> scene units), with vertex groups.
-
-    Parameters
-    ----------
-    vertices_mm : ndarray (V, 3)
-    faces : ndarray (F, k) of int, or a list of such arrays (mixed polygon sizes)
-    groups : dict of str -> bool mask (V,), optional
-    """
-    mm = mm_per_unit(scene)
-    V = np.asarray(vertices_mm, dtype=float) / mm
+def new_mesh(name, vertices, faces):
+    """A mesh datablock from vertices (scene units) and faces: an (F, k) array or a list of them."""
+    V = np.asarray(vertices, dtype=float)
     blocks = [np.asarray(faces, dtype=np.int64)] if isinstance(faces, np.ndarray) else \
         [np.asarray(f, dtype=np.int64) for f in faces]          # one (F, k) array per polygon size
     loops = np.concatenate([b.ravel() for b in blocks])
@@ -193,6 +185,19 @@ def create_part_object(name, vertices_mm, faces, scene, groups=None, collection=
     me.polygons.foreach_set("loop_start", np.r_[0, np.cumsum(sizes)[:-1]].astype(np.int32))
     me.update()
     me.validate()
+    return me
+
+
+def create_part_object(name, vertices_mm, faces, scene, groups=None, collection=None):
+    """A new mesh object from arrays (mm -> scene units), with vertex groups.
+
+    Parameters
+    ----------
+    vertices_mm : ndarray (V, 3)
+    faces : ndarray (F, k) of int, or a list of such arrays (mixed polygon sizes)
+    groups : dict of str -> bool mask (V,), optional
+    """
+    me = new_mesh(name, np.asarray(vertices_mm, dtype=float) / mm_per_unit(scene), faces)
     obj = bpy.data.objects.new(name, me)
     (collection or scene.collection).objects.link(obj)
     for gname, mask in (groups or {}).items():

@@ -9,7 +9,7 @@ import numpy as np
 from mathutils import Matrix
 
 from . import colormaps, names
-from .bridge_mesh import collection_of, set_color_attribute, set_float_attribute
+from .bridge_mesh import collection_of, new_mesh, set_color_attribute, set_float_attribute
 
 
 def _sphere(n_lat=8, n_lon=12):
@@ -63,21 +63,8 @@ def write_zones(part, centres_mm, radii_mm, frozen, mm_per_unit, collection=None
     V = np.vstack(verts)
     F = np.vstack(faces)
     name = names.zones_name(part.name)
-    me = bpy.data.meshes.new(name)
-    me.vertices.add(len(V))
-    me.vertices.foreach_set("co", V.astype(np.float32).ravel())
-    # Triangles are quads with a repeated last vertex: write true polygon sizes.
-    tri = F[:, 2] == F[:, 3]
-    sizes = np.where(tri, 3, 4)
-    loops = np.concatenate([F[~tri].ravel(), F[tri][:, :3].ravel()])
-    order = np.r_[np.flatnonzero(~tri), np.flatnonzero(tri)]
-    sizes = sizes[order]
-    me.loops.add(len(loops))
-    me.loops.foreach_set("vertex_index", loops.astype(np.int32))
-    me.polygons.add(len(F))
-    me.polygons.foreach_set("loop_start", np.r_[0, np.cumsum(sizes)[:-1]].astype(np.int32))
-    me.update()
-    me.validate()
+    tri = F[:, 2] == F[:, 3]            # triangles are quads with a repeated last vertex
+    me = new_mesh(name, V, [F[~tri], F[tri][:, :3]])
     set_color_attribute(me, "PSE_zone_color", np.vstack(colors))
     set_float_attribute(me, "PSE_radius_mm", np.concatenate(radius_attr))
     obj = bpy.data.objects.new(name, me)
