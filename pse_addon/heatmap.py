@@ -14,7 +14,7 @@ import bpy
 import numpy as np
 
 from . import colormaps, names
-from .bridge_mesh import set_color_attribute, set_float_attribute
+from .bridge_mesh import remove_pse_attributes, set_color_attribute, set_float_attribute
 from .compat import new_socket
 
 HEATMAPS = ("DEVIATION", "RISK", "STD", "NONE")
@@ -78,11 +78,7 @@ def remove_heatmaps(part) -> None:
     tree = bpy.data.node_groups.get(names.heatmap_group_name(part.name))
     if tree is not None and tree.users == 0:
         bpy.data.node_groups.remove(tree)
-    me = part.data
-    for name in [a.name for a in me.attributes if a.name.startswith(names.PREFIX)]:
-        attr = me.attributes.get(name)
-        if attr is not None:
-            me.attributes.remove(attr)
+    remove_pse_attributes(part.data)
 
 
 def _add_modifier(part) -> None:

@@ -173,12 +173,13 @@ def measured_fit(context, part, measured_obj, noise_mm=0.01):
     if measured_obj is None or measured_obj.type != "MESH":
         raise ValueError("select the measured part (a mesh), then the part (active)")
     results, geo, env, W, N = _study_inputs(context, part)
-    me = measured_obj.evaluated_get(context.evaluated_depsgraph_get()).to_mesh()
+    ev = measured_obj.evaluated_get(context.evaluated_depsgraph_get())
+    me = ev.to_mesh()
     try:
         co = np.empty(len(me.vertices) * 3, dtype=np.float32)
         me.vertices.foreach_get("co", co)
     finally:
-        measured_obj.evaluated_get(context.evaluated_depsgraph_get()).to_mesh_clear()
+        ev.to_mesh_clear()
     if not len(co):
         raise ValueError(f"the measured object '{measured_obj.name}' is empty")
     # Into the part's own coordinates (mm): measured object space -> world -> part space.
