@@ -1,10 +1,11 @@
 """Engine command line: run a study preset on the built-in demo part.
 
-    python -m core run PRESET.toml [--out DIR] [--samples Q] [--variants K]
-                                   [--seed S] [--mode worst_case|statistical]
+    python -m core run PRESET.toml [--out DIR] [--overwrite] [--samples Q] [--variants K]
+                                   [--seed S] [--mode worst_case|statistical] [--allow-large]
 
 Writes the results bundle (study.npz, summary.json, radii.csv) into DIR.
-Exit codes: 0 success, 2 bad usage or bad input, 1 internal error.
+Exit codes: 0 success, 2 bad usage or bad input, 1 internal error, 130 / 143
+interrupted (SIGINT / SIGTERM; nothing is written).
 (The Blender command line, with mesh files, renders and the .blend, is
 ``pse_addon/cli.py``.)
 """
@@ -15,20 +16,27 @@ import argparse
 import sys
 import time
 
-from . import StudyConfig, hinge_plate, run_study
+from . import StudyConfig, hinge_plate, interrupts, run_study
+from .output import check_output
 
 
 class _Progress:
-    """One line per phase: its name, then 25 % steps, then the elapsed time."""
+    """One line per phase: its name, then 25 % steps, then the elapsed time;
+    a long phase (the zones) adds a detail line every few seconds."""
 
-    def __init__(self, stream=sys.stdout):
+    def __init__(self, stream=sys.stdout, every=3.0):
         self.stream, self.phase, self.next, self.t0 = stream, None, 0, time.perf_counter()
+        self.every, self.last_detail = every, 0.0
 
-    def __call__(self, phase, fraction):
+    def __call__(self, phase, fraction, detail=None):
         if phase != self.phase:
             self._finish()
             self.phase, self.next = phase, 25
             self.stream.write(f"  {phase:<12}")
+            self.last_detail = time.perf_counter()
+        if detail and time.perf_counter() - self.last_detail >= self.every:
+            self.last_detail = time.perf_counter()
+            self.stream.write(f"\n    {detail} ({time.perf_counter() - self.t0:.1f} s)")
         while fraction * 100 >= self.next and self.next <= 100:
             self.stream.write(f" {self.next:3d}%")
             self.next += 25
@@ -50,6 +58,8 @@ def main(argv=None) -> int:
     run = sub.add_parser("run", help="run a preset on the built-in demo part")
     run.add_argument("preset", help="study preset (TOML)")
     run.add_argument("--out", default="out/study", help="output folder (default: out/study)")
+    run.add_argument("--overwrite", action="store_true", help="replace an earlier study in --out")
+    run.add_argument("--allow-large", action="store_true", help="run a study above the size limits")
     run.add_argument("--samples", type=int, help="Q, variants analysed")
     run.add_argument("--variants", type=int, help="K, variants kept")
     run.add_argument("--seed", type=int, help="random seed")
@@ -58,24 +68,32 @@ def main(argv=None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:
         return 2 if exc.code else 0
+    with interrupts.handled():
+        return _run(args)
+
+
+def _run(args) -> int:
     try:
         cfg = StudyConfig.from_toml(args.preset, samples=args.samples, variants=args.variants,
                                     seed=args.seed, mode=args.mode)
+        check_output(args.out, args.overwrite)
         part = hinge_plate()
         print(f"PSE Variation: '{cfg.name}' on the built-in {part.name} "
               f"({len(part.vertices)} vertices), Q = {cfg.sampling.samples}, K = {cfg.sampling.variants}")
         progress = _Progress()
         try:
-            result = run_study(cfg, part.vertices, part.faces, part.groups, progress=progress)
+            result = run_study(cfg, part.vertices, part.faces, part.groups, progress=progress,
+                               allow_large=args.allow_large)
         finally:
             progress.close()
-        folder = result.save(args.out)
+        folder = result.save(args.out, overwrite=args.overwrite)
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("\ninterrupted: nothing was written", file=sys.stderr)
-        return 1
+        interrupts.ignore_further()
+        print(f"\ninterrupted ({interrupts.name()}): nothing was written", file=sys.stderr)
+        return interrupts.exit_code()
     s = result.summary()
     y = s["yield"]
     r = s["zones"]["radius_mm"]

@@ -15,7 +15,8 @@ from pathlib import Path
 
 from .basis import BASES
 from .sampling import METHODS, DISTRIBUTIONS
-from .zones import MODES, OBJECTIVES
+from .envelope import _check_weights, _make_bases
+from .zones import MODES, OBJECTIVES, resolve_frozen
 
 __all__ = ["StudyConfig", "EnvelopeConfig", "ToleranceConfig", "ZonesConfig", "SamplingConfig"]
 
@@ -38,11 +39,12 @@ class ToleranceConfig:
     """``[tolerance]``: deviation limits along the normal, mm.
 
     Give one of ``limit`` (|d| <= limit), ``profile`` (ISO 1101 zone width:
-    |d| <= profile / 2) or ``lower`` and ``upper``. ``regions`` override the
-    limits on named vertex groups; ``exclude`` lists groups with no requirement.
+    |d| <= profile / 2) or ``lower`` and ``upper``; with none of them the limit
+    is 1 mm (:data:`DEFAULT_LIMIT`). ``regions`` override the limits on named
+    vertex groups; ``exclude`` lists groups with no requirement.
     """
 
-    limit: float = 1.0
+    limit: object = None
     profile: object = None
     lower: object = None
     upper: object = None
@@ -81,6 +83,8 @@ _SECTIONS = {"envelope": EnvelopeConfig, "tolerance": ToleranceConfig,
              "zones": ZonesConfig, "sampling": SamplingConfig}
 _TOP = ("name", "description")
 _LIMIT_KINDS = ("limit", "profile", "lower", "upper")
+#: The limit |d| <= 1 mm when a preset gives no tolerance.
+DEFAULT_LIMIT = 1.0
 
 
 @dataclass
@@ -94,10 +98,6 @@ class StudyConfig:
     zones: ZonesConfig = field(default_factory=ZonesConfig)
     sampling: SamplingConfig = field(default_factory=SamplingConfig)
 
-    def __post_init__(self):
-        # Which of limit / profile / lower / upper the user gave (to catch two kinds at once).
-        self._explicit_tolerance = set()
-
     # ---------------------------------------------------------------- load
     @classmethod
     def from_toml(cls, path, **overrides) -> "StudyConfig":
@@ -107,6 +107,12 @@ class StudyConfig:
             text = path.read_text(encoding="utf-8")
         except FileNotFoundError:
             raise ValueError(f"preset not found: {path}") from None
+        except IsADirectoryError:
+            raise ValueError(f"the preset {path} is a folder, not a TOML file") from None
+        except UnicodeDecodeError:
+            raise ValueError(f"{path.name} is not a text (TOML) file") from None
+        except OSError as exc:
+            raise ValueError(f"cannot read the preset {path}: {exc.strerror or exc}") from None
         try:
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:
@@ -118,12 +124,15 @@ class StudyConfig:
         return cfg.with_overrides(**overrides) if overrides else cfg
 
     @classmethod
-    def from_dict(cls, data: dict, explicit_tolerance=None) -> "StudyConfig":
-        """Build from nested dicts (the TOML structure); validates everything."""
+    def from_dict(cls, data: dict) -> "StudyConfig":
+        """Build from nested dicts (the TOML structure, or :meth:`to_dict`); validates everything.
+
+        ``None`` values mean "not given" (the default applies), so
+        ``StudyConfig.from_dict(cfg.to_dict())`` reproduces ``cfg`` exactly.
+        """
         if not isinstance(data, dict):
             raise ValueError("a preset must be a table of sections")
         cfg = cls()
-        cfg._explicit_tolerance = set()
         valid_top = ", ".join(list(_TOP) + [f"[{s}]" for s in _SECTIONS])
         for key, value in data.items():
             if key in _TOP:
@@ -139,12 +148,8 @@ class StudyConfig:
                     if k not in names:
                         raise ValueError(f"unknown key '{k}' in [{key}]; valid keys: {', '.join(names)}")
                     setattr(section, k, copy.deepcopy(v))
-                if key == "tolerance":
-                    cfg._explicit_tolerance = set(value)
             else:
                 raise ValueError(f"unknown key or section '{key}'; valid: {valid_top}")
-        if explicit_tolerance is not None:
-            cfg._explicit_tolerance = set(explicit_tolerance)
         cfg.validate()
         return cfg
 
@@ -156,7 +161,6 @@ class StudyConfig:
         A value of ``None`` leaves the field as it is.
         """
         data = self.to_dict()
-        explicit = set(self._explicit_tolerance)
         index = {}
         for section in _SECTIONS:
             for f in fields(_SECTIONS[section]):
@@ -175,19 +179,31 @@ class StudyConfig:
                 section, name = index[key], key
             else:
                 raise ValueError(f"unknown setting '{key}'; valid: {', '.join(sorted(index))}")
-            if section == "tolerance" and name in _LIMIT_KINDS:
+            if section == "tolerance" and name in _LIMIT_KINDS and data["tolerance"].get(name) is None:
                 # An override of the kind of limit replaces the preset's kind.
                 for other in _LIMIT_KINDS:
-                    data["tolerance"][other] = 1.0 if other == "limit" else None
-                explicit -= set(_LIMIT_KINDS)
-                explicit.add("lower" if name == "upper" else name)
+                    if other not in overrides:
+                        data["tolerance"][other] = None
             data[section][name] = value
-        return StudyConfig.from_dict(data, explicit_tolerance=explicit)
+        return StudyConfig.from_dict(data)
 
     def to_dict(self) -> dict:
-        """Nested plain dict (JSON / TOML friendly)."""
+        """Nested plain dict (JSON friendly; ``None`` = not given)."""
         return {"name": self.name, "description": self.description,
                 **{s: asdict(getattr(self, s)) for s in _SECTIONS}}
+
+    def to_toml(self, header: str = "") -> str:
+        """The configuration as a preset file; ``from_toml`` of it gives this configuration back."""
+        d = self.to_dict()
+        lines = [f"# {line}" if line else "#" for line in header.splitlines()]
+        lines += [f"name = {_toml_value(d['name'])}", f"description = {_toml_value(d['description'])}", ""]
+        for section in _SECTIONS:
+            lines.append(f"[{section}]")
+            for k, v in d[section].items():
+                if v is not None:
+                    lines.append(f"{k} = {_toml_value(v)}")
+            lines.append("")
+        return "\n".join(lines)
 
     # ---------------------------------------------------------------- checks
     def validate(self) -> None:
@@ -200,14 +216,18 @@ class StudyConfig:
                 _int_list(e.degree, "envelope.degree", 3, minimum=1)
             else:
                 _integer(e.degree, "envelope.degree", minimum=1)
-        if e.knots is not None and (not isinstance(e.knots, list) or len(e.knots) != 3):
-            raise ValueError("envelope.knots must be a list of three knot lists (u, v, w)")
-        if e.weights is not None and not isinstance(e.weights, list):
-            raise ValueError("envelope.weights must be a list of numbers")
+        if e.knots is not None and (not isinstance(e.knots, list) or len(e.knots) != 3
+                                    or not all(isinstance(k, list) and all(_is_number(x) for x in k)
+                                               for k in e.knots)):
+            raise ValueError("envelope.knots must be a list of three knot lists of numbers (u, v, w)")
+        if e.weights is not None and (not isinstance(e.weights, list) or not all(_is_number(x) for x in e.weights)):
+            raise ValueError("envelope.weights must be a list of numbers (one per control point)")
         _choice(e.frame, "envelope.frame", ("aabb", "oriented"))
         _number(e.padding, "envelope.padding", minimum=0.0)
+        _check_basis(e)
 
-        _number(t.limit, "tolerance.limit", positive=True)
+        if t.limit is not None:
+            _number(t.limit, "tolerance.limit", positive=True)
         if t.profile is not None:
             _number(t.profile, "tolerance.profile", positive=True)
         if (t.lower is None) != (t.upper is None):
@@ -219,8 +239,7 @@ class StudyConfig:
                 raise ValueError(f"tolerance: need lower <= 0 <= upper, got lower={t.lower}, upper={t.upper}")
             if min(t.upper, -t.lower) <= 0:
                 raise ValueError("tolerance: both lower and upper must be non-zero (zones are balls)")
-        explicit = getattr(self, "_explicit_tolerance", set())
-        given = [k for k in ("limit", "profile", "lower") if k in explicit]
+        given = [k for k in ("limit", "profile", "lower") if getattr(t, k) is not None]
         if len(given) > 1:
             raise ValueError("tolerance: give only one of 'limit', 'profile' or 'lower'/'upper'")
         if not isinstance(t.regions, list):
@@ -235,9 +254,17 @@ class StudyConfig:
             kinds = [k for k in ("limit", "profile", "lower") if k in reg]
             if len(kinds) != 1 or ("lower" in reg) != ("upper" in reg):
                 raise ValueError(f"tolerance.regions[{i}] needs one of 'limit', 'profile' or 'lower'+'upper'")
+            if not isinstance(reg["group"], str) or not reg["group"]:
+                raise ValueError(f"tolerance.regions[{i}].group must be the name of a vertex group")
             for k in ("limit", "profile"):
                 if k in reg:
                     _number(reg[k], f"tolerance.regions[{i}].{k}", positive=True)
+            if "lower" in reg:
+                _number(reg["lower"], f"tolerance.regions[{i}].lower")
+                _number(reg["upper"], f"tolerance.regions[{i}].upper")
+                if reg["lower"] >= 0 or reg["upper"] <= 0:
+                    raise ValueError(f"tolerance.regions[{i}] ('{reg['group']}'): need lower < 0 < upper, "
+                                     f"got lower={reg['lower']}, upper={reg['upper']}")
         if not isinstance(t.exclude, list) or not all(isinstance(x, str) for x in t.exclude):
             raise ValueError("tolerance.exclude must be a list of group names")
 
@@ -246,6 +273,14 @@ class StudyConfig:
         _choice(z.objective, "zones.objective", OBJECTIVES)
         if not isinstance(z.frozen, list):
             raise ValueError("zones.frozen must be a list of [i, j, k] or 'u=0'-style rows")
+        try:
+            frozen = resolve_frozen([tuple(f) if isinstance(f, list) else f for f in z.frozen] or None,
+                                    tuple(e.counts))
+        except ValueError as exc:
+            raise ValueError(f"zones.frozen: {exc}") from None
+        if frozen.all():
+            raise ValueError("zones.frozen: all control points are frozen: nothing may move, "
+                             "so there is no zone to compute")
         _number(z.max_radius, "zones.max_radius", minimum=0.0)
         if z.sample_points is not None:
             _integer(z.sample_points, "zones.sample_points", minimum=1)
@@ -284,7 +319,32 @@ class StudyConfig:
             return {"lower": float(t.lower), "upper": float(t.upper)}
         if t.profile is not None:
             return {"lower": -0.5 * float(t.profile), "upper": 0.5 * float(t.profile)}
-        return {"lower": -float(t.limit), "upper": float(t.limit)}
+        limit = DEFAULT_LIMIT if t.limit is None else float(t.limit)
+        return {"lower": -limit, "upper": limit}
+
+
+def _check_basis(e) -> None:
+    """The envelope's basis as the engine builds it: degree, knots and weights checked."""
+    degree = tuple(e.degree) if isinstance(e.degree, list) else e.degree
+    try:
+        _make_bases(tuple(e.counts), e.basis, degree, e.knots)
+        _check_weights(e.weights, tuple(e.counts), e.basis)
+    except ValueError as exc:
+        raise ValueError(f"envelope: {exc}") from None
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
+    if isinstance(v, float):
+        return repr(v)           # shortest repr: reads back to the same float
+    return str(int(v))
 
 
 def _is_number(x) -> bool:

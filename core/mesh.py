@@ -22,7 +22,13 @@ __all__ = [
     "OrientationReport",
     "MeshReport",
     "check_mesh",
+    "size_warning",
+    "PLAUSIBLE_SIZE_MM",
 ]
+
+#: Largest side of a sheet-metal part that is plausible in mm (smaller or larger
+#: usually means the file is in another unit).
+PLAUSIBLE_SIZE_MM = (5.0, 20_000.0)
 
 
 def triangulate(faces, n_vertices: int | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -285,3 +291,20 @@ def check_mesh(vertices, faces) -> MeshReport:
     zero = np.flatnonzero(np.linalg.norm(normals, axis=1) == 0)
     return MeshReport(len(v), n_faces, degenerate, np.flatnonzero(~used), zero,
                       orientation_report(faces, len(v)))
+
+
+def size_warning(vertices, unit_hint: str = "--unit on the command line, the scene's unit scale in Blender") -> str | None:
+    """A warning when the part's size is implausible for millimetres, else None.
+
+    A largest side under 5 mm or over 20 m as read usually means a file in
+    metres (or in micrometres) read as mm: the zones would then be scaled wrongly.
+    """
+    v = np.asarray(vertices, dtype=float)
+    if not len(v):
+        return None
+    side = float(np.ptp(v, axis=0).max())
+    lo, hi = PLAUSIBLE_SIZE_MM
+    if lo <= side <= hi:
+        return None
+    return (f"the part's largest side is {side:.4g} mm as read, implausible for a sheet-metal part "
+            f"({lo:g} mm to {hi / 1000:g} m): is the file in another unit? ({unit_hint})")

@@ -3,7 +3,8 @@
 In the spirit of the paper's case study (section VI, Fig. 8): a sheet about
 150 x 90 mm with a formed flange (a 90 degree bend of given radius along one
 long edge), a stiffening bead pressed into the web, and three bolt holes.
-Deterministic: the same arguments give the same mesh, vertex for vertex.
+Deterministic: the same arguments give the same mesh, vertex for vertex; its
+coordinates are float32-exact, so a Blender mesh holds exactly the same part.
 """
 
 from __future__ import annotations
@@ -94,7 +95,9 @@ def hinge_plate(length=150.0, width=90.0, flange_height=22.0, bend_radius=4.0,
     y = np.where(in_web, t, web + bend_radius * np.sin(theta))
     z = np.where(in_web, bead, bend_radius * (1.0 - np.cos(theta)))
     z = np.where(in_flange, bend_radius + (t - web - arc), z)
-    vertices = np.column_stack([s, y, z])
+    # float32-exact coordinates: the part is bit-identical once stored in a Blender mesh (float32),
+    # so the engine alone and the extension see the same part.
+    vertices = np.column_stack([s, y, z]).astype(np.float32).astype(np.float64)
 
     groups = {
         "web": in_web,

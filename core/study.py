@@ -10,12 +10,7 @@ writes ``study.npz``, ``summary.json`` and ``radii.csv`` atomically;
 
 from __future__ import annotations
 
-import csv
-import json
-import os
 import platform
-import shutil
-import tempfile
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -23,19 +18,20 @@ from pathlib import Path
 
 import numpy as np
 import scipy
-import scipy.sparse as sp
 
 from . import __version__
+from .bundle import StudyBundle, load_study
 from .analysis import (MonteCarloResult, calibration_factor, clopper_pearson, monte_carlo,
                        riskiest_vertices, variance_shares)
 from .config import StudyConfig
 from .envelope import Envelope
-from .mesh import check_mesh, vertex_normals
+from .budget import Estimate, estimate_study
+from .mesh import check_mesh, size_warning, vertex_normals
 from .sampling import Sampler, correlation_matrix
 from .tolerance import Limits, Tolerance
-from .zones import PSEWarning, RadiiResult, eta_table, resolve_frozen, solve_radii
+from .zones import PSEWarning, RadiiResult, eta_table, solve_radii
 
-__all__ = ["run_study", "staging_folder", "prepare_study", "solve_study_zones", "PreparedStudy", "StudyResult", "StudyBundle",
+__all__ = ["run_study", "prepare_study", "resolve_limits", "solve_study_zones", "PreparedStudy", "StudyResult", "StudyBundle",
            "load_study", "ETA_TABLE"]
 
 #: Reliability coefficients listed in the eta table of every study.
@@ -44,8 +40,6 @@ ETA_TABLE = (1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 4.5, 5.0, 6.0)
 #: Seed offsets of the independent sample sets (calibration check, eta table).
 CHECK_SEED_OFFSET = 1_000_003
 ETA_SEED_OFFSET = 2_000_003
-
-_BUNDLE_FILES = ("study.npz", "summary.json", "radii.csv")
 
 
 @dataclass
@@ -71,6 +65,7 @@ class StudyResult:
     messages: list = field(default_factory=list)
     mesh_problems: list = field(default_factory=list)
     weights: object = None          # W (V, g) of the vertices, kept so callers need not rebuild it
+    t_joint_edges: int = 0          # edges shared by three or more faces
 
     @property
     def displacements(self) -> np.ndarray:
@@ -103,6 +98,7 @@ class StudyResult:
                 "size_mm": np.ptp(self.vertices, axis=0).round(6).tolist(),
                 "required_vertices": int(self.limits.required.sum()),
                 "mesh_problems": self.mesh_problems,
+                "t_joint_edges": int(self.t_joint_edges),
             },
             "envelope": {"counts": list(self.envelope.counts), "basis": self.envelope.basis,
                          "degrees": list(self.envelope.degrees),
@@ -158,106 +154,13 @@ class StudyResult:
         }
         return StudyBundle(arrays, self.summary())
 
-    def save(self, folder) -> Path:
+    def save(self, folder, overwrite: bool = False) -> Path:
         """Write the bundle into ``folder`` (see :meth:`StudyBundle.save`)."""
-        return self.bundle().save(folder)
+        return self.bundle().save(folder, overwrite=overwrite)
 
 
-@dataclass
-class StudyBundle:
-    """A results bundle: the arrays of ``study.npz`` and ``summary.json``.
-
-    Arrays are also reachable as attributes (``bundle.radii``).
-    """
-
-    arrays: dict
-    summary: dict
-
-    def __getattr__(self, name):
-        arrays = self.__dict__.get("arrays", {})
-        if name in arrays:
-            return arrays[name]
-        raise AttributeError(name)
-
-    @property
-    def envelope(self) -> Envelope:
-        return Envelope.from_dict(self.arrays)
-
-    def radii_rows(self) -> list:
-        """Rows ``i, j, k, x, y, z, radius_mm, frozen`` (the paper's Table II)."""
-        counts = tuple(int(c) for c in self.arrays["counts"])
-        ijk = np.stack(np.unravel_index(np.arange(int(np.prod(counts))), counts), axis=1)
-        P = self.arrays["control_points"]
-        return [(int(a), int(b), int(c), float(x), float(y), float(z), float(r), int(f))
-                for (a, b, c), (x, y, z), r, f in zip(ijk, P, self.arrays["radii"], self.arrays["frozen"])]
-
-    def write_files(self, folder) -> None:
-        """Write ``study.npz``, ``summary.json``, ``radii.csv`` into an existing folder (not atomic)."""
-        folder = Path(folder)
-        np.savez_compressed(folder / "study.npz", **self.arrays)
-        (folder / "summary.json").write_text(json.dumps(self.summary, indent=2) + "\n", encoding="utf-8")
-        with open(folder / "radii.csv", "w", newline="", encoding="utf-8") as fh:
-            w = csv.writer(fh)
-            w.writerow(["i", "j", "k", "x", "y", "z", "radius_mm", "frozen"])
-            for i, j, k, x, y, z, r, f in self.radii_rows():
-                w.writerow([i, j, k, f"{x:.6f}", f"{y:.6f}", f"{z:.6f}", f"{r:.6f}", f])
-
-    def save(self, folder) -> Path:
-        """Write ``study.npz``, ``summary.json``, ``radii.csv`` into ``folder``.
-
-        The files are written into a temporary folder beside it and moved into
-        place at the end: a failure never leaves a half-written bundle, and an
-        existing folder is replaced only once the new one is complete.
-        """
-        folder = Path(folder)
-        with staging_folder(folder) as tmp:
-            self.write_files(tmp)
-        return folder
-
-
-class staging_folder:
-    """A temporary folder beside ``target`` that replaces it on success.
-
-    ``with staging_folder(out) as tmp: ...write into tmp...`` — on any exception
-    (or Ctrl-C) the temporary folder is removed and ``out`` is left as it was.
-    """
-
-    def __init__(self, target):
-        self.target = Path(target)
-
-    def __enter__(self) -> Path:
-        self.target.parent.mkdir(parents=True, exist_ok=True)
-        self.tmp = Path(tempfile.mkdtemp(prefix=f".{self.target.name}.", dir=self.target.parent))
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(self.tmp, 0o777 & ~umask)  # mkdtemp makes it private; the results are not
-        return self.tmp
-
-    def __exit__(self, exc_type, exc, tb):
-        if exc_type is None:
-            try:
-                _replace_folder(self.tmp, self.target)
-            except BaseException:
-                shutil.rmtree(self.tmp, ignore_errors=True)
-                raise
-        else:
-            shutil.rmtree(self.tmp, ignore_errors=True)
-        return False
-
-
-def load_study(folder) -> StudyBundle:
-    """Read a results bundle written by :meth:`StudyResult.save`."""
-    folder = Path(folder)
-    missing = [f for f in _BUNDLE_FILES if not (folder / f).is_file()]
-    if missing:
-        raise ValueError(f"{folder} is not a study folder: missing {', '.join(missing)}")
-    with np.load(folder / "study.npz", allow_pickle=False) as data:
-        arrays = {k: data[k] for k in data.files}
-    summary = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
-    return StudyBundle(arrays, summary)
-
-
-def run_study(config: StudyConfig, vertices, faces, groups=None, progress=None) -> StudyResult:
+def run_study(config: StudyConfig, vertices, faces, groups=None, progress=None,
+              allow_large: bool = False) -> StudyResult:
     """Run a whole study on a mesh.
 
     Parameters
@@ -269,8 +172,11 @@ def run_study(config: StudyConfig, vertices, faces, groups=None, progress=None) 
         Faces (consistently wound: normals follow the winding).
     groups : dict of str -> bool mask (V,), optional
         Named vertex groups for tolerance regions and exclusions.
-    progress : callable(phase: str, fraction: float), optional
-        Called as each long phase advances.
+    progress : callable(phase: str, fraction: float, detail: str | None = None), optional
+        Called as each long phase advances (``detail`` names the step, e.g.
+        the zone solver's round).
+    allow_large : bool
+        Run a study above the size limits of :mod:`core.budget`.
 
     Returns
     -------
@@ -279,19 +185,19 @@ def run_study(config: StudyConfig, vertices, faces, groups=None, progress=None) 
     Raises
     ------
     ValueError
-        Bad mesh (empty, NaN, no faces, non-manifold, vertices without a
-        normal), unknown groups, or bad settings.
+        Bad mesh (empty, NaN, no faces, vertices without a normal), unknown
+        groups, bad settings, or a study above the size limits.
     """
-    report = progress or (lambda phase, fraction: None)
+    report = progress or (lambda phase, fraction, detail=None: None)
     timings = {}
     t_all = time.perf_counter()
-    prep = prepare_study(config, vertices, faces, groups, report, timings)
+    prep = prepare_study(config, vertices, faces, groups, report, timings, allow_large=allow_large)
     messages = list(prep.messages)
     V, env, W, limits, normals_safe = prep.vertices, prep.envelope, prep.W, prep.limits, prep.normals_safe
 
     t0 = time.perf_counter()
-    report("zones", 0.0)
-    zones, zone_messages = solve_study_zones(config, prep)
+    report("zones", 0.0, prep.estimate.describe() if prep.estimate else None)
+    zones, zone_messages = solve_study_zones(config, prep, progress=lambda text: report("zones", 0.0, text))
     messages += zone_messages
     z = config.zones
     radii = zones.radii.copy()
@@ -351,7 +257,7 @@ def run_study(config: StudyConfig, vertices, faces, groups=None, progress=None) 
     timings["total"] = time.perf_counter() - t_all
     return StudyResult(config, V, prep.faces, prep.normals, limits, env, zones, radii, radii_uncal, factor,
                        correlation_factor, mc, check, eta_rows, contributors, timings, messages,
-                       prep.mesh_problems, W)
+                       prep.mesh_problems, W, prep.t_joint_edges)
 
 
 @dataclass
@@ -367,28 +273,40 @@ class PreparedStudy:
     W: object
     messages: list
     mesh_problems: list
+    t_joint_edges: int = 0
+    estimate: Estimate | None = None
 
 
-def prepare_study(config: StudyConfig, vertices, faces, groups=None, progress=None, timings=None) -> PreparedStudy:
+def prepare_study(config: StudyConfig, vertices, faces, groups=None, progress=None, timings=None,
+                  allow_large: bool = False) -> PreparedStudy:
     """Check the mesh and build normals, limits, envelope and weights (the first
-    phases of :func:`run_study`; the Blender extension also uses them alone)."""
+    phases of :func:`run_study`; the Blender extension also uses them alone).
+
+    Before the weights are built, the cost of the weights and zones is
+    estimated (:func:`core.budget.estimate_study`); above the documented
+    limits a ``ValueError`` gives the estimate unless ``allow_large``."""
     config.validate()
-    report = progress or (lambda phase, fraction: None)
+    report = progress or (lambda phase, fraction, detail=None: None)
     timings = {} if timings is None else timings
     messages = []
     t0 = time.perf_counter()
     report("mesh", 0.0)
     V = np.asarray(vertices, dtype=float)
     mesh_report = check_mesh(V, faces)
-    if mesh_report.orientation.non_manifold_edges:
-        raise ValueError(f"the mesh is non-manifold: {mesh_report.orientation.non_manifold_edges} edges "
-                         "are shared by more than two faces, so its normals are ambiguous")
+    t_joints = mesh_report.orientation.non_manifold_edges
+    if t_joints:
+        # T-joints of welded or flanged decks: every face keeps its own side (its winding).
+        messages.append(f"{t_joints} edges are shared by three or more faces (T-joints, e.g. a flange "
+                        "meeting a web); normals there come from each face's own side")
+    size_note = size_warning(V)
+    if size_note:
+        messages.append(size_note)
     if mesh_report.orientation.inconsistent_edges:
         o = mesh_report.orientation
         messages.append(f"inconsistent face winding: {o.flipped_faces} faces ({100 * o.flipped_share:.1f}%) "
                         "disagree with their neighbours; deviations there use flipped normals")
     normals = vertex_normals(V, faces)
-    limits = _limits(config, len(V), groups or {})
+    limits = resolve_limits(config, len(V), groups or {})
     zero = np.linalg.norm(normals, axis=1) == 0
     if np.any(zero & limits.required):
         raise ValueError(f"{int((zero & limits.required).sum())} vertices have no normal (unused by any face, "
@@ -397,22 +315,32 @@ def prepare_study(config: StudyConfig, vertices, faces, groups=None, progress=No
     normals_safe = np.where(zero[:, None], [0.0, 0.0, 1.0], normals)
     timings["mesh"] = time.perf_counter() - t0
 
+    e = config.envelope
+    z = config.zones
+    estimate = estimate_study(len(V), e.counts, z.mode, z.sample_points,
+                              correlated=config.sampling.correlation_length > 0)
+    over = estimate.over_limit()
+    if over and not allow_large:
+        raise ValueError(f"this study is too large to run by default ({', '.join(over)}): "
+                         f"{estimate.describe()}; use fewer control points or sample_points, "
+                         "or allow large studies (--allow-large)")
     t0 = time.perf_counter()
     report("envelope", 0.0)
-    e = config.envelope
     env = Envelope.around(V, counts=tuple(e.counts), basis=e.basis,
                           degree=tuple(e.degree) if isinstance(e.degree, list) else e.degree,
                           knots=e.knots, weights=e.weights, frame=e.frame, padding=e.padding)
     W = env.weights(V)
     timings["envelope"] = time.perf_counter() - t0
-    return PreparedStudy(V, faces_arr, normals, normals_safe, limits, env, W, messages, mesh_report.problems())
+    return PreparedStudy(V, faces_arr, normals, normals_safe, limits, env, W, messages, mesh_report.problems(),
+                         t_joints, estimate)
 
 
-def solve_study_zones(config: StudyConfig, prep: PreparedStudy, correlation: bool = True):
+def solve_study_zones(config: StudyConfig, prep: PreparedStudy, correlation: bool = True, progress=None):
     """Influence radii for a prepared study. Returns (RadiiResult, messages).
 
     With ``correlation`` (default) a spatial correlation of the sampling is
-    accounted for in statistical mode."""
+    accounted for in statistical mode. ``progress(detail: str)`` is called
+    as the solver advances (every round and Newton step)."""
     z = config.zones
     corr = correlation_matrix(prep.envelope.control_points(), config.sampling.correlation_length) \
         if correlation else None
@@ -421,14 +349,16 @@ def solve_study_zones(config: StudyConfig, prep: PreparedStudy, correlation: boo
         zones = solve_radii(prep.envelope, prep.vertices, prep.normals_safe, prep.limits,
                             mode=z.mode, eta=z.eta, objective=z.objective,
                             frozen=_frozen_spec(z.frozen), max_radius=z.max_radius or None,
-                            sample_points=z.sample_points, weights=prep.W, correlation=corr)
+                            sample_points=z.sample_points, weights=prep.W, correlation=corr,
+                            progress=progress)
     messages = [str(w.message) for w in caught]
     messages += [m for m in zones.messages if m not in messages]
     return zones, messages
 
 
 # ---------------------------------------------------------------- pieces
-def _limits(config: StudyConfig, n: int, groups: dict) -> Limits:
+def resolve_limits(config: StudyConfig, n: int, groups: dict) -> Limits:
+    """The study's deviation limits on ``n`` vertices: the default, the regions, the exclusions."""
     spec = config.tolerance_spec()
     tol = Tolerance(spec["lower"], spec["upper"])
     for reg in config.tolerance.regions:
@@ -539,19 +469,3 @@ def _jsonable(x):
     if isinstance(x, np.bool_):
         return bool(x)
     return x
-
-
-def _replace_folder(new: Path, folder: Path) -> None:
-    """Move ``new`` to ``folder``, replacing an existing folder only at the end."""
-    if folder.exists():
-        old = Path(tempfile.mkdtemp(prefix=f".{folder.name}.old.", dir=folder.parent))
-        os.rmdir(old)
-        os.replace(folder, old)
-        try:
-            os.replace(new, folder)
-        except BaseException:
-            os.replace(old, folder)
-            raise
-        shutil.rmtree(old, ignore_errors=True)
-    else:
-        os.replace(new, folder)

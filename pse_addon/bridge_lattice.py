@@ -65,8 +65,10 @@ def ensure_lattice(part, env, mm_per_unit, collection=None):
 
 
 def find_lattice(part):
+    """The envelope lattice this extension made for ``part`` (None if there is none)."""
     obj = bpy.data.objects.get(names.lattice_name(part.name))
-    return obj if obj is not None and obj.type == "LATTICE" else None
+    ok = obj is not None and obj.type == "LATTICE" and obj.get("pse_part") == part.name
+    return obj if ok else None
 
 
 def remove_lattice(part) -> None:
@@ -75,12 +77,15 @@ def remove_lattice(part) -> None:
         return
     lat = obj.data
     key = lat.shape_keys
-    action = key.animation_data.action if key is not None and key.animation_data else None
+    ad = key.animation_data if key is not None else None
+    actions = [s.action for t in (ad.nla_tracks if ad else []) for s in t.strips
+               if s.action is not None and s.action.get(names.MARK)]
     bpy.data.objects.remove(obj)
     if lat.users == 0:
         bpy.data.lattices.remove(lat)
-    if action is not None and action.users == 0:
-        bpy.data.actions.remove(action)
+    for action in actions:
+        if action.users == 0:
+            bpy.data.actions.remove(action)
 
 
 def selected_points(lattice_obj, counts) -> np.ndarray:

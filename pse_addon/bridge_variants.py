@@ -1,6 +1,12 @@
 """Variants on the timeline: relative shape keys PSE_0001... on the part and on
 its lattice, keyed 0/1/0 with constant interpolation so that frame f shows
-variant f, and the scene frame range covering them."""
+variant f, and the scene frame range covering them.
+
+The keys are animated by an action of ours on an NLA track of its own
+("PSE variants"), never as the active action: an action, NLA track or driver
+the user had on the shape keys stays as it was and keeps animating their keys.
+Everything made here is tagged (``names.MARK``) and only tagged data is removed.
+"""
 
 from __future__ import annotations
 
@@ -27,7 +33,6 @@ def write_variants(part, lattice, env, W, displacements_mm, mm_per_unit, scene) 
     if part.data.shape_keys is None:
         part.shape_key_add(name=names.BASIS, from_mix=False)
     key = me.shape_keys
-    key.use_relative = True
     basis = key.reference_key
     rest = np.empty(n * 3, dtype=np.float32)
     basis.data.foreach_get("co", rest)
@@ -56,42 +61,67 @@ def write_variants(part, lattice, env, W, displacements_mm, mm_per_unit, scene) 
         scene.frame_current = 1
 
 
+def check_shape_keys(part) -> None:
+    """Refuse parts whose shape keys cannot carry relative variants (before anything is written)."""
+    key = part.data.shape_keys
+    if key is not None and not key.use_relative:
+        raise ValueError(f"the shape keys of '{part.name}' are absolute (Relative is off); variants are "
+                         "relative shape keys: switch Relative on, or study a copy of the part")
+
+
 def _key_frames(key, action_name, K) -> None:
-    """One action: key block PSE_000f is 1 on frame f and 0 on its neighbours."""
-    old = bpy.data.actions.get(action_name)
-    if old is not None:
-        bpy.data.actions.remove(old)
-    ad = key.animation_data or key.animation_data_create()
+    """Our action on its own NLA track: key block PSE_000f is 1 on frame f and 0 on its neighbours."""
+    _remove_timeline(key)
     action = bpy.data.actions.new(action_name)
-    ad.action = action
+    action[names.MARK] = True
     constant = compat.interpolation_value("CONSTANT")
-    for q in range(K):
+    paths = [f'key_blocks["{names.SHAPE_KEY.format(q + 1)}"].value' for q in range(K)]
+    curves, slot = compat.new_unassigned_fcurves(action, key, paths)
+    for q, fc in enumerate(curves):
         f = q + 1
-        fc = compat.fcurve(action, key, f'key_blocks["{names.SHAPE_KEY.format(f)}"].value')
         fc.keyframe_points.add(3)
         fc.keyframe_points.foreach_set("co", [f - 1, 0.0, f, 1.0, f + 1, 0.0])
         fc.keyframe_points.foreach_set("interpolation", [constant] * 3)
         fc.update()
+    ad = key.animation_data or key.animation_data_create()
+    track = ad.nla_tracks.new()
+    track.name = names.NLA_TRACK
+    strip = compat.nla_strip(track, names.NLA_TRACK, 0, action, slot)
+    strip.extrapolation = "HOLD"      # 0 beyond the last variant
+    strip.blend_type = "REPLACE"
+
+
+def _remove_timeline(key) -> None:
+    """Remove our NLA track and action from a shape-key datablock (only what we tagged)."""
+    ad = key.animation_data
+    if ad is None:
+        return
+    for track in [t for t in ad.nla_tracks if t.name == names.NLA_TRACK]:
+        actions = [s.action for s in track.strips if s.action is not None and s.action.get(names.MARK)]
+        if len(actions) != len(track.strips):
+            continue                   # a track of that name the user made: not ours
+        ad.nla_tracks.remove(track)
+        for action in actions:
+            if action.users == 0:
+                bpy.data.actions.remove(action)
 
 
 def remove_variants(part) -> None:
-    """Remove the PSE shape keys (the basis stays if other keys remain) and their action."""
+    """Remove the PSE shape keys (the basis stays if other keys remain), their track and action."""
     key = part.data.shape_keys
     if key is not None:
-        if key.animation_data is not None and key.animation_data.action is not None:
-            action = key.animation_data.action
-            if action.name.startswith(names.action_name(part.name)):
-                key.animation_data.action = None
-                if action.users == 0:
-                    bpy.data.actions.remove(action)
+        _remove_timeline(key)
         for kb in [kb for kb in key.key_blocks if kb.name.startswith(names.PREFIX)]:
             part.shape_key_remove(kb)
         key = part.data.shape_keys
-        if key is not None and len(key.key_blocks) == 1 and key.key_blocks[0].name == names.BASIS:
+        if key is not None and len(key.key_blocks) == 1 and key.key_blocks[0].name == names.BASIS \
+                and not _animated(key):
             part.shape_key_remove(key.key_blocks[0])
-    act = bpy.data.actions.get(names.action_name(part.name))
-    if act is not None and act.users == 0:
-        bpy.data.actions.remove(act)
+
+
+def _animated(key) -> bool:
+    ad = key.animation_data
+    return ad is not None and (ad.action is not None or len(ad.nla_tracks) or len(ad.drivers))
 
 
 def variant_count(part) -> int:

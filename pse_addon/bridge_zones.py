@@ -79,8 +79,9 @@ def write_zones(part, centres_mm, radii_mm, frozen, mm_per_unit, collection=None
 
 
 def find_zones(part):
+    """The zones object this extension made for ``part`` (None if there is none)."""
     obj = bpy.data.objects.get(names.zones_name(part.name))
-    return obj if obj is not None and obj.type == "MESH" else None
+    return obj if obj is not None and obj.type == "MESH" and obj.get("pse_part") == part.name else None
 
 
 def remove_zones(part) -> None:

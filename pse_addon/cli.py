@@ -1,25 +1,44 @@
 """PSE Variation command line.
 
     .venv/bin/python pse_addon/cli.py run PRESET.toml [--mesh FILE] [--unit mm|m|in]
-        [--out DIR] [--samples Q] [--variants K] [--seed S] [--mode worst_case|statistical]
+        [--out DIR] [--overwrite] [--samples Q] [--variants K] [--seed S]
+        [--mode worst_case|statistical] [--allow-large]
         [--no-render] [--engine workbench|cycles] [--frames N]
     blender -b -P pse_addon/cli.py -- run PRESET.toml ...
 
 Without --mesh it runs on the built-in demo part. Meshes come in through
 Blender's importers (STL, OBJ, PLY, glTF) or as ``file.blend:ObjectName``.
-Exit codes: 0 success, 2 bad usage or bad input, 1 internal error.
+Exit codes: 0 success, 2 bad usage or bad input, 1 internal error,
+130 / 143 interrupted by SIGINT (Ctrl-C) / SIGTERM.
+
+With the bpy module, everything temporary — Blender's session folder, the
+isolated user-resources folder, the extension link — lives in one private
+folder of the system's temporary directory, removed on every exit path.
 """
 
 from __future__ import annotations
 
 import importlib
+import importlib.util
 import os
+import shutil
 import sys
 import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 REPO = "pse_cli"
+
+
+def _load_interrupts():
+    """core/interrupts.py by path (it imports nothing of the package): signals work before bpy loads."""
+    spec = importlib.util.spec_from_file_location("_pse_interrupts", ROOT / "core" / "interrupts.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+interrupts = _load_interrupts()
 
 
 def _argv():
@@ -29,19 +48,31 @@ def _argv():
     return sys.argv[1:]
 
 
-def _bootstrap():
-    """Import bpy (isolated user folder for the bpy module) and make sure the
-    extension is enabled; returns the extension's package name."""
-    if "bpy" not in sys.modules:
-        os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="pse_cli_user_"))
+def _private_temp() -> Path | None:
+    """A private temporary folder for this run (bpy module only), made the process's TMPDIR
+    before Blender starts so that its session folder goes there too."""
+    if "bpy" in sys.modules:
+        return None                              # inside a Blender binary: it owns its temp folder
+    root = Path(tempfile.mkdtemp(prefix="pse_cli_"))
+    for var in ("TMPDIR", "TEMP", "TMP"):
+        os.environ[var] = str(root)
+    tempfile.tempdir = str(root)
+    user = root / "blender_user"
+    user.mkdir()
+    os.environ["BLENDER_USER_RESOURCES"] = str(user)
+    return root
+
+
+def _bootstrap(root: Path | None):
+    """Import bpy and make sure the extension is enabled; returns the extension's package name."""
     import bpy
     import addon_utils
 
     for mod in list(sys.modules):
         if mod.startswith("bl_ext.") and mod.endswith(".pse_variation") and hasattr(bpy.types.Object, "pse"):
             return mod                       # an installed copy is already enabled
-    user = Path(os.environ.get("BLENDER_USER_RESOURCES") or tempfile.mkdtemp(prefix="pse_cli_user_"))
-    repo_dir = Path(tempfile.mkdtemp(prefix="pse_cli_ext_", dir=user if user.is_dir() else None))
+    base = root if root is not None else Path(tempfile.gettempdir())
+    repo_dir = Path(tempfile.mkdtemp(prefix="pse_cli_ext_", dir=base))
     (repo_dir / "pse_variation").symlink_to(ROOT, target_is_directory=True)
     repos = bpy.context.preferences.extensions.repos
     if REPO not in [r.module for r in repos]:
@@ -57,18 +88,33 @@ def _bootstrap():
 
 def main(argv=None) -> int:
     argv = _argv() if argv is None else argv
+    root = None
     try:
-        package = _bootstrap()
-    except Exception as exc:  # pragma: no cover - a broken installation
-        print(f"error: could not load the PSE Variation extension: {exc}", file=sys.stderr)
-        return 1
-    job = importlib.import_module(f"{package}.pse_addon.job")
-    return job.main(argv)
+        with interrupts.handled():
+            root = _private_temp()
+            try:
+                package = _bootstrap(root)
+            except KeyboardInterrupt:
+                raise
+            except Exception as exc:  # pragma: no cover - a broken installation
+                print(f"error: could not load the PSE Variation extension: {exc}", file=sys.stderr)
+                return 1
+            interrupts.install()            # again: Blender may have set its own handlers on import
+            job = importlib.import_module(f"{package}.pse_addon.job")
+            return job.main(argv)
+    except KeyboardInterrupt:
+        interrupts.ignore_further()
+        print(f"\ninterrupted ({interrupts.name()}): nothing was written", file=sys.stderr, flush=True)
+        return interrupts.exit_code()
+    finally:
+        if root is not None:
+            shutil.rmtree(root, ignore_errors=True)
 
 
 if __name__ == "__main__":
     code = main()
-    if "bpy" in sys.modules and sys.modules["bpy"].app.background and "--" in sys.argv:
-        sys.stdout.flush()
-        os._exit(code)                       # a Blender binary: leave with our exit code
+    sys.stdout.flush()
+    sys.stderr.flush()
+    if "bpy" in sys.modules and (sys.modules["bpy"].app.background and "--" in sys.argv or code >= 128):
+        os._exit(code)                       # a Blender binary, or an interrupted run: leave now, with our code
     sys.exit(code)

@@ -27,6 +27,29 @@ def fcurve(action, datablock, data_path: str, index: int = 0):
     return fc or action.fcurves.new(data_path, index=index)
 
 
+def new_unassigned_fcurves(action, datablock, data_paths):
+    """F-curves of ``action`` for ``datablock`` without assigning the action to it.
+
+    Layered actions (4.4+): a slot for the datablock's ID type, one layer and
+    keyframe strip, and the F-curves in its channel bag. Before 4.4: the
+    action's own F-curves. Returns (F-curves, slot or None).
+    """
+    if hasattr(action, "layers"):
+        slot = action.slots.new(id_type=datablock.id_type, name=datablock.name)
+        strip = action.layers.new("PSE").strips.new(type="KEYFRAME")
+        bag = strip.channelbag(slot, ensure=True)
+        return [bag.fcurves.new(p, index=0) for p in data_paths], slot
+    return [action.fcurves.new(p, index=0) for p in data_paths], None  # pragma: no cover - Blender < 4.4
+
+
+def nla_strip(track, name, start, action, slot):
+    """An NLA strip of ``action`` on ``track`` (with its slot where actions have slots)."""
+    strip = track.strips.new(name, int(start), action)
+    if slot is not None and hasattr(strip, "action_slot"):
+        strip.action_slot = slot
+    return strip
+
+
 def interpolation_value(name: str) -> int:
     """Integer of a keyframe interpolation enum item, for ``foreach_set``."""
     items = bpy.types.Keyframe.bl_rna.properties["interpolation"].enum_items

@@ -73,17 +73,17 @@ def show(part, which: str) -> None:
 
 def remove_heatmaps(part) -> None:
     mod = part.modifiers.get(names.HEATMAP_MODIFIER)
-    if mod is not None:
+    if mod is not None and mod.type == "NODES" and mod.node_group is not None and mod.node_group.get(names.MARK):
         part.modifiers.remove(mod)
     tree = bpy.data.node_groups.get(names.heatmap_group_name(part.name))
-    if tree is not None and tree.users == 0:
+    if tree is not None and tree.users == 0 and tree.get(names.MARK):
         bpy.data.node_groups.remove(tree)
     remove_pse_attributes(part.data)
 
 
 def _add_modifier(part) -> None:
     tree = bpy.data.node_groups.get(names.heatmap_group_name(part.name))
-    if tree is not None:
+    if tree is not None and tree.get(names.MARK) and tree.users == 0:
         bpy.data.node_groups.remove(tree)
     tree = _build_tree(names.heatmap_group_name(part.name))
     mod = part.modifiers.new(names.HEATMAP_MODIFIER, "NODES")
@@ -92,6 +92,7 @@ def _add_modifier(part) -> None:
 
 def _build_tree(name):
     tree = bpy.data.node_groups.new(name, "GeometryNodeTree")
+    tree[names.MARK] = True
     new_socket(tree, "Geometry", "INPUT", "NodeSocketGeometry")
     new_socket(tree, "Geometry", "OUTPUT", "NodeSocketGeometry")
     nodes, links = tree.nodes, tree.links

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import struct
 from pathlib import Path
 
 import bpy
+import numpy as np
 from mathutils import Matrix
 
+from .. import core
 from . import cae
 
 UNITS_MM = {"mm": 1.0, "m": 1000.0, "in": 25.4}
@@ -30,8 +33,18 @@ def import_part(spec: str, scene):
     if not path.is_file():
         raise ValueError(f"mesh file not found: {path}")
     ext = path.suffix.lower()
+    if ext in core.meshfiles.FORMATS:
+        try:
+            core.meshfiles.check_finite(path)     # the file's own numbers, before Blender reads them as 0
+        except (OSError, UnicodeDecodeError, struct.error, KeyError, IndexError, TypeError) as exc:
+            raise ValueError(f"could not read {path.name}: {exc}") from None
     if ext in cae.FORMATS:
         vertices, faces, notes = cae.read_deck(path)
+        bad = ~np.isfinite(vertices).all(axis=1)
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise ValueError(f"{path.name}: {int(bad.sum())} nodes have NaN or infinite coordinates; the first is "
+                             f"node {i} of the shell nodes ({', '.join(f'{c:g}' for c in vertices[i])})")
         from .bridge_mesh import create_part_object
         # Decks carry no unit: create the part in deck units, one unit per scene unit.
         saved = scene.unit_settings.scale_length
@@ -98,6 +111,13 @@ def _from_blend(path: Path, name: str, scene):
     except OSError as exc:
         raise ValueError(f"could not read {path.name}: {exc}") from None
     obj = dst.objects[0]
+    if obj is not None and obj.type == "MESH" and len(obj.data.vertices):
+        co = np.empty(len(obj.data.vertices) * 3, dtype=np.float32)
+        obj.data.vertices.foreach_get("co", co)
+        bad = ~np.isfinite(co.reshape(-1, 3)).all(axis=1)
+        if bad.any():
+            raise ValueError(f"'{name}' in {path.name}: {int(bad.sum())} vertices have NaN or infinite "
+                             f"coordinates; the first is vertex {int(np.argmax(bad))}")
     mm = None
     if dst.scenes:
         mm = 1000.0 * dst.scenes[0].unit_settings.scale_length

@@ -1,6 +1,11 @@
-"""The main job behind the command line: import the part, run the study through
-the same operators as the panel, write the bundle, study.blend, renders and
-the report into a staging folder that replaces ``--out`` only when complete."""
+"""The main job behind the command line: import the part, run the study it
+parsed through the same step functions as the panel's operators, write the
+bundle, study.blend, renders and the report into a staging folder that
+becomes ``--out`` only when complete (see :mod:`core.output`).
+
+Interrupts (KeyboardInterrupt, which ``cli.py`` raises for SIGINT and
+SIGTERM too) pass through to the launcher, which gives exit code 130 / 143
+once every staging and temporary folder is gone."""
 
 from __future__ import annotations
 
@@ -16,7 +21,7 @@ import bpy
 import numpy as np
 
 from .. import core
-from . import bridge_mesh, importers, presets, render, report, runner, store
+from . import bridge_mesh, importers, render, report, runner, units
 
 EXIT_OK, EXIT_INTERNAL, EXIT_USAGE = 0, 1, 2
 
@@ -39,6 +44,9 @@ def parser() -> argparse.ArgumentParser:
                                     "(default: the built-in hinge plate)")
     run.add_argument("--unit", choices=sorted(importers.UNITS_MM), help="unit of the mesh file (default mm)")
     run.add_argument("--out", default="out/study", help="output folder (default out/study)")
+    run.add_argument("--overwrite", action="store_true", help="replace an earlier study in --out")
+    run.add_argument("--allow-large", action="store_true",
+                     help="run a study above the size limits (its time and memory estimate)")
     run.add_argument("--samples", type=int, help="Q, variants analysed")
     run.add_argument("--variants", type=int, help="K, variants kept on the timeline")
     run.add_argument("--seed", type=int, help="random seed")
@@ -54,6 +62,7 @@ def parser() -> argparse.ArgumentParser:
                      help="measured part: mesh file, file.blend:Object, or a point cloud (.xyz, .csv, .txt, .npy)")
     fit.add_argument("--unit", choices=sorted(importers.UNITS_MM), help="unit of the measured file (default mm)")
     fit.add_argument("--out", help="output folder (default STUDY/fit)")
+    fit.add_argument("--overwrite", action="store_true", help="replace an earlier fit in --out")
     fit.add_argument("--noise", type=float, default=0.01, help="measurement noise, mm (capture threshold)")
 
     ops = sub.add_parser("operations", help="variants of a manufacturing operation, inside a study's zones")
@@ -63,6 +72,7 @@ def parser() -> argparse.ArgumentParser:
     ops.add_argument("--axis", choices=["u", "v", "w"], help="pattern axis (default: the longest)")
     ops.add_argument("--direction", choices=["u", "v", "w"], help="move direction (default: the shortest axis)")
     ops.add_argument("--out", help="output folder (default STUDY/operations_PATTERN)")
+    ops.add_argument("--overwrite", action="store_true", help="replace earlier operation variants in --out")
 
     sw = sub.add_parser("sweep", help="resolution sweep: counts 2..6, Bezier and B-spline envelopes")
     sw.add_argument("preset", help="study preset (TOML): tolerance and zone settings")
@@ -71,6 +81,7 @@ def parser() -> argparse.ArgumentParser:
     sw.add_argument("--max-count", type=int, default=6, help="largest control-point count per axis (default 6)")
     sw.add_argument("--samples", type=int, default=300, help="variants sampled per envelope (default 300)")
     sw.add_argument("--out", default="out/sweep", help="output folder (default out/sweep)")
+    sw.add_argument("--overwrite", action="store_true", help="replace an earlier sweep in --out")
     return p
 
 
@@ -103,8 +114,11 @@ def main(argv) -> int:
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    except KeyboardInterrupt:
-        print("\ninterrupted: the output folder was left as it was", file=sys.stderr)
+    except (PermissionError, IsADirectoryError, NotADirectoryError, FileNotFoundError) as exc:
+        print(f"error: {exc.strerror or exc}: {exc.filename or ''}", file=sys.stderr)
+        return EXIT_USAGE
+    except OSError as exc:
+        print(f"error: {exc.strerror or exc}{': ' + str(exc.filename) if exc.filename else ''}", file=sys.stderr)
         return EXIT_INTERNAL
     except Exception:
         traceback.print_exc()
@@ -115,29 +129,19 @@ def main(argv) -> int:
 def _run(args, t0) -> int:
     cfg = core.StudyConfig.from_toml(args.preset, samples=args.samples, variants=args.variants,
                                      seed=args.seed, mode=args.mode)
-    out = Path(args.out).resolve()     # Blender may resolve relative paths against other folders
+    out = core.output.check_output(args.out, args.overwrite)   # refuse before any work
     bpy.ops.wm.read_homefile(use_empty=True)
     scene = bpy.context.scene
     say(f"PSE Variation: preset '{cfg.name}'")
     part = _load_part(args, scene)
     say(f"  part '{part.name}': {len(part.data.vertices)} vertices "
-        f"(1 unit = {1000 * scene.unit_settings.scale_length:g} mm)")
-    frozen = presets.apply_config(part.pse, cfg)
-    counts = tuple(part.pse.counts)
-    store.set_frozen(part, counts, core.resolve_frozen(
-        [tuple(f) if isinstance(f, list) else f for f in frozen] or None, counts))
+        f"(1 unit = {units.mm_per_unit(scene):g} mm)")
     bpy.context.view_layer.objects.active = part
     part.select_set(True)
-    with core.study.staging_folder(out) as tmp:
+    with core.output.staging_folder(out, kind="study", overwrite=args.overwrite) as tmp:
         say(f"  study: Q = {cfg.sampling.samples}, K = {cfg.sampling.variants}, {cfg.zones.mode}")
-        try:
-            bpy.ops.pse.variants_generate()
-        except RuntimeError as exc:
-            msg = str(exc).strip().removeprefix("Error:").strip()
-            if msg.startswith("internal error"):
-                raise RuntimeError(msg) from None
-            raise ValueError(msg) from None
-        result = runner.LAST_RESULTS[part.name]
+        progress = runner.Progress(None, echo=True)
+        result, notes = runner.generate_variants(bpy.context, part, cfg, progress, allow_large=args.allow_large)
         bundle = result.bundle()
         bundle.write_files(tmp)
         images = {}
@@ -159,11 +163,12 @@ def _run(args, t0) -> int:
     y = s["yield"]
     say(f"part-level yield {100 * y['value']:.2f}% (95% CI {100 * y['ci95'][0]:.2f}-{100 * y['ci95'][1]:.2f}%), "
         f"radii {s['zones']['radius_mm']['min']:.3f}-{s['zones']['radius_mm']['max']:.3f} mm")
-    for m in s["messages"]:
-        say(f"note: {m}")
+    for m in notes:
+        say(f"{'warning' if 'implausible' in m else 'note'}: {m}")
     say(f"wrote {args.out}/ in {time.perf_counter() - t0:.1f} s:")
     for p in sorted(out.iterdir()):
-        say(f"  {p.name}{'/' if p.is_dir() else ''}")
+        if not p.name.startswith("."):
+            say(f"  {p.name}{'/' if p.is_dir() else ''}")
     return EXIT_OK
 
 
@@ -253,6 +258,7 @@ def _read_points(spec, unit, scene):
 def _fit(args, t0) -> int:
     study = Path(args.study).resolve()
     bundle = core.load_study(study)
+    core.output.check_output(Path(args.out).resolve() if args.out else study / "fit", args.overwrite)
     bpy.ops.wm.read_homefile(use_empty=True)
     measured = _read_points(args.measured, args.unit, bpy.context.scene)
     say(f"PSE Variation: fitting {len(measured)} measured points to the study in {args.study}")
@@ -260,7 +266,7 @@ def _fit(args, t0) -> int:
     fit = core.fitting.fit_measured(env, bundle.vertices, bundle.normals, measured, bundle.radii,
                                     variants=bundle.displacements, noise_mm=args.noise)
     out = Path(args.out).resolve() if args.out else study / "fit"
-    with core.study.staging_folder(out) as tmp:
+    with core.output.staging_folder(out, kind="fit", overwrite=args.overwrite) as tmp:
         info = fit.to_json()
         if fit.nearest_variant is not None:
             info["nearest_variant_key"] = f"PSE_{fit.nearest_variant + 1:04d}"   # frame = index + 1
@@ -282,6 +288,8 @@ def _fit(args, t0) -> int:
 def _operations(args, t0) -> int:
     study = Path(args.study).resolve()
     bundle = core.load_study(study)
+    core.output.check_output(Path(args.out).resolve() if args.out else study / f"operations_{args.pattern}",
+                             args.overwrite)
     env = bundle.envelope
     U = core.operations.pattern(env, args.pattern, axis=args.axis, direction=args.direction,
                                 frozen=bundle.frozen.astype(bool))
@@ -291,7 +299,7 @@ def _operations(args, t0) -> int:
     t = np.where(bundle.required, np.minimum(bundle.tol_upper, -bundle.tol_lower), np.inf)
     rho = np.max(np.abs(d) / t[:, None], axis=0)
     out = Path(args.out).resolve() if args.out else study / f"operations_{args.pattern}"
-    with core.study.staging_folder(out) as tmp:
+    with core.output.staging_folder(out, kind="operations", overwrite=args.overwrite) as tmp:
         np.savez_compressed(tmp / "operations.npz", displacements=D, amplitudes=amps, pattern=U, rho=rho)
         (tmp / "operations.json").write_text(json.dumps({
             "pattern": args.pattern, "count": args.count,
@@ -311,8 +319,8 @@ def _sweep(args, t0) -> int:
     prep = core.study.prepare_study(cfg, geo.vertices, geo.faces, geo.groups)
     say(f"PSE Variation: resolution sweep on '{part.name}' ({len(geo.vertices)} vertices)")
     rows = _sweep_rows(cfg, prep.vertices, prep.normals_safe, prep.limits, args.max_count, args.samples)
-    out = Path(args.out).resolve()
-    with core.study.staging_folder(out) as tmp:
+    out = core.output.check_output(args.out, args.overwrite)
+    with core.output.staging_folder(out, kind="sweep", overwrite=args.overwrite) as tmp:
         (tmp / "sweep.json").write_text(json.dumps(rows, indent=2) + "\n", encoding="utf-8")
         plot = report.sweep_plot(rows, tmp / "sweep.png")
         report.write_sweep_report(tmp / "sweep.html", rows, plot)

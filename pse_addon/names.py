@@ -11,11 +11,14 @@ STD = "PSE_std"                          # colour: standard deviation / limit
 STAT_ATTRIBUTES = ("PSE_dev_mean", "PSE_dev_std", "PSE_dev_min", "PSE_dev_max", "PSE_exceed_prob")
 INFLUENCE_GROUP = "PSE_P{}_{}_{}"        # vertex group of control point (i, j, k)
 HEATMAP_MODIFIER = "PSE heat map"
+NLA_TRACK = "PSE variants"               # NLA track (and strip) that plays the variant keys
 FIT_KEY = "PSE_fit"                      # shape key of the fitted measured part
 FIT_RESIDUAL = "PSE_fit_residual"        # per-vertex residual of the fit, mm
 FIT_COLOR = "PSE_fit_color"              # colour: |residual| / its maximum
 RESULTS = "pse_results"                  # ID property holding the stored study
-FROZEN = "pse_frozen"                    # ID property: frozen flags (g,)
+CONFIG = "pse_config"                    # ID property: the whole study configuration (JSON)
+STASH = "pse_stash"                      # ID property: scene settings a study changed, restored by Clear
+MARK = "pse_variation"                   # ID property on every datablock the extension creates
 
 
 def lattice_name(part_name: str) -> str:

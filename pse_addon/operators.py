@@ -12,7 +12,7 @@ import numpy as np
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 
 from .. import core
-from . import bridge_lattice, bridge_zones, names, presets, runner, store
+from . import bridge_lattice, bridge_zones, config_store, names, presets, runner, store
 
 
 class _PSEOperator:
@@ -54,7 +54,7 @@ class PSE_OT_envelope_create(_PSEOperator, bpy.types.Operator):
 
     def run(self, context, progress):
         part = runner.part_from_context(context)
-        lattice, env, notes = runner.create_envelope(context, part)
+        lattice, env, notes = runner.create_envelope(context, part, config_store.config_of(part))
         self.note(notes)
         self.report({"INFO"}, f"envelope {env.counts[0]}x{env.counts[1]}x{env.counts[2]} {env.basis}, "
                               f"{' x '.join(f'{x:.1f}' for x in env.size)} mm")
@@ -67,13 +67,17 @@ class PSE_OT_zones_compute(_PSEOperator, bpy.types.Operator):
     bl_idname = "pse.zones_compute"
     bl_label = "Compute Zones"
 
+    allow_large: BoolProperty(name="Allow large", default=False,
+                              description="Run even above the size limits (time and memory estimate)")
+
     @classmethod
     def poll(cls, context):
         return _mesh_poll(context)
 
     def run(self, context, progress):
         part = runner.part_from_context(context)
-        zones, notes = runner.compute_zones(context, part, progress)
+        zones, notes = runner.compute_zones(context, part, config_store.config_of(part), progress,
+                                            allow_large=self.allow_large)
         self.note(notes)
         s = zones.stats()
         self.report({"INFO"}, f"radii {s['min']:.3f} .. {s['max']:.3f} mm (mean {s['mean']:.3f}), {zones.status}")
@@ -86,13 +90,17 @@ class PSE_OT_variants_generate(_PSEOperator, bpy.types.Operator):
     bl_idname = "pse.variants_generate"
     bl_label = "Generate Variants"
 
+    allow_large: BoolProperty(name="Allow large", default=False,
+                              description="Run even above the size limits (time and memory estimate)")
+
     @classmethod
     def poll(cls, context):
         return _mesh_poll(context)
 
     def run(self, context, progress):
         part = runner.part_from_context(context)
-        result, notes = runner.generate_variants(context, part, progress)
+        result, notes = runner.generate_variants(context, part, config_store.config_of(part), progress,
+                                                 allow_large=self.allow_large)
         self.note(notes)
         lo, hi = result.mc.yield_ci()
         self.report({"INFO"}, f"{len(result.displacements)} variants on frames 1-{len(result.displacements)}; "
@@ -121,13 +129,7 @@ class _FreezeBase(_PSEOperator):
         picked = bridge_lattice.selected_points(lattice, counts)
         if not len(picked):
             raise ValueError("select lattice points in Edit Mode first")
-        g = int(np.prod(counts))
-        raw = part.get(names.FROZEN)
-        mask = np.asarray(list(raw), dtype=bool) if raw is not None and len(raw) == g else np.zeros(g, bool)
-        mask[picked] = self.freeze
-        if mask.all():
-            raise ValueError("that would freeze every control point: nothing could move")
-        store.set_frozen(part, counts, mask)
+        mask = config_store.set_frozen_points(part, counts, picked, self.freeze)
         results = store.load_results(part)
         if results is not None and bridge_zones.find_zones(part) is not None:
             radii = np.where(mask, 0.0, results["radii"])
@@ -169,11 +171,7 @@ class PSE_OT_preset_apply(_PSEOperator, bpy.types.Operator):
 
     def run(self, context, progress):
         part = runner.part_from_context(context)
-        cfg = core.StudyConfig.from_toml(self.filepath)
-        frozen = presets.apply_config(part.pse, cfg)
-        counts = tuple(part.pse.counts)
-        mask = core.resolve_frozen([tuple(f) if isinstance(f, list) else f for f in frozen] or None, counts)
-        store.set_frozen(part, counts, mask)
+        cfg = presets.apply_preset(part, self.filepath)
         self.report({"INFO"}, f"preset '{cfg.name}' applied")
         return {"FINISHED"}
 
@@ -202,8 +200,7 @@ class PSE_OT_preset_save(_PSEOperator, bpy.types.Operator):
         path = presets.user_dir(create=True) / f"{safe}.toml"
         if path.exists() and not self.overwrite:
             raise ValueError(f"a preset named '{safe}' exists; tick Overwrite to replace it")
-        counts = tuple(part.pse.counts)
-        text = presets.to_toml(part.pse, safe, [list(f) for f in store.frozen_list(part, counts)])
+        text = presets.preset_text(part, safe)
         core.StudyConfig.from_dict(tomllib.loads(text))   # what we write must load back
         path.write_text(text, encoding="utf-8")
         self.report({"INFO"}, f"preset saved: {path}")
@@ -305,7 +302,7 @@ class PSE_OT_results_clear(_PSEOperator, bpy.types.Operator):
 
     def run(self, context, progress):
         part = runner.part_from_context(context)
-        runner.clear_results(part)
+        runner.clear_results(part, bpy.data.scenes)
         self.report({"INFO"}, f"study results removed from '{part.name}'")
         return {"FINISHED"}
 

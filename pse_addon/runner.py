@@ -1,8 +1,11 @@
-"""What the operators compute: read the part, run the engine, write the scene.
+"""What the operators and the command line compute: read the part, run the
+engine, write the scene.
 
-Every function first computes everything (where bad input raises
-``ValueError``) and only then touches the scene, so a user error leaves the
-scene as it was.
+Every step takes the study's :class:`core.StudyConfig` as a value (the
+operators pass the part's stored configuration, the command line the preset
+it parsed) and returns its results as values. Each first computes everything
+(where bad input raises ``ValueError``) and only then touches the scene, so a
+user error leaves the scene as it was.
 """
 
 from __future__ import annotations
@@ -14,30 +17,34 @@ import bpy
 import numpy as np
 
 from .. import core
-from . import bridge_lattice, bridge_mesh, bridge_variants, bridge_zones, heatmap, names, presets, store
-
-
-#: The last full study result per part name (the command line saves its bundle).
-LAST_RESULTS = {}
+from . import bridge_lattice, bridge_mesh, bridge_variants, bridge_zones, config_store, heatmap, names, stash, store
 
 
 class Progress:
-    """Window-manager progress, and one line per phase on stdout in background mode."""
+    """Window-manager progress, and one line per phase on stdout in background
+    mode (a detail line, e.g. the zone solver's round, every few seconds)."""
 
-    def __init__(self, context):
+    def __init__(self, context, echo=None, every=3.0):
         self.wm = context.window_manager if context is not None else None
         self.phase = None
-        self.t0 = time.perf_counter()
-        self.echo = bpy.app.background
+        self.t0 = self.last = time.perf_counter()
+        self.echo = bpy.app.background if echo is None else echo
+        self.every = every
         if self.wm is not None:
             self.wm.progress_begin(0, 100)
 
-    def __call__(self, phase, fraction):
+    def __call__(self, phase, fraction, detail=None):
         if self.wm is not None:
             self.wm.progress_update(int(100 * fraction))
-        if self.echo and phase != self.phase:
-            self.phase = phase
-            print(f"  {phase} ({time.perf_counter() - self.t0:.1f} s)", flush=True)
+        if not self.echo:
+            return
+        now = time.perf_counter()
+        if phase != self.phase:
+            self.phase, self.last = phase, now
+            print(f"  {phase} ({now - self.t0:.1f} s)" + (f": {detail}" if detail else ""), flush=True)
+        elif detail and now - self.last >= self.every:
+            self.last = now
+            print(f"    {detail} ({now - self.t0:.1f} s)", flush=True)
 
     def end(self):
         if self.wm is not None:
@@ -55,25 +62,25 @@ def part_from_context(context):
     return obj
 
 
-def _prepare(context, part, samples=None, variants=None, progress=None):
+def _prepare(context, part, cfg, progress=None, allow_large=False):
     geo = bridge_mesh.read_part(part, context.evaluated_depsgraph_get(), context.scene)
-    counts = tuple(part.pse.counts)
-    cfg = presets.config_from_settings(part.pse, store.frozen_list(part, counts), samples, variants)
-    prep = core.study.prepare_study(cfg, geo.vertices, geo.faces, geo.groups, progress)
-    return geo, cfg, prep
+    prep = core.study.prepare_study(cfg, geo.vertices, geo.faces, geo.groups, progress, allow_large=allow_large)
+    return geo, prep
 
 
-def create_envelope(context, part):
-    """Build the lattice from the part and the envelope settings."""
-    geo, cfg, prep = _prepare(context, part, samples=1, variants=1)
+def create_envelope(context, part, cfg):
+    """Build the lattice from the part and the envelope settings of ``cfg``."""
+    geo, prep = _prepare(context, part, cfg)
     lattice = bridge_lattice.ensure_lattice(part, prep.envelope, geo.mm_per_unit)
-    return lattice, prep.envelope, geo.notes
+    return lattice, prep.envelope, geo.notes + prep.messages
 
 
-def compute_zones(context, part, progress=None):
+def compute_zones(context, part, cfg, progress=None, allow_large=False):
     """Influence radii: lattice, zone spheres, influence vertex groups."""
-    geo, cfg, prep = _prepare(context, part, samples=1, variants=1, progress=progress)
-    zones, messages = core.study.solve_study_zones(cfg, prep)
+    geo, prep = _prepare(context, part, cfg, progress, allow_large)
+    zones, messages = core.study.solve_study_zones(
+        cfg, prep, progress=None if progress is None else (lambda text: progress("zones", 0.0, text)))
+    messages = prep.messages + messages
     env = prep.envelope
     # Scene writes from here on.
     bridge_lattice.ensure_lattice(part, env, geo.mm_per_unit)
@@ -88,16 +95,20 @@ def compute_zones(context, part, progress=None):
     return zones, geo.notes + messages
 
 
-def generate_variants(context, part, progress=None):
-    """The whole study: zones, Q analysed variants, K kept on the timeline, heat maps."""
+def generate_variants(context, part, cfg, progress=None, allow_large=False):
+    """The whole study: zones, Q analysed variants, K kept on the timeline, heat maps.
+
+    Returns (core.StudyResult, notes). The part's stored configuration
+    becomes ``cfg`` (what ran is what the panel then shows)."""
     geo = bridge_mesh.read_part(part, context.evaluated_depsgraph_get(), context.scene)
-    counts = tuple(part.pse.counts)
-    cfg = presets.config_from_settings(part.pse, store.frozen_list(part, counts))
-    result = core.run_study(cfg, geo.vertices, geo.faces, geo.groups, progress=progress)
+    bridge_variants.check_shape_keys(part)
+    result = core.run_study(cfg, geo.vertices, geo.faces, geo.groups, progress=progress, allow_large=allow_large)
     W = result.weights
     d = core.deviations(W, result.normals, result.displacements)            # (V, K)
     ratios = heatmap.deviation_ratio(d, result.limits.lower, result.limits.upper, result.limits.required)
     # Scene writes from here on.
+    stash.remember(part, context.scene)
+    config_store.store(part, cfg)
     mm = geo.mm_per_unit
     env = result.envelope
     lattice = bridge_lattice.ensure_lattice(part, env, mm)
@@ -118,13 +129,12 @@ def generate_variants(context, part, progress=None):
     s.has_zones = s.has_variants = True
     s.heatmap = "DEVIATION"
     _vertex_color_shading(context)
-    LAST_RESULTS.clear()
-    LAST_RESULTS[part.name] = result
     return result, geo.notes + result.messages
 
 
-def clear_results(part) -> None:
-    """Remove everything a study put on the part and around it."""
+def clear_results(part, scenes=None) -> None:
+    """Remove everything a study put on the part and around it, and put back the
+    scene settings it changed (frame range, colour type, active colour attribute)."""
     bridge_variants.remove_variants(part)
     heatmap.remove_heatmaps(part)
     bridge_mesh.remove_influence_groups(part)
@@ -138,6 +148,7 @@ def clear_results(part) -> None:
     s.yield_value = s.yield_lo = s.yield_hi = 0.0
     s.radius_min = s.radius_mean = s.radius_max = 0.0
     s.calibration_factor = 1.0
+    stash.restore(part, bpy.data.scenes if scenes is None else scenes)
 
 
 def _vertex_color_shading(context) -> None:
@@ -215,11 +226,10 @@ def operation_variants(context, part, kind, count, axis=None, direction=None):
     U = core.operations.pattern(env, kind, axis=axis, direction=direction, frozen=results["frozen"])
     D, amps = core.operations.operation_variants(U, results["radii"], count)
     d = core.deviations(W, N, D)
-    cfg = presets.config_from_settings(part.pse, store.frozen_list(part, tuple(env.counts)))
-    spec = cfg.tolerance_spec()
-    lim = core.Tolerance(spec["lower"], spec["upper"]).resolve(len(N))
+    lim = core.study.resolve_limits(config_store.config_of(part), len(N), geo.groups)
     ratios = heatmap.deviation_ratio(d, lim.lower, lim.upper, lim.required)
     # Scene writes from here on.
+    stash.remember(part, context.scene)
     lattice = bridge_lattice.ensure_lattice(part, env, geo.mm_per_unit)
     bridge_variants.write_variants(part, lattice, env, W, D, geo.mm_per_unit, context.scene)
     stats = {}

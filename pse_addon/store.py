@@ -83,18 +83,3 @@ def _envelope_from(env):
         if n in env:
             arrays[n] = np.asarray(env[n], dtype=float)
     return core.Envelope.from_dict(arrays)
-
-
-def frozen_list(part, counts) -> list:
-    """Frozen control points of ``part`` as (i, j, k) triples."""
-    raw = part.get(names.FROZEN)
-    if raw is None:
-        return []
-    mask = np.asarray(list(raw), dtype=bool)
-    if mask.size != int(np.prod(counts)):
-        return []          # the net changed size: earlier flags no longer apply
-    return [tuple(int(a) for a in np.unravel_index(J, counts)) for J in np.flatnonzero(mask)]
-
-
-def set_frozen(part, counts, mask) -> None:
-    part[names.FROZEN] = np.asarray(mask, dtype=int).tolist()

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import bpy
 
-from . import names, presets, store
+from . import config_store, names, presets
 
 
 def _part(context):
@@ -72,13 +72,33 @@ class PSE_PT_part(_Panel, bpy.types.Panel):
         for i, r in enumerate(s.regions):
             row = box.row(align=True)
             row.prop_search(r, "group", part, "vertex_groups", text="")
+            row.prop(r, "kind", text="")
             sub = row.row(align=True)
-            sub.enabled = not r.exclude
-            sub.prop(r, "limit", text="mm")
-            row.prop(r, "exclude", text="", icon="CANCEL")
+            if r.kind == "LIMIT":
+                sub.prop(r, "limit", text="mm")
+            elif r.kind == "PROFILE":
+                sub.prop(r, "profile", text="zone")
+            elif r.kind == "LOWER_UPPER":
+                sub.prop(r, "lower", text="")
+                sub.prop(r, "upper", text="")
             op = row.operator("pse.region_remove", text="", icon="X")
             op.index = i
         box.operator("pse.region_add", text="Add Region", icon="ADD")
+        _draw_no_widget(layout, part)
+
+
+def _draw_no_widget(layout, part):
+    """The preset's keys the panel has no widget for: kept, saved unchanged, resettable."""
+    rows = config_store.describe_no_widget(config_store.raw(part))
+    if not rows:
+        return
+    box = layout.box()
+    box.label(text="From the preset (kept as given)", icon="PRESET")
+    for section, key, text in rows:
+        row = box.row(align=True)
+        row.label(text=f"{section}.{key} = {text}")
+        op = row.operator("pse.config_key_reset", text="", icon="X")
+        op.section, op.key = section, key
 
 
 class PSE_PT_envelope(_Panel, bpy.types.Panel):
@@ -91,7 +111,11 @@ class PSE_PT_envelope(_Panel, bpy.types.Panel):
         layout.prop(s, "counts")
         layout.prop(s, "basis")
         if s.basis != "bezier":
-            layout.prop(s, "degree")
+            row = layout.row(align=True)
+            row.prop(s, "degree_custom")
+            sub = row.row(align=True)
+            sub.enabled = s.degree_custom
+            sub.prop(s, "degree", text="")
         layout.prop(s, "frame")
         layout.prop(s, "padding")
         layout.operator("pse.envelope_create", icon="LATTICE_DATA")
@@ -99,9 +123,13 @@ class PSE_PT_envelope(_Panel, bpy.types.Panel):
         row.operator("pse.points_freeze", icon="FREEZE")
         row.operator("pse.points_unfreeze")
         part = _part(context)
-        frozen = store.frozen_list(part, tuple(s.counts))
-        if frozen:
-            layout.label(text=f"{len(frozen)} control points frozen")
+        try:
+            frozen = int(config_store.frozen_mask(part).sum())
+        except ValueError as exc:
+            layout.label(text=f"Frozen points: {exc}", icon="ERROR")
+        else:
+            if frozen:
+                layout.label(text=f"{frozen} control points frozen")
 
 
 class PSE_PT_zones(_Panel, bpy.types.Panel):
@@ -221,9 +249,17 @@ class PSE_OT_region_add(bpy.types.Operator):
         if part is None:
             self.report({"ERROR"}, "select the part first")
             return {"CANCELLED"}
-        r = part.pse.regions.add()
         groups = [g.name for g in part.vertex_groups if not g.name.startswith(names.PREFIX)]
-        r.group = groups[0] if groups else ""
+        data = config_store.raw(part)
+        entries = config_store.region_entries(data)
+        half = min(part.pse.upper, -part.pse.lower) if part.pse.tolerance_kind == "LOWER_UPPER" else \
+            0.5 * part.pse.profile if part.pse.tolerance_kind == "PROFILE" else part.pse.limit
+        regions = [e for e in entries if e["kind"] != "EXCLUDE"]
+        excluded = [e for e in entries if e["kind"] == "EXCLUDE"]
+        regions.append({"group": groups[0] if groups else "", "limit": config_store.float_from_widget(half),
+                        "kind": "LIMIT"})
+        config_store.set_region_entries(data, regions + excluded)
+        config_store.write(part, data)
         return {"FINISHED"}
 
 
@@ -238,11 +274,37 @@ class PSE_OT_region_remove(bpy.types.Operator):
 
     def execute(self, context):
         part = _part(context)
-        if part is None or not 0 <= self.index < len(part.pse.regions):
+        if part is None:
             return {"CANCELLED"}
-        part.pse.regions.remove(self.index)
+        data = config_store.raw(part)
+        entries = config_store.region_entries(data)
+        if not 0 <= self.index < len(entries):
+            return {"CANCELLED"}
+        del entries[self.index]
+        config_store.set_region_entries(data, entries)
+        config_store.write(part, data)
         return {"FINISHED"}
 
 
-CLASSES = (PSE_MT_presets, PSE_OT_region_add, PSE_OT_region_remove, PSE_PT_part, PSE_PT_envelope,
+class PSE_OT_config_key_reset(bpy.types.Operator):
+    """Remove this setting from the study (its default applies)"""
+
+    bl_idname = "pse.config_key_reset"
+    bl_label = "Reset Setting"
+    bl_options = {"REGISTER", "UNDO"}
+
+    section: bpy.props.StringProperty()
+    key: bpy.props.StringProperty()
+
+    def execute(self, context):
+        part = _part(context)
+        if part is None or (self.section, self.key) not in config_store.NO_WIDGET:
+            self.report({"ERROR"}, f"not a setting that can be reset here: {self.section}.{self.key}")
+            return {"CANCELLED"}
+        default = getattr(getattr(config_store.core.StudyConfig(), self.section), self.key)
+        config_store.put(part, self.section, self.key, default)
+        return {"FINISHED"}
+
+
+CLASSES = (PSE_MT_presets, PSE_OT_region_add, PSE_OT_region_remove, PSE_OT_config_key_reset, PSE_PT_part, PSE_PT_envelope,
            PSE_PT_zones, PSE_PT_variants, PSE_PT_analysis, PSE_PT_render)

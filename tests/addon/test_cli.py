@@ -60,8 +60,8 @@ def test_end_to_end_without_render_and_consistent_outputs(stl_run, small_part):
     tmp, out = stl_run
     assert out.returncode == 0, out.stdout + out.stderr
     res = tmp / "res"
-    assert sorted(p.name for p in res.iterdir()) == ["radii.csv", "report.html", "study.blend",
-                                                      "study.npz", "summary.json"]
+    assert sorted(p.name for p in res.iterdir()) == [".pse_variation.json", "radii.csv", "report.html",
+                                                      "study.blend", "study.npz", "summary.json"]
     b = core.load_study(res)
     # STL stores triangles: Blender merges their corners (in its own order); same points, own coordinates
     key = lambda v: v[np.lexsort(np.round(v, 3).T[::-1])]  # noqa: E731
@@ -157,7 +157,7 @@ def test_failure_part_way_leaves_no_output_and_keeps_an_existing_one(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["frozen.toml"]     # nothing half-written
     (tmp_path / "res").mkdir()
     (tmp_path / "res" / "keep.txt").write_text("earlier results")
-    out = run_cli("run", frozen_all, "--out", "res", cwd=tmp_path)
+    out = run_cli("run", frozen_all, "--out", "res", "--overwrite", cwd=tmp_path)
     assert out.returncode == 2
     assert (tmp_path / "res" / "keep.txt").read_text() == "earlier results"
 

@@ -185,7 +185,8 @@ def test_freeze_points_in_edit_mode(part):
     bpy.ops.object.mode_set(mode="EDIT")
     bpy.ops.pse.points_unfreeze()
     bpy.ops.object.mode_set(mode="OBJECT")
-    assert int(np.sum(list(part[names.FROZEN]))) == 4
+    cs = ext("pse_addon.config_store")
+    assert int(cs.frozen_mask(part).sum()) == 4
 
 
 def test_presets_apply_and_save(part, tmp_path):
@@ -196,7 +197,8 @@ def test_presets_apply_and_save(part, tmp_path):
     assert part.pse.mode == "statistical" and part.pse.use_target_yield
     assert part.pse.target_yield == pytest.approx(0.9973)
     bpy.ops.pse.preset_apply(filepath=str(shipped["local_flange"]))
-    assert int(np.sum(list(part[names.FROZEN]))) == 12
+    assert int(ext("pse_addon.config_store").frozen_mask(part).sum()) == 12
+    assert ext("pse_addon.config_store").get(part, "zones", "frozen") == ["w=0", "w=1"]   # rows kept as given
     part.pse.limit = 0.7
     assert bpy.ops.pse.preset_save(name="my flange") == {"FINISHED"}
     mine = {name: path for name, path, user in presets.list_presets() if user}
@@ -205,7 +207,7 @@ def test_presets_apply_and_save(part, tmp_path):
     folders = [Path(p).resolve() for p in presets.search_paths()]
     assert folders[0] == presets.SHIPPED.resolve() and mine["my_flange"].parent.resolve() in folders
     cfg = core.StudyConfig.from_toml(mine["my_flange"])
-    assert cfg.tolerance.limit == pytest.approx(0.7) and len(cfg.zones.frozen) == 12
+    assert cfg.tolerance.limit == 0.7 and cfg.zones.frozen == ["w=0", "w=1"]      # exact, rows as given
     with pytest.raises(RuntimeError, match="exists"):
         bpy.ops.pse.preset_save(name="my flange")
     with pytest.raises(RuntimeError, match="unknown key"):
@@ -218,7 +220,7 @@ def test_presets_apply_and_save(part, tmp_path):
     ("no_active", "no active object"),
     ("camera", "not a mesh"),
     ("empty_mesh", "empty"),
-    ("zero_tolerance", "tolerance must be > 0"),
+    ("zero_tolerance", "tolerance.limit must be > 0"),
     ("all_frozen", "all control points are frozen"),
 ])
 def test_bad_input_gets_a_clear_report_and_leaves_the_scene_as_it_was(part, case, match):
@@ -236,7 +238,7 @@ def test_bad_input_gets_a_clear_report_and_leaves_the_scene_as_it_was(part, case
     elif case == "zero_tolerance":
         part.pse.limit = 0.0
     elif case == "all_frozen":
-        part[names.FROZEN] = [1] * 24
+        ext("pse_addon.config_store").put(part, "zones", "frozen", ["u=0", "u=1"])
     before = snapshot()
     for op in (bpy.ops.pse.variants_generate, bpy.ops.pse.zones_compute):
         if case in ("no_active", "camera"):

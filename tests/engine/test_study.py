@@ -172,36 +172,50 @@ def test_bad_meshes_get_clear_errors(part):
     v[3, 1] = np.nan
     with pytest.raises(ValueError, match="NaN"):
         run_study(cfg, v, part.faces)
-    fin = np.vstack([part.faces, [[part.faces[0, 0], part.faces[0, 1], 5]]])
-    fin = np.vstack([fin, [[part.faces[0, 0], part.faces[0, 1], 9]]])
-    with pytest.raises(ValueError, match="non-manifold"):
-        run_study(cfg, part.vertices, fin)
     extra = np.vstack([part.vertices, [[1.0, 1.0, 1.0]]])
     with pytest.raises(ValueError, match="no normal"):
         run_study(cfg, extra, part.faces)
 
 
-def test_failed_save_leaves_the_existing_folder_untouched(part, tmp_path, monkeypatch):
-    res = run_study(StudyConfig.from_dict({"sampling": {"samples": 50, "variants": 2}}),
-                    part.vertices, part.faces)
-    target = tmp_path / "out"
-    target.mkdir()
-    (target / "precious.txt").write_text("keep me")
-    import core.study as study_mod
+def t_joint_part(n=13, fin_rows=5):
+    """A 120 x 60 mm web (z = 0, quads) with a 20 mm fin standing on its middle line x = 60:
+    every fin edge on that line is shared by three faces (two web quads and one fin quad)."""
+    xs, ys = np.linspace(0, 120, n), np.linspace(0, 60, 7)
+    X, Y = np.meshgrid(xs, ys, indexing="ij")
+    web = np.column_stack([X.ravel(), Y.ravel(), np.zeros(X.size)])
+    idx = np.arange(X.size).reshape(X.shape)
+    quads = [[idx[i, j], idx[i + 1, j], idx[i + 1, j + 1], idx[i, j + 1]]
+             for i in range(n - 1) for j in range(len(ys) - 1)]
+    mid = n // 2
+    zs = np.linspace(0, 20, fin_rows)[1:]
+    fin = np.array([[60.0, y, z] for z in zs for y in ys])
+    fidx = np.vstack([idx[mid], len(web) + np.arange(len(fin)).reshape(len(zs), len(ys))])
+    quads += [[fidx[a, j], fidx[a, j + 1], fidx[a + 1, j + 1], fidx[a + 1, j]]
+              for a in range(len(zs)) for j in range(len(ys) - 1)]
+    return np.vstack([web, fin]), np.array(quads)
 
-    def boom(*a, **k):
-        raise OSError("disk full")
 
-    monkeypatch.setattr(study_mod.json, "dumps", boom)
-    with pytest.raises(OSError, match="disk full"):
-        res.save(target)
-    assert (target / "precious.txt").read_text() == "keep me"
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]       # no temporary left behind
-    monkeypatch.undo()
-    res.save(target)
-    assert not (target / "precious.txt").exists() and (target / "study.npz").exists()
-    fresh = tmp_path / "new"
-    res.save(fresh)
-    assert sorted(p.name for p in fresh.iterdir()) == ["radii.csv", "study.npz", "summary.json"]
-    with pytest.raises(ValueError, match="not a study folder"):
-        load_study(tmp_path)
+def test_t_joints_run_with_each_face_on_its_own_side_and_a_note():
+    V, F = t_joint_part()
+    cfg = StudyConfig.from_dict({"envelope": {"counts": [3, 3, 2]},
+                                 "sampling": {"samples": 200, "variants": 2}})
+    res = run_study(cfg, V, F)
+    assert res.t_joint_edges == 6                          # the fin's foot: 6 edges along y
+    s = res.summary()
+    assert s["part"]["t_joint_edges"] == 6
+    assert any("6 edges are shared by three or more faces" in m for m in s["messages"])
+    # independent normals: each face's triangles (fan, its own winding) add their area vector
+    # at their corners, whatever the number of faces on an edge
+    acc = np.zeros_like(V)
+    for q in F:
+        for tri in ((q[0], q[1], q[2]), (q[0], q[2], q[3])):
+            a, b, c = V[list(tri)]
+            for v in tri:
+                acc[v] += 0.5 * np.cross(b - a, c - a)
+    expected = acc / np.linalg.norm(acc, axis=1, keepdims=True)
+    np.testing.assert_allclose(res.normals, expected, atol=1e-12)
+    foot = np.flatnonzero((V[:, 0] == 60.0) & (V[:, 2] == 0.0))
+    assert np.all(np.abs(res.normals[foot, 0]) > 0.1)     # the fin's side counts at its foot
+    assert res.mc.yield_ == 1.0 and np.all(np.isfinite(res.radii))
+
+

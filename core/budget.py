@@ -1,0 +1,106 @@
+"""What a study will cost before it runs: memory and time of the envelope
+weights and the influence-zone solve, from the number of vertices V,
+control points g and constraints, and the documented limits above which a
+study is refused unless the caller allows it (``--allow-large``).
+
+The model (2-core machine of 2026, numpy with OpenBLAS; coefficients fitted to
+``make bench`` runs at g = 64 ... 1000 and V = 10^4 ... 10^6):
+
+* memory: the dense weights W (V x g, float64), their squares in statistical
+  mode, the working set of the interior-point method (up to about 60 g rows of
+  g) and three g x g matrices;
+* time: ``T_W V g`` (weights, constraint generation, utilization) plus
+  ``T_NEWTON g^3`` (about a hundred dense Newton steps of the interior point
+  method); spatial correlation adds cutting-plane rounds (``x CORRELATED``).
+
+The estimate is for planning, not a promise: it is usually within a factor of
+two. Local B-spline bases are sparse and cost far less; they are estimated as
+dense (an upper bound).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+__all__ = ["Estimate", "estimate_study", "MAX_SECONDS", "MAX_BYTES", "MAX_CONTROL_POINTS"]
+
+#: Refuse above these (seconds of the zone phase, bytes of peak memory, control points).
+MAX_SECONDS = 600.0
+MAX_BYTES = 8 * 1024**3
+MAX_CONTROL_POINTS = 4096
+
+T_W = 1.0e-7          # s per vertex and control point
+T_NEWTON = 1.7e-8     # s per g^3
+CORRELATED = 3.0      # factor for the cutting-plane rounds of correlated statistical zones
+
+
+@dataclass
+class Estimate:
+    """Estimated cost of the weights and zones of a study.
+
+    Attributes
+    ----------
+    seconds : float
+        Zone phase, including building W.
+    bytes : int
+        Peak memory of the weights and the solver.
+    g, constraints : int
+    """
+
+    seconds: float
+    bytes: int
+    g: int
+    constraints: int
+
+    def describe(self) -> str:
+        return (f"{self.g} control points and {self.constraints} constraints: about "
+                f"{_duration(self.seconds)} and {self.bytes / 1024**3:.1f} GB")
+
+    def over_limit(self) -> list[str]:
+        """Which documented limits the estimate exceeds (empty: within them)."""
+        out = []
+        if self.g > MAX_CONTROL_POINTS:
+            out.append(f"more than {MAX_CONTROL_POINTS} control points")
+        if self.seconds > MAX_SECONDS:
+            out.append(f"more than {_duration(MAX_SECONDS)}")
+        if self.bytes > MAX_BYTES:
+            out.append(f"more than {MAX_BYTES / 1024**3:.0f} GB")
+        return out
+
+
+def estimate_study(n_vertices: int, counts, mode: str = "worst_case", constraints: int | None = None,
+                   correlated: bool = False) -> Estimate:
+    """Estimate the weights + zones cost of a study.
+
+    Parameters
+    ----------
+    n_vertices : int
+        V, vertices of the part.
+    counts : 3 ints
+        Control points per axis.
+    mode : {"worst_case", "statistical"}
+    constraints : int, optional
+        Sample points where the constraints are imposed (default: every vertex).
+    correlated : bool
+        Statistical zones with a spatial correlation.
+    """
+    g = 1
+    for c in counts:
+        g *= int(c)
+    V = int(n_vertices)
+    m = V if constraints is None else min(V, int(constraints))
+    dense = 8 * V * g * (2 if mode == "statistical" else 1)
+    working = 8 * min(m, 60 * g) * g
+    newton = 3 * 8 * g * g
+    seconds = T_W * (V + m) * g + T_NEWTON * g**3
+    if correlated and mode == "statistical":
+        seconds *= CORRELATED
+    return Estimate(float(seconds), int(dense + working + newton), g, m)
+
+
+def _duration(s: float) -> str:
+    if s < 90:
+        return f"{s:.0f} s"
+    if s < 5400:
+        return f"{s / 60:.0f} min"
+    return f"{s / 3600:.1f} h"

@@ -1,0 +1,294 @@
+"""The convex programs behind :func:`core.zones.solve_radii`.
+
+All solve ``maximize objective(x)  s.t.  G x <= 1, x <= cap`` over a
+constraint operator ``G`` (``core.zones._Constraints``: rows formed on
+demand) with constraint generation:
+
+* :func:`_uniform` — one radius, closed form;
+* :func:`_max_volume` — ``max sum log x`` by a primal-dual interior point
+  method (:func:`_ipm_log`);
+* :func:`_max_min` — ``max min x`` then ``max sum x`` (HiGHS linear programs);
+* :func:`_correlated` — statistical zones with spatially correlated moves,
+  ``||W_s o r||_C <= t_s``, by Kelley cutting planes over the interior point method.
+
+Each takes ``report(detail: str)`` for progress and returns ``(x, info)``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse as sp
+from scipy.optimize import linprog
+
+#: Relative violation below which a constraint counts as satisfied during
+#: constraint generation; the final radii are scaled to satisfy every
+#: constraint exactly.
+_VIOLATION = 1e-9
+
+#: Working-set rows with a utilization below this are dropped between rounds.
+_PRUNE_BELOW = 0.9
+
+
+def _uniform(G, cap, report=None):
+    """One radius: x = 1 / max row sum (limited by the caps)."""
+    rowsum = G.matvec(np.ones(G.shape[1]))
+    s = int(np.argmax(rowsum))
+    x = np.minimum(np.full(G.shape[1], 1.0 / rowsum[s]), cap)
+    info = {"iterations": 0, "rounds": 1, "n_constraints": 1, "kkt": 0.0, "status": "optimal",
+            "lam_rows": np.array([s]), "lam": np.array([1.0])}
+    return x, info
+
+
+def _max_volume(G, cap, tol=1e-10, max_rounds=60, report=None):
+    """maximize sum log x  s.t.  G x <= 1, x <= cap  (constraint generation + IPM)."""
+    m, n = G.shape
+    rows = _initial_rows(G)
+    rowsum = G.matvec(np.ones(n))
+    x0 = np.minimum(np.full(n, 0.5 / rowsum.max()), 0.5 * cap)
+    total_it = 0
+    status = f"stopped after {max_rounds} constraint rounds (feasible after scaling)"
+    for rnd in range(1, max_rounds + 1):
+        solved = rows
+        step = None if report is None else (lambda k, r=rnd, m=len(solved): report(
+            f"round {r}: {m} constraints, Newton step {k}"))
+        x, lam, nu, it, kkt = _ipm_log(G.rows(solved), cap, x0, tol, report=step)
+        total_it += it
+        u = G.matvec(x)
+        over = np.setdiff1d(np.flatnonzero(u > 1 + _VIOLATION), solved)
+        if len(over) == 0:
+            status = "optimal"
+            break
+        # Drop rows far from active (they cost Newton time and cannot bind soon).
+        rows = np.union1d(solved[u[solved] > _PRUNE_BELOW], _most_violated(G, u, over, n))
+        x0 = 0.9 * x / u.max()
+    x = x / max(1.0, float(u.max()))
+    return x, {"iterations": total_it, "rounds": rnd, "n_constraints": len(solved), "kkt": kkt,
+               "status": status, "lam_rows": solved, "lam": lam}
+
+
+def _ipm_log(G, cap, x0, tol, max_iter=300, report=None):
+    """Primal-dual interior point for: min -sum log x  s.t.  G x <= 1, x <= cap.
+
+    Starts from a strictly feasible x0 and stays primal feasible.
+
+    Returns x, lam (per row of G), nu (per capped column), iterations, KKT residual.
+    """
+    m, n = G.shape
+    capped = np.flatnonzero(np.isfinite(cap))
+    c = cap[capped]
+    x = x0.astype(float).copy()
+    s = 1.0 - G @ x
+    z = c - x[capped]
+    lam = (n / max(m, 1)) * s.mean() / s
+    nu = np.full(len(capped), 1e-3) / np.maximum(z, 1e-300) * (z.mean() if len(z) else 1.0)
+    n_dual = m + len(capped)
+    for it in range(1, max_iter + 1):
+        if report is not None:
+            report(it)
+        grad = -1.0 / x + G.T @ lam
+        grad[capped] += nu
+        gap = lam @ s + nu @ z
+        stat = np.max(np.abs(x * grad))
+        if gap < tol * n and stat < 1e-8:
+            break
+        mu = gap / n_dual
+        # Predictor (affine) step to choose the centring parameter (Mehrotra).
+        Gd = G * np.sqrt(lam / s)[:, None]
+        H = Gd.T @ Gd             # symmetric rank-k update
+        H[np.diag_indices(n)] += 1.0 / x**2
+        H[capped, capped] += nu / z
+        try:
+            cho = sla.cho_factor(H, check_finite=False)
+        except np.linalg.LinAlgError:
+            cho = None
+
+        def direction(sigma_mu):
+            rhs = -grad - G.T @ ((sigma_mu - lam * s) / s)
+            rhs[capped] -= (sigma_mu - nu * z) / z
+            dx = sla.cho_solve(cho, rhs, check_finite=False) if cho is not None else np.linalg.lstsq(H, rhs, rcond=None)[0]
+            ds = -(G @ dx)
+            dz = -dx[capped]
+            dlam = (sigma_mu - lam * s - lam * ds) / s
+            dnu = (sigma_mu - nu * z - nu * dz) / z
+            return dx, ds, dz, dlam, dnu
+
+        dx, ds, dz, dlam, dnu = direction(0.0)
+        ap = _max_step((x, dx), (s, ds), (z, dz))
+        ad = _max_step((lam, dlam), (nu, dnu))
+        mu_aff = ((lam + ad * dlam) @ (s + ap * ds) + (nu + ad * dnu) @ (z + ap * dz)) / n_dual
+        sigma = min(1.0, max(1e-4, (mu_aff / mu) ** 3))
+        dx, ds, dz, dlam, dnu = direction(sigma * mu)
+        ap = min(1.0, 0.995 * _max_step((x, dx), (s, ds), (z, dz)))
+        ad = min(1.0, 0.995 * _max_step((lam, dlam), (nu, dnu)))
+        x_new = x + ap * dx
+        s_new = 1.0 - G @ x_new   # recomputed, not updated, to avoid drift
+        if s_new.min() <= 0 or x_new.min() <= 0:
+            break                 # round-off floor reached: keep the last interior iterate
+        x, s = x_new, s_new
+        z = c - x[capped]
+        lam = lam + ad * dlam
+        nu = nu + ad * dnu
+    grad = -1.0 / x + G.T @ lam
+    grad[capped] += nu
+    kkt = float(max(np.max(np.abs(x * grad)), np.max(lam * s, initial=0.0),
+                    np.max(nu * z, initial=0.0)))
+    return x, lam, nu, it, kkt
+
+
+def _max_step(*pairs) -> float:
+    """Largest a with v + a dv >= 0 for every (v, dv) pair (inf if unbounded)."""
+    a = np.inf
+    for v, dv in pairs:
+        neg = dv < 0
+        if np.any(neg):
+            a = min(a, float(np.min(-v[neg] / dv[neg])))
+    return a
+
+
+def _max_min(G, cap, max_rounds=60, report=None):
+    """maximize min x, then sum x, s.t. G x <= 1, x <= cap (HiGHS, constraint generation)."""
+    m, n = G.shape
+    ub = [(None if not np.isfinite(c) else float(c)) for c in cap]
+    rows = _initial_rows(G)
+    total_it = 0
+    status = f"stopped after {max_rounds} constraint rounds (feasible after scaling)"
+
+    def generate(solve, tol):
+        nonlocal rows, total_it
+        for rnd in range(1, max_rounds + 1):
+            if report is not None:
+                report(f"round {rnd}: {len(rows)} constraints (linear program)")
+            res = solve(G.rows(rows))
+            if res.status != 0:
+                raise RuntimeError(f"max_min LP failed: {res.message}")  # pragma: no cover
+            total_it += int(res.nit)
+            u = G.matvec(np.maximum(res.x[:n], 0.0))
+            over = np.setdiff1d(np.flatnonzero(u > 1 + tol), rows)  # HiGHS is feasible to ~1e-7
+            if len(over) == 0:
+                return res, rnd, True
+            rows = np.union1d(rows, _most_violated(G, u, over, n))
+        return res, rnd, False
+
+    def stage1(Gs):  # max z s.t. Gs x <= 1, z <= x_J
+        A = np.block([[Gs, np.zeros((len(Gs), 1))], [-np.eye(n), np.ones((n, 1))]])
+        b = np.r_[np.ones(len(Gs)), np.zeros(n)]
+        return linprog(np.r_[np.zeros(n), -1.0], A_ub=A, b_ub=b,
+                       bounds=[(0, u) for u in ub] + [(0, None)], method="highs")
+
+    r1, rounds1, ok1 = generate(stage1, _VIOLATION)
+    zmin = float(r1.x[-1]) * (1 - 1e-9)
+
+    def stage2(Gs):  # max sum x s.t. Gs x <= 1, x >= zmin
+        return linprog(-np.ones(n), A_ub=Gs, b_ub=np.ones(len(Gs)),
+                       bounds=[(min(zmin, u if u is not None else zmin), u) for u in ub], method="highs")
+
+    # The second stage is nearly degenerate (many rows almost active at x = zmin);
+    # a looser tolerance ends it, and the final scaling restores exact feasibility.
+    r2, rounds2, ok2 = generate(stage2, 1e-7)
+    if ok1 and ok2:
+        status = "optimal"
+    x = np.maximum(r2.x, 0.0)
+    u = G.matvec(x)
+    x = x / max(1.0, float(u.max()))
+    lam = np.maximum(-np.asarray(r2.ineqlin.marginals), 0.0)
+    return x, {"iterations": total_it, "rounds": rounds1 + rounds2, "n_constraints": len(rows),
+               "kkt": 0.0, "status": status, "lam_rows": rows, "lam": lam}
+
+
+def _correlated_quadratic(W, r, C, block=8192):
+    """``(W_s o r)^T C (W_s o r)`` for every row s of W, in blocks."""
+    out = np.empty(W.shape[0])
+    for lo in range(0, W.shape[0], block):
+        Wr = _dense(W[lo:lo + block]) * r
+        out[lo:lo + block] = np.einsum("vj,vj->v", Wr @ C, Wr)
+    return np.maximum(out, 0.0)
+
+
+def _correlated(W, t, C, cap, r_start, objective, max_rounds=200, tol=1e-7, report=None):
+    """maximize sum log r  s.t.  ||W_s o r||_C <= t_s, r <= cap  (Kelley cutting planes + IPM).
+
+    ``g_s(r) = ||W_s o r||_C / t_s`` is a norm of r, so at any r_bar the cut
+    ``a_s . r <= 1`` with ``a_s = W_s o (C (W_s o r_bar)) / (||W_s o r_bar||_C t_s)``
+    holds for every feasible r (Cauchy-Schwarz) and is tight at r_bar.
+    """
+    m, n = W.shape
+
+    def util(r):
+        return np.sqrt(_correlated_quadratic(W, r, C)) / t
+
+    def cuts(r, idx):
+        Wr = W[idx] * r
+        CWr = Wr @ C
+        norm = np.sqrt(np.maximum(np.einsum("vj,vj->v", CWr, Wr), 1e-300))
+        return W[idx] * CWr / (norm * t[idx])[:, None]
+
+    r = np.where(r_start > 0, r_start, 1.0)
+    u = util(r)
+    r = r / u.max()                                  # feasible start: the independent radii, scaled
+    if objective == "uniform":
+        r1 = np.ones(n)
+        r = r1 / util(r1).max()
+        r = np.minimum(r, cap)
+        return r, {"iterations": 0, "rounds": 1, "n_constraints": 1, "kkt": 0.0, "status": "optimal",
+                   "lam_rows": np.zeros(0, dtype=np.int64), "lam": np.zeros(0)}
+    u = util(r)
+    first = np.unique(np.r_[np.argsort(-u)[: 8 * n], np.argmax(W, axis=0)])
+    A = cuts(r, first)
+    total_it = 0
+    status = f"stopped after {max_rounds} cutting-plane rounds (feasible after scaling)"
+    for rnd in range(1, max_rounds + 1):
+        x0 = np.minimum(0.5 * r / max(1.0, util(r).max()), 0.5 * cap)
+        step = None if report is None else (lambda k, r_=rnd, m=len(A): report(
+            f"cutting-plane round {r_}: {m} cuts, Newton step {k}"))
+        r_new, lam, nu, it, kkt = _ipm_log(A, cap, x0, 1e-10, report=step)
+        total_it += it
+        u = util(r_new)
+        worst = float(u.max())
+        r = r_new
+        if worst <= 1 + tol:
+            status = "optimal"
+            break
+        over = np.flatnonzero(u > 1 + tol)
+        add = over[np.argsort(-u[over])[: 4 * n]]
+        A = np.vstack([A, cuts(r, add)])
+    r = r / max(1.0, float(util(r).max()))
+    return r, {"iterations": total_it, "rounds": rnd, "n_constraints": len(A), "kkt": kkt, "status": status,
+               "lam_rows": np.zeros(0, dtype=np.int64), "lam": np.zeros(0)}
+
+
+
+
+def _most_violated(G, u, over, n):
+    """Rows to add in one constraint-generation round.
+
+    The most violated rows overall, and for each column the violated row it
+    pushes hardest, so that new rows spread over the part instead of
+    clustering where the violation peaks.
+    """
+    top = over[np.argsort(-u[over])[: 2 * n]]
+    chunk = over[np.argsort(-u[over])[: 50 * n]]  # bounded work per round
+    Go = G.rows(chunk) * (u[chunk] - 1.0)[:, None]
+    per_col = chunk[np.argmax(Go, axis=0)][Go.max(axis=0) > 0]
+    return np.union1d(top, per_col)
+
+
+
+def _initial_rows(G, by_sum=64, spread=8):
+    """Rows likely to bind: each column's most influenced row, the largest row
+    sums, and an even subsample of about ``spread * n`` rows."""
+    m, n = G.shape
+    rowsum = G.matvec(np.ones(n))
+    picks = [np.argsort(-rowsum)[:by_sum], G.column_argmax,
+             np.unique(np.linspace(0, m - 1, min(m, spread * n)).round().astype(np.int64))]
+    return np.unique(np.concatenate(picks))
+
+
+
+def _dense(M):
+    return M.toarray() if sp.issparse(M) else np.asarray(M)
+
+
+
+def _matvec(M, x):
+    return np.asarray(M @ x).ravel()

@@ -1,0 +1,113 @@
+"""Output folders: what the tool may write, replace, and never touch."""
+
+import json
+import os
+import stat
+
+import numpy as np
+import pytest
+
+from core import StudyConfig, hinge_plate, load_study, run_study
+from core.output import MARKER, check_output, is_tool_folder, staging_folder
+
+
+@pytest.fixture(scope="module")
+def result():
+    part = hinge_plate(spacing=4.0)
+    return run_study(StudyConfig.from_dict({"sampling": {"samples": 60, "variants": 2}}),
+                     part.vertices, part.faces)
+
+
+def listing(folder):
+    return sorted(p.name for p in folder.iterdir())
+
+
+def test_new_and_empty_folders_are_written_whole_with_a_marker(result, tmp_path):
+    result.save(tmp_path / "new")
+    assert listing(tmp_path / "new") == sorted([MARKER, "radii.csv", "study.npz", "summary.json"])
+    marker = json.loads((tmp_path / "new" / MARKER).read_text())
+    assert marker["tool"] == "pse_variation" and marker["kind"] == "study"
+    assert marker["entries"] == ["radii.csv", "study.npz", "summary.json"]
+    (tmp_path / "empty").mkdir()
+    os.chmod(tmp_path / "empty", 0o750)
+    result.save(tmp_path / "empty")
+    assert "study.npz" in listing(tmp_path / "empty")
+    assert stat.S_IMODE((tmp_path / "empty").stat().st_mode) == 0o750    # the folder keeps its mode
+    assert listing(tmp_path) == ["empty", "new"]                          # no staging left behind
+
+
+def test_an_earlier_study_is_replaced_only_with_overwrite(result, tmp_path):
+    out = tmp_path / "res"
+    result.save(out)
+    before = (out / "study.npz").read_bytes()
+    with pytest.raises(ValueError, match="earlier result of this tool: add --overwrite"):
+        result.save(out)
+    assert (out / "study.npz").read_bytes() == before
+    (out / "fit").mkdir()                                 # a tool folder inside (e.g. `fit`)
+    with staging_folder(out / "fit", kind="fit") as tmp:
+        (tmp / "fit.json").write_text("{}")
+    assert is_tool_folder(out)
+    result.save(out, overwrite=True)
+    assert listing(tmp_path) == ["res"] and (out / "study.npz").exists() and not (out / "fit").exists()
+
+
+def test_a_users_file_is_never_deleted_renamed_or_overwritten(result, tmp_path):
+    out = tmp_path / "res"
+    out.mkdir()
+    (out / "precious.txt").write_text("keep me")
+    with pytest.raises(ValueError, match="folder of other files"):
+        result.save(out, overwrite=True)
+    assert listing(out) == ["precious.txt"]
+    # a user's file added to a study folder later blocks the replacement as well
+    study = tmp_path / "study"
+    result.save(study)
+    (study / "my_notes.txt").write_text("mine")
+    with pytest.raises(ValueError, match=r"files this tool did not write \(my_notes.txt\)"):
+        result.save(study, overwrite=True)
+    assert (study / "my_notes.txt").read_text() == "mine" and (study / "study.npz").exists()
+    # an existing file given as the folder
+    (tmp_path / "a_file").write_text("data")
+    with pytest.raises(ValueError, match="is an existing file"):
+        result.save(tmp_path / "a_file", overwrite=True)
+    assert (tmp_path / "a_file").read_text() == "data"
+    assert sorted(listing(tmp_path)) == ["a_file", "res", "study"]
+
+
+@pytest.mark.parametrize("which,message", [
+    (".", "the current folder"), ("..", "a folder above the current folder"),
+    ("~", "your home folder"), ("/", "the root folder")])
+def test_protected_folders_are_refused(tmp_path, monkeypatch, which, message):
+    work = tmp_path / "a" / "b"
+    work.mkdir(parents=True)
+    monkeypatch.chdir(work)
+    with pytest.raises(ValueError, match=message):
+        check_output(which, overwrite=True)
+
+
+def test_failure_or_interrupt_leaves_the_target_as_it_was(result, tmp_path, monkeypatch):
+    out = tmp_path / "res"
+    result.save(out)
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    for exc in (OSError("disk full"), KeyboardInterrupt()):
+        with pytest.raises(type(exc)):
+            with staging_folder(out, overwrite=True) as tmp:
+                (tmp / "study.npz").write_bytes(b"half")
+                raise exc
+        assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+        assert listing(tmp_path) == ["res"]
+    assert np.array_equal(load_study(out).radii, result.radii)
+
+
+def test_an_unwritable_parent_is_a_clear_error(result, tmp_path):
+    # /proc cannot be written even by root; a file cannot hold a folder
+    with pytest.raises(ValueError, match="cannot write --out /proc/pse_results"):
+        result.save("/proc/pse_results")
+    (tmp_path / "a_file").write_text("x")
+    with pytest.raises(ValueError, match="is a file"):
+        result.save(tmp_path / "a_file" / "res")
+    if os.geteuid() != 0:
+        ro = tmp_path / "ro"
+        ro.mkdir()
+        os.chmod(ro, 0o555)
+        with pytest.raises(ValueError, match="permission denied"):
+            check_output(ro / "res")
