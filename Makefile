@@ -36,7 +36,7 @@ test: $(STAMP) $(STAMP42) extension
 	$(PY42) -m pytest tests/addon
 
 demo: $(STAMP)
-	$(PY) pse_addon/cli.py run presets/hinge_plate_six_sigma.toml --out out/demo
+	$(PY) pse_addon/cli.py run presets/hinge_plate_six_sigma.toml --out out/demo --overwrite
 
 bench: $(STAMP)
 	$(PY) bench/run_all.py

@@ -2,7 +2,9 @@
 
 Targets (DESIGN.md section 5): under 2 s for g = 64 and under 20 s for g = 512
 on this 2-core machine. The floor is building W for the same points (measured
-in the same run), reported beside the absolute figures.
+in the same run), reported beside the absolute figures. Each case also records
+the size estimate of ``core.budget`` (weights + zones, the figure a study is
+refused on above its limits) beside the measured weights + zones time.
 """
 
 import time
@@ -11,6 +13,7 @@ import numpy as np
 
 from _common import best_time, write
 from core import Envelope, hinge_plate, solve_radii, vertex_normals
+from core.budget import estimate_study
 
 
 def main():
@@ -33,6 +36,8 @@ def main():
                 "ipm_iterations": res.iterations, "kkt": res.kkt_residual,
                 "max_utilization": float(np.nanmax(res.utilization)), "status": res.status,
                 "radius_min": float(res.radii.min()), "radius_max": float(res.radii.max()),
+                "budget_estimate_s": estimate_study(len(pts), counts, mode).seconds,
+                "estimate_over_measured": estimate_study(len(pts), counts, mode).seconds / (total + t_w),
             })
             print(out["cases"][-1], flush=True)
     write("zones", out)

@@ -32,8 +32,9 @@ def check_finite(path) -> None:
     bad = ~np.isfinite(xyz).all(axis=1)
     if bad.any():
         i = int(np.argmax(bad))
-        what = "corner" if path.suffix.lower() == ".stl" else "vertex"
-        raise ValueError(f"{path.name}: {int(bad.sum())} {what}s have NaN or infinite coordinates; the first is "
+        what, many = ("triangle corner", "triangle corners") if path.suffix.lower() == ".stl" else ("vertex", "vertices")
+        raise ValueError(f"{path.name}: {int(bad.sum())} {many if bad.sum() > 1 else what} have NaN or infinite "
+                         f"coordinates; the first is "
                          f"{what} {i} ({', '.join(f'{c:g}' for c in xyz[i])}). Blender's importer would read them "
                          "as 0 and the study would run on another part: fix the file")
 

@@ -111,3 +111,25 @@ def test_an_unwritable_parent_is_a_clear_error(result, tmp_path):
         os.chmod(ro, 0o555)
         with pytest.raises(ValueError, match="permission denied"):
             check_output(ro / "res")
+
+
+def test_zone_solver_reports_its_rounds_and_the_budget_flags_large_studies():
+    from core import Envelope, solve_radii, vertex_normals
+    from core.budget import MAX_CONTROL_POINTS, estimate_study
+    part = hinge_plate(spacing=4.0)
+    env = Envelope.around(part.vertices, (3, 3, 3), padding=0.02)
+    seen = []
+    for mode in ("worst_case", "statistical"):
+        for objective in ("max_volume", "max_min"):
+            seen.clear()
+            solve_radii(env, part.vertices, vertex_normals(part.vertices, part.faces), 1.0, mode=mode,
+                        objective=objective, max_radius=10.0, progress=seen.append)
+            assert seen and seen[0].startswith("round 1"), (mode, objective, seen[:3])
+    small = estimate_study(26_000, (2, 3, 4))
+    assert not small.over_limit() and small.seconds < 5 and small.bytes < 100e6
+    big = estimate_study(26_000, (30, 30, 30))
+    assert big.over_limit() and f"more than {MAX_CONTROL_POINTS} control points" in big.over_limit()
+    assert "27000 control points" in big.describe() and big.bytes > 4e9        # W alone is 26k x 27k x 8 B
+    # sample_points bound the constraints, statistical mode needs W o W as well
+    assert estimate_study(10**6, (4, 4, 4), constraints=5000).constraints == 5000
+    assert estimate_study(10**5, (8, 8, 8), "statistical").bytes > estimate_study(10**5, (8, 8, 8)).bytes

@@ -1,0 +1,222 @@
+"""The command line never loses or silently changes what the user had (issue 11):
+output folders, bad input, interrupts, temporary files, units, T-joint decks.
+Each case runs the real command line (a subprocess with the bpy module) with its
+own temporary directory, which must be empty afterwards."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from addon_helpers import ROOT, ext
+from test_cli import write_obj, write_stl
+
+core = ext("core")
+CLI = ROOT / "pse_addon" / "cli.py"
+PRESET = ROOT / "presets" / "hinge_plate_six_sigma.toml"
+QUICK = ["--samples", "200", "--variants", "2", "--no-render"]
+
+
+def cli(*args, cwd, tmpdir, timeout=600):
+    env = {k: v for k, v in os.environ.items() if k not in ("BLENDER_USER_RESOURCES", "TMPDIR", "TEMP", "TMP")}
+    env["TMPDIR"] = str(tmpdir)
+    return subprocess.run([sys.executable, str(CLI), *map(str, args)], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture
+def work(tmp_path):
+    """(folder to run in, private temporary directory that must stay empty)."""
+    run, tmp = tmp_path / "work", tmp_path / "tmp"
+    run.mkdir()
+    tmp.mkdir()
+    yield run, tmp
+    assert sorted(p.name for p in tmp.iterdir()) == []          # nothing left in the temporary directory
+
+
+def listing(folder):
+    return sorted(p.name for p in folder.iterdir())
+
+
+def assert_clean_error(out, code, message):
+    assert out.returncode == code, out.stdout + out.stderr
+    assert message in out.stderr, out.stderr
+    assert "Traceback" not in out.stderr + out.stdout
+
+
+def test_out_holding_other_files_or_an_existing_file_is_refused_and_untouched(work):
+    run, tmp = work
+    (run / "mine").mkdir()
+    (run / "mine" / "thesis.docx").write_text("years of work")
+    (run / "notes.txt").write_text("a file")
+    for target, message in (("mine", "folder of other files"), ("notes.txt", "is an existing file"),
+                            (".", "is the current folder"), ("..", "a folder above the current folder"),
+                            (str(run.parent), "a folder above the current folder"),
+                            ("/", "the root folder"), ("~", "your home folder")):
+        for extra in ([], ["--overwrite"]):
+            out = cli("run", PRESET, "--out", target, *QUICK, *extra, cwd=run, tmpdir=tmp)
+            assert_clean_error(out, 2, message)
+    assert listing(run) == ["mine", "notes.txt"]
+    assert (run / "mine" / "thesis.docx").read_text() == "years of work"
+    assert (run / "notes.txt").read_text() == "a file"
+
+
+def test_an_earlier_study_is_replaced_only_with_overwrite_and_a_users_file_blocks_it(work):
+    run, tmp = work
+    assert cli("run", PRESET, "--out", "res", *QUICK, cwd=run, tmpdir=tmp).returncode == 0
+    first = (run / "res" / "study.npz").read_bytes()
+    out = cli("run", PRESET, "--out", "res", *QUICK, "--seed", "5", cwd=run, tmpdir=tmp)
+    assert_clean_error(out, 2, "add --overwrite")
+    assert (run / "res" / "study.npz").read_bytes() == first
+    out = cli("run", PRESET, "--out", "res", *QUICK, "--seed", "5", "--overwrite", cwd=run, tmpdir=tmp)
+    assert out.returncode == 0, out.stderr
+    assert (run / "res" / "study.npz").read_bytes() != first
+    assert listing(run) == ["res"]                               # no staging or old copy left beside it
+    (run / "res" / "my_notes.txt").write_text("mine")
+    out = cli("run", PRESET, "--out", "res", *QUICK, "--overwrite", cwd=run, tmpdir=tmp)
+    assert_clean_error(out, 2, "files this tool did not write (my_notes.txt)")
+    assert (run / "res" / "my_notes.txt").read_text() == "mine"
+    # an empty folder the user made is fine
+    (run / "empty").mkdir()
+    assert cli("run", PRESET, "--out", "empty", *QUICK, cwd=run, tmpdir=tmp).returncode == 0
+    assert "study.npz" in listing(run / "empty")
+
+
+@pytest.mark.parametrize("case,message", [
+    ("frozen_int", "frozen entry 3 must be a point [i, j, k]"),
+    ("preset_folder", "is a folder, not a TOML file"),
+    ("unwritable", "cannot write --out /proc/pse_results"),
+    ("bad_weights", "NURBS weights must have shape (24,)"),
+    ("bad_degree", "degree 4 is not valid for 2 control points"),
+    ("bad_knots", "interior knots must lie strictly inside (0, 1)"),
+    ("region_signs", "need lower < 0 < upper"),
+    ("too_large", "too large to run by default"),
+])
+def test_bad_input_is_exit_2_with_a_message_and_nothing_written(work, case, message):
+    run, tmp = work
+    presets = {
+        "frozen_int": "[zones]\nfrozen = [3]\n",
+        "bad_weights": '[envelope]\nbasis = "nurbs"\nweights = [1.0, 2.0]\n',
+        "bad_degree": '[envelope]\nbasis = "bspline"\ndegree = 4\n',
+        "bad_knots": '[envelope]\ncounts = [4, 3, 3]\nbasis = "bspline"\ndegree = [2, 2, 2]\n'
+                     'knots = [[1.5], [], []]\n',
+        "region_signs": '[tolerance]\nregions = [{ group = "flange", lower = 0.2, upper = 0.3 }]\n',
+        "too_large": "[envelope]\ncounts = [30, 30, 30]\n",
+    }
+    preset = PRESET
+    out_dir = "res"
+    if case in presets:
+        preset = run / "p.toml"
+        preset.write_text(presets[case])
+    elif case == "preset_folder":
+        preset = run / "a_folder"
+        preset.mkdir()
+    elif case == "unwritable":
+        out_dir = "/proc/pse_results"
+    t0 = time.perf_counter()
+    out = cli("run", preset, "--out", out_dir, *QUICK, cwd=run, tmpdir=tmp)
+    assert_clean_error(out, 2, message)
+    assert not (run / "res").exists()
+    if case == "too_large":
+        assert "27000 control points" in out.stderr and "GB" in out.stderr and "--allow-large" in out.stderr
+        assert time.perf_counter() - t0 < 120                # refused before the weights are built
+
+
+def _wait_for(path, text, timeout=300):
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        if path.exists() and text in path.read_text():
+            return
+        time.sleep(0.1)
+    raise AssertionError(f"'{text}' never appeared: {path.read_text() if path.exists() else ''}")
+
+
+@pytest.mark.parametrize("sig,code,phase", [
+    (signal.SIGINT, 130, "monte carlo"), (signal.SIGTERM, 143, "monte carlo"),
+    (signal.SIGTERM, 143, "turntable frame 1/"), (signal.SIGINT, 130, "PSE Variation: preset")])
+def test_interrupts_leave_no_output_no_staging_and_no_temporary_files(work, sig, code, phase):
+    run, tmp = work
+    env = {k: v for k, v in os.environ.items() if k not in ("BLENDER_USER_RESOURCES", "TMPDIR")}
+    env["TMPDIR"] = str(tmp)
+    samples = "300" if "turntable" in phase else "400000"
+    log, err = run / "stdout.txt", run / "stderr.txt"
+    with open(log, "w") as fo, open(err, "w") as fe:
+        proc = subprocess.Popen([sys.executable, str(CLI), "run", str(PRESET), "--out", "res", "--samples",
+                                 samples, "--variants", "3", "--frames", "36"],
+                                cwd=run, env=env, stdout=fo, stderr=fe, text=True)
+        try:
+            _wait_for(log, phase)
+            proc.send_signal(sig)
+            assert proc.wait(timeout=300) == code, log.read_text() + err.read_text()
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+    text = err.read_text()
+    assert "Traceback" not in text and "interrupted" in text, text
+    assert listing(run) == ["stderr.txt", "stdout.txt"]        # no --out, no staging folder
+
+
+def test_non_finite_coordinates_in_the_file_are_refused_naming_the_first(work):
+    run, tmp = work
+    part = core.hinge_plate(spacing=8.0)
+    V = part.vertices.copy()
+    V[7, 2] = np.nan
+    V[11, 0] = np.inf
+    write_obj(run / "nan.obj", V, part.faces)
+    with np.errstate(invalid="ignore"):
+        write_stl(run / "inf.stl", V, part.faces)
+    ply = ["ply", "format ascii 1.0", f"element vertex {len(V)}", "property float x", "property float y",
+           "property float z", f"element face {len(part.faces)}", "property list uchar int vertex_indices",
+           "end_header"] + [f"{x} {y} {z}" for x, y, z in V] + [f"3 {a} {b} {c}" for a, b, c in part.faces]
+    (run / "nan.ply").write_text("\n".join(ply) + "\n")
+    for name, count, first in (("nan.obj", 2, "vertex 7"), ("nan.ply", 2, "vertex 7"), ("inf.stl", None, "corner")):
+        out = cli("run", PRESET, "--mesh", name, "--out", "res", *QUICK, cwd=run, tmpdir=tmp)
+        assert_clean_error(out, 2, f"{name}: ")
+        assert "NaN or infinite" in out.stderr and first in out.stderr
+        if count:
+            assert f"{count} vertices" in out.stderr
+    assert not (run / "res").exists()
+
+
+def test_a_part_in_metres_read_as_mm_runs_with_a_warning_naming_size_and_unit(work):
+    run, tmp = work
+    part = core.hinge_plate(spacing=6.0)
+    write_stl(run / "plate_m.stl", part.vertices / 1000.0, part.faces)
+    out = cli("run", PRESET, "--mesh", "plate_m.stl", "--out", "res", *QUICK, cwd=run, tmpdir=tmp)
+    assert out.returncode == 0, out.stderr
+    assert "warning: the part's largest side is 0.15 mm as read" in out.stdout and "--unit" in out.stdout
+    summary = json.loads((run / "res" / "summary.json").read_text())
+    assert any("implausible" in m for m in summary["messages"])
+    out = cli("run", PRESET, "--mesh", "plate_m.stl", "--unit", "m", "--out", "res_m", *QUICK, cwd=run, tmpdir=tmp)
+    assert out.returncode == 0 and "implausible" not in out.stdout
+
+
+def write_t_joint_deck(path):
+    """An Abaqus deck of a web with a flange standing on an interior line (T-joint), S4 shells."""
+    sys.path.insert(0, str(ROOT / "tests" / "engine"))
+    from test_study import t_joint_part
+    V, F = t_joint_part()
+    lines = ["*HEADING", "T-joint deck", "*NODE"]
+    lines += [f"{i + 1}, {x:.6f}, {y:.6f}, {z:.6f}" for i, (x, y, z) in enumerate(V)]
+    lines += ["*ELEMENT, TYPE=S4, ELSET=PLATE"]
+    lines += [f"{e + 1}, " + ", ".join(str(n + 1) for n in q) for e, q in enumerate(F)]
+    lines += ["*SHELL SECTION, ELSET=PLATE, MATERIAL=STEEL", "1.0", "*MATERIAL, NAME=STEEL",
+              "*ELASTIC", "210000.0, 0.3"]
+    path.write_text("\n".join(lines) + "\n")
+    return V
+
+
+def test_a_deck_with_t_joints_runs_and_says_so(work):
+    run, tmp = work
+    write_t_joint_deck(run / "tee.inp")
+    out = cli("run", PRESET, "--mesh", "tee.inp", "--out", "res", *QUICK, cwd=run, tmpdir=tmp)
+    assert out.returncode == 0, out.stdout + out.stderr
+    summary = json.loads((run / "res" / "summary.json").read_text())
+    assert summary["part"]["t_joint_edges"] == 6
+    assert "6 edges are shared by three or more faces" in (run / "res" / "report.html").read_text()
+    assert "6 edges are shared by three or more faces" in out.stdout

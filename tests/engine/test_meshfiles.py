@@ -1,0 +1,66 @@
+"""Coordinates read from mesh files' own numbers (Blender's importers hide NaN as 0)."""
+
+import base64
+import json
+import struct
+
+import numpy as np
+import pytest
+
+from core.meshfiles import check_finite, read_coordinates
+
+V = np.array([[0.0, 0.0, 0.0], [10.0, 0.0, 0.0], [0.0, 5.0, 0.0], [10.0, 5.0, 2.5]])
+F = np.array([[0, 1, 2], [1, 3, 2]])
+
+
+def gltf_doc(points, uri):
+    blob = np.asarray(points, dtype="<f4").tobytes()
+    doc = {"asset": {"version": "2.0"},
+           "buffers": [{"byteLength": len(blob)} if uri is None else {"byteLength": len(blob), "uri": uri(blob)}],
+           "bufferViews": [{"buffer": 0, "byteLength": len(blob)}],
+           "accessors": [{"bufferView": 0, "componentType": 5126, "count": len(points), "type": "VEC3"}],
+           "meshes": [{"primitives": [{"attributes": {"POSITION": 0}}]}]}
+    return doc, blob
+
+
+def write_all(tmp_path, points):
+    p = np.asarray(points, dtype=float)
+    files = {}
+    doc, _ = gltf_doc(p, lambda b: "data:application/octet-stream;base64," + base64.b64encode(b).decode())
+    (tmp_path / "a.gltf").write_text(json.dumps(doc))
+    files["a.gltf"] = p
+    doc, blob = gltf_doc(p, None)
+    js = json.dumps(doc).encode()
+    js += b" " * (-len(js) % 4)
+    body = struct.pack("<II", len(js), 0x4E4F534A) + js + struct.pack("<II", len(blob), 0x004E4942) + blob
+    (tmp_path / "b.glb").write_bytes(b"glTF" + struct.pack("<II", 2, 12 + len(body)) + body)
+    files["b.glb"] = p
+    header = (f"ply\nformat binary_little_endian 1.0\nelement vertex {len(p)}\nproperty float x\n"
+              f"property float y\nproperty float z\nelement face {len(F)}\n"
+              "property list uchar int vertex_indices\nend_header\n").encode()
+    faces = b"".join(struct.pack("<B3i", 3, *f) for f in F)
+    (tmp_path / "c.ply").write_bytes(header + p.astype("<f4").tobytes() + faces)
+    files["c.ply"] = p
+    lines = ["solid s"]
+    for f in F:
+        lines += ["facet normal 0 0 1", "outer loop"] + [f"vertex {x} {y} {z}" for x, y, z in p[f]] + \
+                 ["endloop", "endfacet"]
+    (tmp_path / "d.stl").write_text("\n".join(lines + ["endsolid s"]) + "\n")
+    files["d.stl"] = p[F.ravel()]
+    return files
+
+
+def test_coordinates_are_read_as_the_file_stores_them(tmp_path):
+    for name, expected in write_all(tmp_path, V).items():
+        np.testing.assert_allclose(read_coordinates(tmp_path / name), expected, err_msg=name)
+        check_finite(tmp_path / name)                       # finite: no error
+
+
+def test_non_finite_coordinates_are_named(tmp_path):
+    bad = V.copy()
+    bad[2, 1] = np.nan
+    bad[3, 0] = -np.inf
+    for name in write_all(tmp_path, bad):
+        count = 3 if name.endswith(".stl") else 2           # STL stores corners: vertex 2 is in both triangles
+        with pytest.raises(ValueError, match=rf"{name}: {count} .* NaN or infinite coordinates; the first is"):
+            check_finite(tmp_path / name)
