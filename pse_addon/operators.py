@@ -250,7 +250,7 @@ class PSE_OT_operation_variants(_PSEOperator, bpy.types.Operator):
 
     def run(self, context, progress):
         part = runner.part_from_context(context)
-        amps, rho = runner.operation_variants(context, part, self.pattern, self.count)
+        amps, rho = runner.operation_variants(context, part, config_store.config_of(part), self.pattern, self.count)
         self.report({"INFO"}, f"{self.count} {self.pattern} variants on frames 1-{self.count}, amplitude up to "
                               f"{amps[-1]:.3f} mm (largest deviation {rho.max():.2f} of the limit)")
         return {"FINISHED"}

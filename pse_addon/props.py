@@ -156,24 +156,16 @@ def _use_target_set(self, value):
         cs.put(self.id_data, "sampling", "target_yield", 0.9973 if value else None)
 
 
-def _name_get(self):
-    return cs.raw(self.id_data)["name"]
+def _top_string(key, **kw):
+    """A view of a top-level string of the configuration (name, description)."""
+    def get(self):
+        return cs.raw(self.id_data)[key]
 
-
-def _name_set(self, value):
-    data = cs.raw(self.id_data)
-    data["name"] = value
-    cs.write(self.id_data, data)
-
-
-def _description_get(self):
-    return cs.raw(self.id_data)["description"]
-
-
-def _description_set(self, value):
-    data = cs.raw(self.id_data)
-    data["description"] = value
-    cs.write(self.id_data, data)
+    def set(self, value):
+        data = cs.raw(self.id_data)
+        data[key] = value
+        cs.write(self.id_data, data)
+    return StringProperty(get=get, set=set, **kw)
 
 
 # ------------------------------------------------------------ regions (views of the list)
@@ -258,9 +250,8 @@ class PSE_Region(bpy.types.PropertyGroup):
 
 
 class PSE_Settings(bpy.types.PropertyGroup):
-    study_name: StringProperty(name="Study", description="Name of the study (from its preset)",
-                               get=_name_get, set=_name_set)
-    study_description: StringProperty(name="Description", get=_description_get, set=_description_set)
+    study_name: _top_string("name", name="Study", description="Name of the study (from its preset)")
+    study_description: _top_string("description", name="Description")
     # ------------------------------------------------------------ tolerance
     tolerance_kind: EnumProperty(name="Tolerance", items=_TOLERANCE_KINDS,
                                  get=_tolerance_kind_get, set=_tolerance_kind_set)

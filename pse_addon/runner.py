@@ -220,13 +220,14 @@ def measured_fit(context, part, measured_obj, noise_mm=0.01):
     return fit
 
 
-def operation_variants(context, part, kind, count, axis=None, direction=None):
-    """Variants of one manufacturing operation on the timeline, in place of the random ones."""
+def operation_variants(context, part, cfg, kind, count, axis=None, direction=None):
+    """Variants of one manufacturing operation on the timeline, in place of the random ones
+    (their deviations measured against the limits of ``cfg``)."""
     results, geo, env, W, N = _study_inputs(context, part)
     U = core.operations.pattern(env, kind, axis=axis, direction=direction, frozen=results["frozen"])
     D, amps = core.operations.operation_variants(U, results["radii"], count)
     d = core.deviations(W, N, D)
-    lim = core.study.resolve_limits(config_store.config_of(part), len(N), geo.groups)
+    lim = core.study.resolve_limits(cfg, len(N), geo.groups)
     ratios = heatmap.deviation_ratio(d, lim.lower, lim.upper, lim.required)
     # Scene writes from here on.
     stash.remember(part, context.scene)
