@@ -23,7 +23,7 @@ from scipy import stats
 
 from .tolerance import deformation_matrix
 
-__all__ = ["MonteCarloResult", "monte_carlo", "clopper_pearson", "variance_shares",
+__all__ = ["MonteCarloResult", "monte_carlo", "clopper_pearson", "variance_shares", "row_shares",
            "calibration_factor", "riskiest_vertices"]
 
 
@@ -58,6 +58,8 @@ class MonteCarloResult:
     cov_x : ndarray, shape (3g, 3g)
         Sample mean and covariance of the flattened displacements (J-major).
     seconds : float
+    measure_values : ndarray, shape (Q, M)
+        ``measure_rows . dP`` per sample (change of each measure, mm).
     """
 
     rho: np.ndarray
@@ -72,6 +74,7 @@ class MonteCarloResult:
     mean_x: np.ndarray
     cov_x: np.ndarray
     seconds: float = 0.0
+    measure_values: np.ndarray | None = None
 
     @property
     def n_samples(self) -> int:
@@ -92,7 +95,8 @@ class MonteCarloResult:
 
 
 def monte_carlo(W, normals, limits, sampler, samples: int, keep: int = 0, chunk: int = 1024,
-                vertex_block: int = 2048, progress=None) -> MonteCarloResult:
+                vertex_block: int = 2048, progress=None, reference=None, points=None,
+                measure_rows=None) -> MonteCarloResult:
     """Draw ``samples`` variants and analyse their conformance, streaming.
 
     Parameters
@@ -112,6 +116,14 @@ def monte_carlo(W, normals, limits, sampler, samples: int, keep: int = 0, chunk:
     chunk, vertex_block : int
         Tile size (samples x vertices). Results do not depend on them.
     progress : callable(fraction), optional
+    reference : core.reference.Reference, optional
+        How deviations are measured (default nominal). The projection is applied
+        once to each block of the deviation matrix, never per sample.
+    points : ndarray, shape (V, 3)
+        The vertices, mm (needed by a best-fit or locator reference).
+    measure_rows : ndarray, shape (M, g, 3), optional
+        Measures as linear maps of the control moves; their values per sample
+        are returned in ``measure_values`` (Q, M).
 
     Returns
     -------
@@ -136,7 +148,13 @@ def monte_carlo(W, normals, limits, sampler, samples: int, keep: int = 0, chunk:
     blocks = [(lo, min(V, lo + vertex_block)) for lo in range(0, V, vertex_block)]
     # Tiles are (samples, vertices): both reductions then run on contiguous rows
     # or columns at full SIMD speed. Blocks of (diag(scale) A)^T, float32.
-    A_blocks = [_scaled_block_T(W, N, scale, lo, hi) for lo, hi in blocks]
+    ref = None if reference is None or reference.is_nominal else reference
+    if ref is not None and points is None:
+        raise ValueError("a best-fit or locator reference needs the vertices (points)")
+    A_blocks = [_scaled_block_T(W, N, scale, lo, hi, ref, points) for lo, hi in blocks]
+    Bm = None if measure_rows is None or not len(measure_rows) else \
+        np.asarray(measure_rows, dtype=float).reshape(len(measure_rows), -1)
+    mvals = np.empty((Q, 0 if Bm is None else len(Bm)))
     reducer = _TileReducer(V, blocks, req, neg_ratio, symmetric)
     rho = np.empty(Q)
     kept = np.empty((keep, g, 3))
@@ -155,6 +173,8 @@ def monte_carlo(W, normals, limits, sampler, samples: int, keep: int = 0, chunk:
                 n_keep = min(keep - done, q)
                 kept[done:done + n_keep] = X[:n_keep]
             Xf = X.reshape(q, 3 * g)
+            if Bm is not None:
+                mvals[done:done + q] = Xf @ Bm.T
             s1 += Xf.sum(axis=0)
             s2 += Xf.T @ Xf
             X32 = Xf.astype(np.float32)
@@ -183,7 +203,9 @@ def monte_carlo(W, normals, limits, sampler, samples: int, keep: int = 0, chunk:
     cov_x = s2 / Q - np.outer(mean_x, mean_x)
     if Q > 1:
         cov_x *= Q / (Q - 1)
-    dev_mean = _rowwise_mean(W, N, mean_x)
+    dev_mean = _rowwise_mean(W, N, mean_x) if ref is None else np.concatenate(
+        [np.einsum("sjc,jc->s", ref.rows(W[lo:hi], N[lo:hi], points[lo:hi]), mean_x.reshape(-1, 3))
+         for lo, hi in blocks])
     # a^T C a per vertex from the float32 blocks (relative precision ~1e-6).
     C32 = cov_x.astype(np.float32)
     dev_var = np.concatenate([_quadratic_T(Ab, C32) for Ab in A_blocks]) / scale**2
@@ -195,7 +217,7 @@ def monte_carlo(W, normals, limits, sampler, samples: int, keep: int = 0, chunk:
         cp = np.where(req, (limits.upper - limits.lower) / (6 * dev_std), np.nan)
         cpk = np.where(req, np.minimum(limits.upper - dev_mean, dev_mean - limits.lower) / (3 * dev_std), np.nan)
     return MonteCarloResult(rho, kept, dev_mean, dev_std, dev_min, dev_max, exceed_prob, cp, cpk,
-                            mean_x, cov_x, time.perf_counter() - t0)
+                            mean_x, cov_x, time.perf_counter() - t0, mvals)
 
 
 class _TileReducer:
@@ -267,7 +289,7 @@ def calibration_factor(rho, target_yield: float) -> float:
     return 1.0 / r_k
 
 
-def variance_shares(W, normals, cov_x, vertices) -> np.ndarray:
+def variance_shares(W, normals, cov_x, vertices, reference=None, points=None) -> np.ndarray:
     """Share of each control point in the deviation variance at some vertices.
 
     With ``a_s`` the row of A at vertex s and ``C`` the displacement
@@ -282,9 +304,18 @@ def variance_shares(W, normals, cov_x, vertices) -> np.ndarray:
     idx = np.asarray(vertices, dtype=np.int64)
     Wv = W[idx]
     Wv = Wv.toarray() if sp.issparse(Wv) else np.asarray(Wv)
-    A = (Wv[:, :, None] * np.asarray(normals)[idx][:, None, :]).reshape(len(idx), -1)
+    if reference is None or reference.is_nominal:
+        A = (Wv[:, :, None] * np.asarray(normals)[idx][:, None, :]).reshape(len(idx), -1)
+    else:
+        A = reference.rows(Wv, np.asarray(normals)[idx], np.asarray(points)[idx]).reshape(len(idx), -1)
+    return row_shares(A, cov_x)
+
+
+def row_shares(A, cov_x) -> np.ndarray:
+    """Share of each control point in the variance of ``A dP`` per row of A (k, 3g), shape (k, g)."""
+    A = np.atleast_2d(A)
     CA = A @ cov_x
-    per = (A * CA).reshape(len(idx), -1, 3).sum(axis=2)
+    per = (A * CA).reshape(len(A), -1, 3).sum(axis=2)
     total = per.sum(axis=1, keepdims=True)
     with np.errstate(divide="ignore", invalid="ignore"):
         return np.where(total > 0, per / total, 0.0)
@@ -300,8 +331,12 @@ def riskiest_vertices(result: MonteCarloResult, limits, count: int = 10) -> np.n
     return order[: min(count, int(req.sum()))]
 
 
-def _scaled_block_T(W, N, scale, lo, hi):
-    """``(diag(scale) A)[lo:hi].T`` in float32, shape (3g, hi - lo); sparse if W is."""
+def _scaled_block_T(W, N, scale, lo, hi, reference=None, points=None):
+    """``(diag(scale) A)[lo:hi].T`` in float32, shape (3g, hi - lo); sparse if W is
+    (dense with a best-fit or locator reference, whose rigid correction is global)."""
+    if reference is not None:
+        a = reference.rows(W[lo:hi], N[lo:hi], points[lo:hi]).reshape(hi - lo, -1) * scale[lo:hi, None]
+        return np.ascontiguousarray(a.T.astype(np.float32))
     Wb = W[lo:hi]
     Wb = sp.csr_array(sp.diags_array(scale[lo:hi]) @ Wb) if sp.issparse(Wb) else np.asarray(Wb) * scale[lo:hi, None]
     A = deformation_matrix(Wb, N[lo:hi], dtype=np.float32)

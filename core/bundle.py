@@ -16,6 +16,9 @@ from .output import staging_folder
 __all__ = ["StudyBundle", "load_study", "BUNDLE_FILES"]
 
 BUNDLE_FILES = ("study.npz", "summary.json", "radii.csv")
+#: Columns of ``measures.csv`` (written when the study has measures).
+MEASURE_COLUMNS = ("name", "kind", "nominal_mm", "lsl_mm", "usl_mm", "mean_mm", "std_mm", "min_mm", "max_mm",
+                   "cp", "cpk", "out_of_spec", "out_of_spec_ci95_lo", "out_of_spec_ci95_hi", "ppm")
 
 
 @dataclass
@@ -47,7 +50,8 @@ class StudyBundle:
                 for (a, b, c), (x, y, z), r, f in zip(ijk, P, self.arrays["radii"], self.arrays["frozen"])]
 
     def write_files(self, folder) -> None:
-        """Write ``study.npz``, ``summary.json``, ``radii.csv`` into an existing folder (not atomic)."""
+        """Write ``study.npz``, ``summary.json``, ``radii.csv`` (and ``measures.csv``) into an
+        existing folder (not atomic)."""
         folder = Path(folder)
         np.savez_compressed(folder / "study.npz", **self.arrays)
         (folder / "summary.json").write_text(json.dumps(self.summary, indent=2) + "\n", encoding="utf-8")
@@ -56,6 +60,17 @@ class StudyBundle:
             w.writerow(["i", "j", "k", "x", "y", "z", "radius_mm", "frozen"])
             for i, j, k, x, y, z, r, f in self.radii_rows():
                 w.writerow([i, j, k, f"{x:.6f}", f"{y:.6f}", f"{z:.6f}", f"{r:.6f}", f])
+        measures = self.summary.get("measures") or {}
+        if measures:
+            with open(folder / "measures.csv", "w", newline="", encoding="utf-8") as fh:
+                w = csv.writer(fh)
+                w.writerow(MEASURE_COLUMNS)
+                for name, m in measures.items():
+                    lo, hi = m["out_of_spec_ci95"]
+                    w.writerow([name, m["kind"], *(f"{m[k]:.6g}" for k in ("nominal", "lsl", "usl", "mean", "std",
+                                                                            "min", "max", "cp", "cpk",
+                                                                            "out_of_spec")),
+                                f"{lo:.6g}", f"{hi:.6g}", f"{m['ppm']:.6g}"])
 
     def save(self, folder, overwrite: bool = False) -> Path:
         """Write ``study.npz``, ``summary.json``, ``radii.csv`` into ``folder``.

@@ -1,8 +1,8 @@
 """Study settings: the preset schema, TOML loading, overrides and validation.
 
 A preset is a TOML file with the sections ``[envelope]``, ``[tolerance]``,
-``[zones]`` and ``[sampling]`` (plus optional top-level ``name`` and
-``description``). Every field has a default; an unknown section or key, or a
+``[zones]``, ``[sampling]`` and ``[reference]``, a list ``[[measures]]``, and
+optional top-level ``name`` and ``description``. Every field has a default; an unknown section or key, or a
 value of the wrong type or range, is a ``ValueError`` that names it.
 """
 
@@ -16,9 +16,11 @@ from pathlib import Path
 from .basis import BASES
 from .sampling import METHODS, DISTRIBUTIONS
 from .envelope import _check_weights, _make_bases
+from .reference import MODES as REFERENCE_MODES
 from .zones import MODES, OBJECTIVES, resolve_frozen
 
-__all__ = ["StudyConfig", "EnvelopeConfig", "ToleranceConfig", "ZonesConfig", "SamplingConfig"]
+__all__ = ["StudyConfig", "EnvelopeConfig", "ToleranceConfig", "ZonesConfig", "SamplingConfig",
+           "ReferenceConfig"]
 
 
 @dataclass
@@ -79,9 +81,19 @@ class SamplingConfig:
     chunk: int = 1024                 # samples per analysis chunk (memory, not results)
 
 
+@dataclass
+class ReferenceConfig:
+    """``[reference]``: how deviations are measured (see :mod:`core.reference`)."""
+
+    mode: str = "nominal"             # nominal | best_fit | locators
+    locators: list = field(default_factory=list)   # [{point = [x, y, z] | group = "g", direction = ...}, ...]
+
+
 _SECTIONS = {"envelope": EnvelopeConfig, "tolerance": ToleranceConfig,
-             "zones": ZonesConfig, "sampling": SamplingConfig}
+             "zones": ZonesConfig, "sampling": SamplingConfig, "reference": ReferenceConfig}
 _TOP = ("name", "description")
+_MEASURE_KEYS = ("name", "point", "group", "direction", "lsl", "usl", "mate")
+_LOCATOR_KEYS = ("name", "point", "group", "direction")
 _LIMIT_KINDS = ("limit", "profile", "lower", "upper")
 #: The limit |d| <= 1 mm when a preset gives no tolerance.
 DEFAULT_LIMIT = 1.0
@@ -97,6 +109,10 @@ class StudyConfig:
     tolerance: ToleranceConfig = field(default_factory=ToleranceConfig)
     zones: ZonesConfig = field(default_factory=ZonesConfig)
     sampling: SamplingConfig = field(default_factory=SamplingConfig)
+    reference: ReferenceConfig = field(default_factory=ReferenceConfig)
+    measures: list = field(default_factory=list)   # [[measures]]: name, point | group, direction, lsl, usl, mate
+    #: The preset file this came from (mating-surface files are relative to it); not a setting.
+    source: object = field(default=None, compare=False, repr=False)
 
     # ---------------------------------------------------------------- load
     @classmethod
@@ -121,6 +137,7 @@ class StudyConfig:
             cfg = cls.from_dict(data)
         except ValueError as exc:
             raise ValueError(f"{path.name}: {exc}") from None
+        cfg.source = path.resolve()
         return cfg.with_overrides(**overrides) if overrides else cfg
 
     @classmethod
@@ -133,9 +150,13 @@ class StudyConfig:
         if not isinstance(data, dict):
             raise ValueError("a preset must be a table of sections")
         cfg = cls()
-        valid_top = ", ".join(list(_TOP) + [f"[{s}]" for s in _SECTIONS])
+        valid_top = ", ".join(list(_TOP) + [f"[{s}]" for s in _SECTIONS] + ["[[measures]]"])
         for key, value in data.items():
-            if key in _TOP:
+            if key == "measures":
+                if not isinstance(value, list):
+                    raise ValueError("'measures' must be a list of tables [[measures]]")
+                cfg.measures = copy.deepcopy(value)
+            elif key in _TOP:
                 if not isinstance(value, str):
                     raise ValueError(f"'{key}' must be a string")
                 setattr(cfg, key, value)
@@ -164,7 +185,7 @@ class StudyConfig:
         index = {}
         for section in _SECTIONS:
             for f in fields(_SECTIONS[section]):
-                index[f.name] = section
+                index.setdefault(f.name, section)    # "mode" is the zones' (reference.mode spelled out)
         for key, value in overrides.items():
             if value is None:
                 continue
@@ -185,12 +206,15 @@ class StudyConfig:
                     if other not in overrides:
                         data["tolerance"][other] = None
             data[section][name] = value
-        return StudyConfig.from_dict(data)
+        out = StudyConfig.from_dict(data)
+        out.source = self.source
+        return out
 
     def to_dict(self) -> dict:
         """Nested plain dict (JSON friendly; ``None`` = not given)."""
         return {"name": self.name, "description": self.description,
-                **{s: asdict(getattr(self, s)) for s in _SECTIONS}}
+                **{s: asdict(getattr(self, s)) for s in _SECTIONS},
+                "measures": copy.deepcopy(self.measures)}
 
     def to_toml(self, header: str = "") -> str:
         """The configuration as a preset file; ``from_toml`` of it gives this configuration back."""
@@ -202,6 +226,10 @@ class StudyConfig:
             for k, v in d[section].items():
                 if v is not None:
                     lines.append(f"{k} = {_toml_value(v)}")
+            lines.append("")
+        for m in d["measures"]:
+            lines.append("[[measures]]")
+            lines += [f"{k} = {_toml_value(v)}" for k, v in m.items()]
             lines.append("")
         return "\n".join(lines)
 
@@ -304,6 +332,33 @@ class StudyConfig:
         _number(s.correlation_length, "sampling.correlation_length", minimum=0.0)
         _integer(s.chunk, "sampling.chunk", minimum=1)
 
+        r = self.reference
+        _choice(r.mode, "reference.mode", REFERENCE_MODES)
+        if not isinstance(r.locators, list):
+            raise ValueError("reference.locators must be a list of tables")
+        for i, loc in enumerate(r.locators):
+            _located(loc, f"reference.locators[{i}]", _LOCATOR_KEYS)
+        if r.mode == "locators" and len(r.locators) < 6:
+            raise ValueError(f"reference.locators: a locating scheme needs at least 6 locators (3-2-1), "
+                             f"got {len(r.locators)}")
+        names = set()
+        for i, m in enumerate(self.measures):
+            where = f"measures[{i}]"
+            _located(m, where, _MEASURE_KEYS)
+            if not isinstance(m.get("name"), str) or not m["name"]:
+                raise ValueError(f"{where} needs a 'name'")
+            if m["name"] in names:
+                raise ValueError(f"{where}: the name '{m['name']}' is used twice")
+            names.add(m["name"])
+            for k in ("lsl", "usl"):
+                if k not in m:
+                    raise ValueError(f"measure '{m['name']}' needs '{k}' (mm)")
+                _number(m[k], f"measure '{m['name']}'.{k}")
+            if not m["lsl"] < m["usl"]:
+                raise ValueError(f"measure '{m['name']}': need lsl < usl, got {m['lsl']} and {m['usl']}")
+            if "mate" in m and (not isinstance(m["mate"], str) or not m["mate"]):
+                raise ValueError(f"measure '{m['name']}': 'mate' must name a mating surface (file or builtin:NAME)")
+
     # ---------------------------------------------------------------- derived
     @property
     def truncate(self) -> bool:
@@ -321,6 +376,32 @@ class StudyConfig:
             return {"lower": -0.5 * float(t.profile), "upper": 0.5 * float(t.profile)}
         limit = DEFAULT_LIMIT if t.limit is None else float(t.limit)
         return {"lower": -limit, "upper": limit}
+
+
+def _located(spec, where, keys) -> None:
+    """A locator or measure table: ``point`` or ``group``, and a ``direction``."""
+    if not isinstance(spec, dict):
+        raise ValueError(f"{where} must be a table")
+    unknown = set(spec) - set(keys)
+    if unknown:
+        raise ValueError(f"{where}: unknown key '{sorted(unknown)[0]}'; valid keys: {', '.join(keys)}")
+    if ("point" in spec) == ("group" in spec):
+        raise ValueError(f"{where} needs one of 'point = [x, y, z]' or 'group = \"name\"'")
+    if "point" in spec:
+        p = spec["point"]
+        if not isinstance(p, list) or len(p) != 3 or not all(_is_number(x) for x in p):
+            raise ValueError(f"{where}.point must be three numbers (mm)")
+        for x in p:
+            _number(x, f"{where}.point")
+    elif not isinstance(spec["group"], str) or not spec["group"]:
+        raise ValueError(f"{where}.group must name a vertex group")
+    d = spec.get("direction", "normal")
+    if isinstance(d, str):
+        if d not in ("normal", "x", "y", "z"):
+            raise ValueError(f"{where}.direction must be 'normal', 'x', 'y', 'z' or [dx, dy, dz], got {d!r}")
+    elif not (isinstance(d, list) and len(d) == 3 and all(_is_number(x) for x in d)) \
+            or not all(x == x and abs(x) != float("inf") for x in d) or not any(x != 0 for x in d):
+        raise ValueError(f"{where}.direction must be 'normal', 'x', 'y', 'z' or a non-zero [dx, dy, dz]")
 
 
 def _check_basis(e) -> None:

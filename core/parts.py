@@ -151,3 +151,22 @@ def _bead_profile(s, t, length, y0, half_width):
     along = np.clip(np.minimum(s - start, end - s) / fade, 0.0, 1.0)
     along = along * along * (3.0 - 2.0 * along)
     return across * along
+
+
+def hinge_mate(gap=2.0, width=90.0, length=150.0, height=30.0, spacing=5.0) -> DemoPart:
+    """The mating part of the demo: a flat door inner panel ``gap`` mm behind the
+    hinge plate's flange (the plane y = width + gap), quads, normal -y (towards the flange).
+
+    Used by the gap measure of ``presets/hinge_plate_gap.toml`` as ``mate = "builtin:hinge_mate"``.
+    """
+    xs = np.linspace(-10.0, length + 10.0, int(round((length + 20) / spacing)) + 1)
+    zs = np.linspace(0.0, height, int(round(height / spacing)) + 1)
+    X, Z = np.meshgrid(xs, zs, indexing="ij")
+    vertices = np.column_stack([X.ravel(), np.full(X.size, width + gap), Z.ravel()])
+    idx = np.arange(X.size).reshape(X.shape)
+    quads = np.stack([idx[:-1, :-1], idx[:-1, 1:], idx[1:, 1:], idx[1:, :-1]], axis=-1).reshape(-1, 4)
+    return DemoPart("hinge_mate", vertices.astype(np.float32).astype(np.float64), quads, {})
+
+
+#: Mating surfaces measures can name without a file.
+BUILTIN_MATES = {"builtin:hinge_mate": hinge_mate}

@@ -26,7 +26,11 @@ from .analysis import (MonteCarloResult, calibration_factor, clopper_pearson, mo
 from .config import StudyConfig
 from .envelope import Envelope
 from .budget import Estimate, estimate_study
+from .measures import contributors as measure_contributors, measure_statistics, resolve_measures
 from .mesh import check_mesh, size_warning, vertex_normals
+from .parts import BUILTIN_MATES
+from .reference import Reference, best_fit as best_fit_reference, locators as locator_reference
+from .reference import nominal as nominal_reference, resolve_points
 from .sampling import Sampler, correlation_matrix
 from .tolerance import Limits, Tolerance
 from .zones import PSEWarning, RadiiResult, eta_table, solve_radii
@@ -66,6 +70,9 @@ class StudyResult:
     mesh_problems: list = field(default_factory=list)
     weights: object = None          # W (V, g) of the vertices, kept so callers need not rebuild it
     t_joint_edges: int = 0          # edges shared by three or more faces
+    reference: Reference = field(default_factory=nominal_reference)
+    measures: list = field(default_factory=list)           # core.measures.Measure
+    measure_summary: dict = field(default_factory=dict)    # name -> statistics
 
     @property
     def displacements(self) -> np.ndarray:
@@ -130,6 +137,8 @@ class StudyResult:
                      "vertices_at_risk": int(np.nansum(mc.exceed_prob > 0)),
                      "min_cpk": float(np.nanmin(mc.cpk))},
             "contributors": self.contributors,
+            "reference": self.reference.to_json(),
+            "measures": self.measure_summary,
             "eta_table": self.eta_rows,
             "timings_s": self.timings,
             "software": _versions(),
@@ -152,6 +161,9 @@ class StudyResult:
             "dev_min": self.mc.dev_min, "dev_max": self.mc.dev_max,
             "exceed_prob": self.mc.exceed_prob, "cp": self.mc.cp, "cpk": self.mc.cpk,
         }
+        if self.measures:
+            arrays["measure_names"] = np.array([m.name for m in self.measures])
+            arrays["measure_values"] = np.array([m.nominal for m in self.measures])[None, :] + self.mc.measure_values
         return StudyBundle(arrays, self.summary())
 
     def save(self, folder, overwrite: bool = False) -> Path:
@@ -160,7 +172,7 @@ class StudyResult:
 
 
 def run_study(config: StudyConfig, vertices, faces, groups=None, progress=None,
-              allow_large: bool = False) -> StudyResult:
+              allow_large: bool = False, mates=None) -> StudyResult:
     """Run a whole study on a mesh.
 
     Parameters
@@ -177,6 +189,9 @@ def run_study(config: StudyConfig, vertices, faces, groups=None, progress=None,
         the zone solver's round).
     allow_large : bool
         Run a study above the size limits of :mod:`core.budget`.
+    mates : dict of str -> (vertices (n, 3), faces), optional
+        Mating surfaces of gap measures, by the name their ``mate`` gives
+        (built-in ones such as ``builtin:hinge_mate`` need not be given).
 
     Returns
     -------
@@ -191,7 +206,7 @@ def run_study(config: StudyConfig, vertices, faces, groups=None, progress=None,
     report = progress or (lambda phase, fraction, detail=None: None)
     timings = {}
     t_all = time.perf_counter()
-    prep = prepare_study(config, vertices, faces, groups, report, timings, allow_large=allow_large)
+    prep = prepare_study(config, vertices, faces, groups, report, timings, allow_large=allow_large, mates=mates)
     messages = list(prep.messages)
     V, env, W, limits, normals_safe = prep.vertices, prep.envelope, prep.W, prep.limits, prep.normals_safe
 
@@ -219,9 +234,13 @@ def run_study(config: StudyConfig, vertices, faces, groups=None, progress=None,
         return Sampler(r, eta=z.eta, method=s.method, distribution=s.distribution,
                        truncate=config.truncate, seed=seed, correlation=corr)
 
+    ref = prep.reference
+    m_rows = np.array([m.signed_rows for m in prep.measures]) if prep.measures else None
+
     def run(r, seed, keep, phase):
         return monte_carlo(W, normals_safe, limits, sampler(r, seed), s.samples, keep=keep,
-                           chunk=s.chunk, progress=lambda f: report(phase, f))
+                           chunk=s.chunk, progress=lambda f: report(phase, f), reference=ref, points=V,
+                           measure_rows=m_rows)
 
     t0 = time.perf_counter()
     mc = run(radii, s.seed, s.variants, "monte carlo")
@@ -251,13 +270,14 @@ def run_study(config: StudyConfig, vertices, faces, groups=None, progress=None,
         W, normals_safe, limits, Sampler(radii, eta=1.0, method="sobol" if s.method == "sobol" else "gaussian",
                                          distribution="gaussian",
                                          truncate=False, seed=s.seed + ETA_SEED_OFFSET, correlation=corr),
-        q, chunk=s.chunk).rho)
-    contributors = _contributors(env, W, normals_safe, mc, limits)
+        q, chunk=s.chunk, reference=ref, points=V).rho)
+    contributors = _contributors(env, W, normals_safe, mc, limits, ref, V)
+    measures = _measure_summary(prep, mc, radii)
     timings["eta_table_contributors"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_all
     return StudyResult(config, V, prep.faces, prep.normals, limits, env, zones, radii, radii_uncal, factor,
                        correlation_factor, mc, check, eta_rows, contributors, timings, messages,
-                       prep.mesh_problems, W, prep.t_joint_edges)
+                       prep.mesh_problems, W, prep.t_joint_edges, ref, prep.measures, measures)
 
 
 @dataclass
@@ -275,10 +295,34 @@ class PreparedStudy:
     mesh_problems: list
     t_joint_edges: int = 0
     estimate: Estimate | None = None
+    reference: Reference = field(default_factory=nominal_reference)
+    measures: list = field(default_factory=list)
+
+
+def make_reference(config: StudyConfig, envelope, W, vertices, normals, required, groups) -> Reference:
+    """The study's deviation reference (``[reference]``), built once."""
+    r = config.reference
+    if r.mode == "best_fit":
+        return best_fit_reference(W, normals, vertices, required)
+    if r.mode == "locators":
+        locs = resolve_points(r.locators, vertices, normals, groups, what="locator")
+        return locator_reference(envelope, locs)
+    return nominal_reference()
+
+
+def load_mates(config: StudyConfig, given=None) -> dict:
+    """Mating surfaces of the measures: those given (name -> (vertices, faces)) and the built-in ones."""
+    mates = dict(given or {})
+    for m in config.measures:
+        name = m.get("mate")
+        if name and name not in mates and name in BUILTIN_MATES:
+            part = BUILTIN_MATES[name]()
+            mates[name] = (part.vertices, part.faces)
+    return mates
 
 
 def prepare_study(config: StudyConfig, vertices, faces, groups=None, progress=None, timings=None,
-                  allow_large: bool = False) -> PreparedStudy:
+                  allow_large: bool = False, mates=None) -> PreparedStudy:
     """Check the mesh and build normals, limits, envelope and weights (the first
     phases of :func:`run_study`; the Blender extension also uses them alone).
 
@@ -331,8 +375,12 @@ def prepare_study(config: StudyConfig, vertices, faces, groups=None, progress=No
                           knots=e.knots, weights=e.weights, frame=e.frame, padding=e.padding)
     W = env.weights(V)
     timings["envelope"] = time.perf_counter() - t0
+    reference = make_reference(config, env, W, V, normals_safe, limits.required, groups or {})
+    messages += reference.notes
+    measures = resolve_measures(config.measures, V, normals_safe, groups or {}, env, reference,
+                                load_mates(config, mates))
     return PreparedStudy(V, faces_arr, normals, normals_safe, limits, env, W, messages, mesh_report.problems(),
-                         t_joints, estimate)
+                         t_joints, estimate, reference, measures)
 
 
 def solve_study_zones(config: StudyConfig, prep: PreparedStudy, correlation: bool = True, progress=None):
@@ -350,7 +398,7 @@ def solve_study_zones(config: StudyConfig, prep: PreparedStudy, correlation: boo
                             mode=z.mode, eta=z.eta, objective=z.objective,
                             frozen=_frozen_spec(z.frozen), max_radius=z.max_radius or None,
                             sample_points=z.sample_points, weights=prep.W, correlation=corr,
-                            progress=progress)
+                            progress=progress, reference=prep.reference)
     messages = [str(w.message) for w in caught]
     messages += [m for m in zones.messages if m not in messages]
     return zones, messages
@@ -412,10 +460,30 @@ def _eta_rows(config, mc, unit_rho_fn):
     return rows
 
 
-def _contributors(env, W, normals, mc, limits, count=10, top=5):
+def _measure_summary(prep, mc, radii) -> dict:
+    """Per measure: its statistics, where it is, and its contributors."""
+    if not prep.measures:
+        return {}
+    from . import operations as ops
+    patterns = {}
+    for k in ops.PATTERNS:
+        try:
+            patterns[k] = ops.pattern(prep.envelope, k, frozen=None)
+        except ValueError:
+            continue
+    out = {}
+    for i, m in enumerate(prep.measures):
+        stats = measure_statistics(m.nominal + mc.measure_values[:, i], m.lsl, m.usl, m.nominal)
+        out[m.name] = {"kind": m.kind, "point_mm": m.point.tolist(), "direction": m.direction.tolist(),
+                       "vertex": m.vertex, "snap_mm": m.snap_mm, "mate": m.mate, **stats,
+                       "contributors": measure_contributors(m, mc.cov_x, prep.envelope, patterns, radii)}
+    return out
+
+
+def _contributors(env, W, normals, mc, limits, reference=None, points=None, count=10, top=5):
     """Control points ranked by their share of the variance at the riskiest vertices."""
     idx = riskiest_vertices(mc, limits, count)
-    shares = variance_shares(W, normals, mc.cov_x, idx)
+    shares = variance_shares(W, normals, mc.cov_x, idx, reference, points)
     mean_share = shares.mean(axis=0)
     order = np.argsort(-mean_share)[:top]
     ranking = [{"J": int(J), "ijk": [int(a) for a in env.ijk(J)], "share": float(mean_share[J])}

@@ -197,11 +197,18 @@ def _max_min(G, cap, max_rounds=60, report=None):
 
 
 def _correlated_quadratic(W, r, C, block=8192):
-    """``(W_s o r)^T C (W_s o r)`` for every row s of W, in blocks."""
+    """``sum_c (W_sc o r)^T C (W_sc o r)`` for every row s of W, in blocks.
+
+    ``W`` is (m, n) — the nominal reference, one component along the normal — or
+    (m, n, k) with the k components of ``a_sJ`` (a linear deviation reference)."""
     out = np.empty(W.shape[0])
     for lo in range(0, W.shape[0], block):
-        Wr = _dense(W[lo:lo + block]) * r
-        out[lo:lo + block] = np.einsum("vj,vj->v", Wr @ C, Wr)
+        Wb = _dense(W[lo:lo + block]) if np.ndim(W) == 2 else np.asarray(W[lo:lo + block])
+        Wr = Wb * (r if Wb.ndim == 2 else r[:, None])
+        if Wr.ndim == 2:
+            out[lo:lo + block] = np.einsum("vj,vj->v", Wr @ C, Wr)
+        else:
+            out[lo:lo + block] = np.einsum("vjc,vjc->v", np.einsum("jk,vkc->vjc", C, Wr), Wr)
     return np.maximum(out, 0.0)
 
 
@@ -212,16 +219,18 @@ def _correlated(W, t, C, cap, r_start, objective, max_rounds=200, tol=1e-7, repo
     ``a_s . r <= 1`` with ``a_s = W_s o (C (W_s o r_bar)) / (||W_s o r_bar||_C t_s)``
     holds for every feasible r (Cauchy-Schwarz) and is tight at r_bar.
     """
-    m, n = W.shape
+    if W.ndim == 2:
+        W = W[:, :, None]                      # one component: the deviation along the normal
+    m, n = W.shape[:2]
 
     def util(r):
         return np.sqrt(_correlated_quadratic(W, r, C)) / t
 
     def cuts(r, idx):
-        Wr = W[idx] * r
-        CWr = Wr @ C
-        norm = np.sqrt(np.maximum(np.einsum("vj,vj->v", CWr, Wr), 1e-300))
-        return W[idx] * CWr / (norm * t[idx])[:, None]
+        Wr = W[idx] * r[:, None]
+        CWr = np.einsum("jk,vkc->vjc", C, Wr)
+        norm = np.sqrt(np.maximum(np.einsum("vjc,vjc->v", CWr, Wr), 1e-300))
+        return np.einsum("vjc,vjc->vj", W[idx], CWr) / (norm * t[idx])[:, None]
 
     r = np.where(r_start > 0, r_start, 1.0)
     u = util(r)
@@ -233,7 +242,7 @@ def _correlated(W, t, C, cap, r_start, objective, max_rounds=200, tol=1e-7, repo
         return r, {"iterations": 0, "rounds": 1, "n_constraints": 1, "kkt": 0.0, "status": "optimal",
                    "lam_rows": np.zeros(0, dtype=np.int64), "lam": np.zeros(0)}
     u = util(r)
-    first = np.unique(np.r_[np.argsort(-u)[: 8 * n], np.argmax(W, axis=0)])
+    first = np.unique(np.r_[np.argsort(-u)[: 8 * n], np.argmax(np.linalg.norm(W, axis=2), axis=0)])
     A = cuts(r, first)
     total_it = 0
     status = f"stopped after {max_rounds} cutting-plane rounds (feasible after scaling)"

@@ -191,7 +191,7 @@ def resolve_frozen(frozen, counts) -> np.ndarray:
 
 def solve_radii(envelope, points, normals, tolerance, mode="worst_case", eta=3.0,
                 objective="max_volume", frozen=None, max_radius=None, sample_points=None,
-                weights=None, correlation=None, progress=None) -> RadiiResult:
+                weights=None, correlation=None, progress=None, reference=None) -> RadiiResult:
     """Largest influence zones that keep the part within tolerance.
 
     Parameters
@@ -224,6 +224,10 @@ def solve_radii(envelope, points, normals, tolerance, mode="worst_case", eta=3.0
         (convex; solved by cutting planes over the independent solution).
         Worst-case zones hold for any distribution inside the balls and
         ignore it.
+    reference : core.reference.Reference, optional
+        How deviations are measured (default: nominal, along the normal in the
+        CAD frame). With a best-fit or locator reference the constraints use
+        ``B_sJ = |a_sJ|`` in place of ``W_sJ`` (exact for both modes).
     progress : callable(detail: str), optional
         Called at every constraint round and Newton step of the solver
         (e.g. ``"round 2: 310 constraints, Newton step 14"``).
@@ -264,6 +268,11 @@ def solve_radii(envelope, points, normals, tolerance, mode="worst_case", eta=3.0
     if W.shape != (V, g):
         raise ValueError(f"weights must have shape ({V}, {g}), got {W.shape}")
     rows = _sample_rows(sample_points, limits.required, V)
+    A3 = None
+    if reference is not None and not reference.is_nominal:
+        if correlation is not None and mode == "statistical":
+            A3 = reference.rows(W, N, pts)                 # (V, g, 3): the correlated form needs a_sJ
+        W = reference.magnitudes(W, N, pts)                # B_sJ = |a_sJ| in place of W_sJ
 
     free = np.flatnonzero(~frozen_mask)
     # Constraints G x <= 1 with x = r (worst case) or r^2 (statistical), over
@@ -302,7 +311,7 @@ def solve_radii(envelope, points, normals, tolerance, mode="worst_case", eta=3.0
             raise ValueError("objective 'max_min' is not available with a spatial correlation; "
                              "use 'max_volume' or 'uniform'")
         cols = free[active]
-        Wc = _dense(_columns_of(W, cols))
+        Wc = _dense(_columns_of(W, cols)) if A3 is None else A3[:, cols, :]
         Wc = Wc if all_rows else Wc[rows]
         r_cap = np.full(len(cols), np.inf if max_radius is None else max_radius)
         r_act, info = _correlated(Wc, t[rows], C[np.ix_(cols, cols)], r_cap, np.sqrt(x[active]), objective,
@@ -318,7 +327,7 @@ def solve_radii(envelope, points, normals, tolerance, mode="worst_case", eta=3.0
 
     # Utilization at every point (not only the sampled ones).
     if correlated:
-        dev = np.sqrt(_correlated_quadratic(W, radii, C))
+        dev = np.sqrt(_correlated_quadratic(W if A3 is None else A3, radii, C))
     else:
         Wp_all = Wp if all_rows or power == 1 else _power(W, power)
         dev = _matvec(Wp_all, radii ** power) ** (1.0 / power)

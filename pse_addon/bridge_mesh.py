@@ -83,6 +83,14 @@ def read_part(obj, depsgraph, scene) -> PartGeometry:
     return PartGeometry(co.reshape(-1, 3).astype(float) * mm, faces, groups, mm, notes)
 
 
+def read_mesh_arrays(obj, mm_per_unit: float):
+    """Vertices (mm, object space) and faces of a mesh object's own data (no modifiers)."""
+    me = obj.data
+    co = np.empty(len(me.vertices) * 3, dtype=np.float32)
+    me.vertices.foreach_get("co", co)
+    return co.reshape(-1, 3).astype(float) * mm_per_unit, _faces(me)
+
+
 # Modifiers that keep vertex positions (the shape keys stay exact under them).
 _TOPOLOGY_ONLY = {"TRIANGULATE", "WEIGHTED_NORMAL", "EDGE_SPLIT", "NODES"}
 

@@ -42,15 +42,27 @@ def raw(part) -> dict:
             data = json.loads(text)
         except ValueError:
             data = _default()
+        data = _with_defaults(data)
         _cache.clear()
         _cache[text] = data
     return json.loads(json.dumps(data))
 
 
+def _with_defaults(data: dict) -> dict:
+    """Sections and keys a configuration stored by an earlier version lacks, at their defaults."""
+    out = _default()
+    for key, value in data.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key].update(value)
+        else:
+            out[key] = value
+    return out
+
+
 def write(part, data: dict) -> None:
     """Store a nested dict as the part's configuration (not validated here)."""
     part[names.CONFIG] = json.dumps(data, sort_keys=True)
-    sync_regions(part, data)
+    sync_lists(part, data)
 
 
 def store(part, cfg: "core.StudyConfig") -> None:
@@ -96,17 +108,23 @@ def set_region_entries(data: dict, entries: list) -> None:
     data["tolerance"]["regions"], data["tolerance"]["exclude"] = regions, exclude
 
 
-def sync_regions(part, data=None) -> None:
-    """Give ``part.pse.regions`` one (stateless) item per region entry."""
+def list_of(data: dict, which: str) -> list:
+    """The configuration's list behind a panel list: ``locators`` or ``measures``."""
+    if which == "locators":
+        return data.setdefault("reference", {}).setdefault("locators", [])
+    return data.setdefault("measures", [])
+
+
+def sync_lists(part, data=None) -> None:
+    """Give ``part.pse.regions`` / ``locators`` / ``measures`` one (stateless) item per entry."""
     data = raw(part) if data is None else data
-    n = len(region_entries(data))
-    coll = part.pse.regions
-    while len(coll) > n:
-        coll.remove(len(coll) - 1)
-    while len(coll) < n:
-        coll.add()
-    if n:
-        part.pse.region_index = min(max(part.pse.region_index, 0), n - 1)
+    for coll, n in ((part.pse.regions, len(region_entries(data))),
+                    (part.pse.locators, len(list_of(data, "locators"))),
+                    (part.pse.measures, len(list_of(data, "measures")))):
+        while len(coll) > n:
+            coll.remove(len(coll) - 1)
+        while len(coll) < n:
+            coll.add()
 
 
 # ------------------------------------------------------------ frozen control points

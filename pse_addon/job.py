@@ -141,7 +141,9 @@ def _run(args, t0) -> int:
     with core.output.staging_folder(out, kind="study", overwrite=args.overwrite) as tmp:
         say(f"  study: Q = {cfg.sampling.samples}, K = {cfg.sampling.variants}, {cfg.zones.mode}")
         progress = runner.Progress(None, echo=True)
-        result, notes = runner.generate_variants(bpy.context, part, cfg, progress, allow_large=args.allow_large)
+        mates = _load_mates(cfg, args, scene)
+        result, notes = runner.generate_variants(bpy.context, part, cfg, progress, allow_large=args.allow_large,
+                                                 mates=mates)
         bundle = result.bundle()
         bundle.write_files(tmp)
         images = {}
@@ -170,6 +172,25 @@ def _run(args, t0) -> int:
         if not p.name.startswith("."):
             say(f"  {p.name}{'/' if p.is_dir() else ''}")
     return EXIT_OK
+
+
+def _load_mates(cfg, args, scene) -> dict:
+    """Mating surfaces of the gap measures named by file (relative to the preset), as (vertices mm, faces)."""
+    mates = {}
+    for m in cfg.measures:
+        name = m.get("mate")
+        if not name or name in mates or name in core.parts.BUILTIN_MATES:
+            continue
+        base = Path(cfg.source).parent if cfg.source else Path.cwd()
+        path = (base / name) if not Path(name).is_absolute() else Path(name)
+        if not path.is_file():
+            raise ValueError(f"measure '{m['name']}': mating surface not found: {path}")
+        obj, file_mm = importers.import_part(str(path), scene)
+        mm = importers.UNITS_MM[args.unit] if args.unit else (file_mm or 1.0)
+        geo = bridge_mesh.read_mesh_arrays(obj, mm)
+        bpy.data.objects.remove(obj)
+        mates[name] = geo
+    return mates
 
 
 def _load_part(args, scene):

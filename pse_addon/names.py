@@ -37,5 +37,9 @@ def lattice_action_name(part_name: str) -> str:
     return f"{part_name}_PSE_envelope_variants"
 
 
+def marker_name(part_name: str, kind: str, label: str) -> str:
+    return f"{part_name}_PSE_{'locator' if kind == 'LOCATOR' else 'measure'}_{label}"
+
+
 def heatmap_group_name(part_name: str) -> str:
     return f"{part_name}_PSE_heatmap"

@@ -70,6 +70,54 @@ def _rho_histogram(rho) -> str | None:
     return _png(fig)
 
 
+def _measure_histogram(name, values, m) -> str | None:
+    """Histogram of one measure with LSL, USL and the nominal drawn."""
+    if plt is None:
+        return None
+    fig, ax = plt.subplots(figsize=(6.4, 2.8))
+    ax.hist(values, bins=60, color="#4a78c2")
+    for x, label, style in ((m["lsl"], "LSL", "--"), (m["usl"], "USL", "--"), (m["nominal"], "nominal", ":")):
+        ax.axvline(x, color="firebrick" if label != "nominal" else "black", ls=style, lw=1.8, label=f"{label} {x:g}")
+    ax.set_xlabel(f"{name} ({'gap' if m['kind'] == 'gap' else 'deviation'}, mm)")
+    ax.set_ylabel("variants")
+    ax.legend(fontsize=8)
+    return _png(fig)
+
+
+def _measures_section(summary, bundle) -> str:
+    measures = summary.get("measures") or {}
+    if not measures:
+        return ""
+    ref = summary.get("reference", {})
+    parts = ["<h2>Measures</h2>", f"<p>Taken with the study's reference: {html.escape(ref.get('description', 'nominal'))}."
+             " Cp = (USL − LSL) / 6σ, Cpk = min(USL − mean, mean − LSL) / 3σ; the share out of spec with its "
+             "95 % Clopper–Pearson interval.</p>"]
+    rows = []
+    for name, m in measures.items():
+        lo, hi = m["out_of_spec_ci95"]
+        rows.append((html.escape(name), m["kind"], f"{m['nominal']:.3f}", f"{m['lsl']:g} / {m['usl']:g}",
+                     f"{m['mean']:.4f}", f"{m['std']:.4f}", f"{m['min']:.3f} … {m['max']:.3f}",
+                     f"{m['cp']:.2f}", f"{m['cpk']:.2f}",
+                     f"{100 * m['out_of_spec']:.3f} % ({100 * lo:.3f} – {100 * hi:.3f} %), {m['ppm']:.0f} ppm"))
+    parts.append(_table(["measure", "kind", "nominal", "LSL / USL", "mean", "std", "min … max", "Cp", "Cpk",
+                         "out of spec (95 % CI)"], rows))
+    names = [str(n) for n in bundle.arrays.get("measure_names", [])]
+    for i, (name, m) in enumerate(measures.items()):
+        parts.append(f"<h3>{html.escape(name)}</h3>")
+        if name in names:
+            img = _measure_histogram(name, bundle.arrays["measure_values"][:, names.index(name)], m)
+            if img:
+                parts.append(f'<img src="data:image/png;base64,{img}" alt="histogram of {html.escape(name)}">')
+        c = m["contributors"]
+        cells = [f"P<sub>{''.join(map(str, x['ijk']))}</sub> {100 * x['share']:.1f} %" for x in c["control_points"]]
+        parts.append("<p>Contributors (share of the variance): " + ", ".join(cells) + "</p>")
+        if c.get("operations"):
+            ops = [f"{o['pattern']} {o['change_mm']:+.3f} mm" for o in c["operations"]]
+            parts.append("<p class='small'>Change at each operation's zone-fitting amplitude: "
+                         + ", ".join(ops) + "</p>")
+    return "".join(parts)
+
+
 def _table(headers, rows) -> str:
     head = "".join(f"<th>{html.escape(str(h))}</th>" for h in headers)
     body = "".join("<tr>" + "".join(f"<td>{c}</td>" for c in r) + "</tr>" for r in rows)
@@ -175,6 +223,7 @@ def write_report(path: Path, summary: dict, bundle, images: dict, extras=None) -
         ("sampling", f"{st['sampling']} ({st['distribution']}{', truncated' if st['truncated'] else ''}), "
                      f"seed {st['seed']}, Q = {st['Q']}, K = {st['K']}"),
         ("target yield", "—" if st["target_yield"] is None else f"{st['target_yield']}"),
+        ("reference", html.escape(s.get("reference", {}).get("description", "nominal (CAD frame)"))),
     ]))
     lo, hi = y["ci95"]
     parts.append(f"<h2>Part-level yield</h2><p class='big'>{100 * y['value']:.2f} % of variant parts "
@@ -214,6 +263,7 @@ def write_report(path: Path, summary: dict, bundle, images: dict, extras=None) -
     parts.append("<h2>Contributors</h2><p>Share of the deviation variance at the riskiest vertices.</p>")
     parts.append(_table(["control point", "share of variance"], [
         (f"P<sub>{''.join(map(str, c['ijk']))}</sub>", f"{100 * c['share']:.1f} %") for c in contrib["ranking"]]))
+    parts.append(_measures_section(s, bundle))
     img = _img_file(images.get("contact_sheet"))
     if img:
         parts.append("<h2>Variants</h2>" + f'<img src="data:image/png;base64,{img}" alt="contact sheet">')

@@ -17,7 +17,7 @@ import bpy
 import numpy as np
 
 from .. import core
-from . import bridge_lattice, bridge_mesh, bridge_variants, bridge_zones, config_store, heatmap, names, stash, store
+from . import bridge_lattice, bridge_markers, bridge_mesh, bridge_variants, bridge_zones, config_store, heatmap, names, stash, store
 
 
 class Progress:
@@ -95,16 +95,19 @@ def compute_zones(context, part, cfg, progress=None, allow_large=False):
     return zones, geo.notes + messages
 
 
-def generate_variants(context, part, cfg, progress=None, allow_large=False):
+def generate_variants(context, part, cfg, progress=None, allow_large=False, mates=None):
     """The whole study: zones, Q analysed variants, K kept on the timeline, heat maps.
 
     Returns (core.StudyResult, notes). The part's stored configuration
     becomes ``cfg`` (what ran is what the panel then shows)."""
     geo = bridge_mesh.read_part(part, context.evaluated_depsgraph_get(), context.scene)
     bridge_variants.check_shape_keys(part)
-    result = core.run_study(cfg, geo.vertices, geo.faces, geo.groups, progress=progress, allow_large=allow_large)
+    mates = scene_mates(part, cfg, geo.mm_per_unit) if mates is None else mates
+    result = core.run_study(cfg, geo.vertices, geo.faces, geo.groups, progress=progress, allow_large=allow_large,
+                            mates=mates)
     W = result.weights
-    d = core.deviations(W, result.normals, result.displacements)            # (V, K)
+    # The heat map follows the study's reference (nominal, best fit or the locators).
+    d = result.reference.deviations(W, result.normals, result.vertices, result.displacements)   # (V, K)
     ratios = heatmap.deviation_ratio(d, result.limits.lower, result.limits.upper, result.limits.required)
     # Scene writes from here on.
     stash.remember(part, context.scene)
@@ -116,6 +119,7 @@ def generate_variants(context, part, cfg, progress=None, allow_large=False):
     if part.pse.influence_groups:
         bridge_mesh.write_influence_groups(part, W, env.counts)
     bridge_variants.write_variants(part, lattice, env, W, result.displacements, mm, context.scene)
+    _write_markers(part, cfg, result, mm)
     mc = result.mc
     stats = dict(zip(names.STAT_ATTRIBUTES, (mc.dev_mean, mc.dev_std, mc.dev_min, mc.dev_max, mc.exceed_prob)))
     heatmap.write_heatmaps(part, ratios, mc.exceed_prob, mc.dev_std, result.limits.t, stats)
@@ -132,10 +136,32 @@ def generate_variants(context, part, cfg, progress=None, allow_large=False):
     return result, geo.notes + result.messages
 
 
+def scene_mates(part, cfg, mm_per_unit) -> dict:
+    """Mating surfaces the measures name that are objects of the file: (vertices in the part's space, mm; faces)."""
+    mates = {}
+    for m in cfg.measures:
+        name = m.get("mate")
+        obj = bpy.data.objects.get(name) if name else None
+        if obj is None or obj.type != "MESH" or name in mates:
+            continue
+        V, F = bridge_mesh.read_mesh_arrays(obj, 1.0)
+        M = np.array(part.matrix_world.inverted() @ obj.matrix_world)
+        mates[name] = ((V @ M[:3, :3].T + M[:3, 3]) * mm_per_unit, F)
+    return mates
+
+
+def _write_markers(part, cfg, result, mm) -> None:
+    locs = [dict(loc, name=spec.get("name") or f"L{i + 1}")
+            for i, (spec, loc) in enumerate(zip(cfg.reference.locators, result.reference.locators))]
+    size = 0.04 * float(np.ptp(result.vertices, axis=0).max())
+    bridge_markers.write_markers(part, locs, result.measures, mm, size)
+
+
 def clear_results(part, scenes=None) -> None:
     """Remove everything a study put on the part and around it, and put back the
     scene settings it changed (frame range, colour type, active colour attribute)."""
     bridge_variants.remove_variants(part)
+    bridge_markers.remove_markers(part)
     heatmap.remove_heatmaps(part)
     bridge_mesh.remove_influence_groups(part)
     bridge_zones.remove_zones(part)

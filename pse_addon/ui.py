@@ -101,6 +101,55 @@ def _draw_no_widget(layout, part):
         op.section, op.key = section, key
 
 
+class PSE_PT_reference(_Panel, bpy.types.Panel):
+    bl_idname = "PSE_PT_reference"
+    bl_label = "Reference & Measures"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        layout = self.layout
+        part = _part(context)
+        s = part.pse
+        layout.prop(s, "reference_mode")
+        if s.reference_mode == "locators" or len(s.locators):
+            box = layout.box()
+            box.label(text=f"Locators ({len(s.locators)}; at least 6: 3-2-1)")
+            for i, loc in enumerate(s.locators):
+                _draw_located(box, part, loc, i, "LOCATOR")
+            box.operator("pse.list_item_add", text="Add Locator", icon="ADD").which = "LOCATOR"
+        box = layout.box()
+        box.label(text=f"Measures ({len(s.measures)})")
+        for i, m in enumerate(s.measures):
+            col = _draw_located(box, part, m, i, "MEASURE")
+            row = col.row(align=True)
+            row.prop(m, "lsl")
+            row.prop(m, "usl")
+            col.prop_search(m, "mate", bpy.data, "objects", text="Gap to")
+        box.operator("pse.list_item_add", text="Add Measure", icon="ADD").which = "MEASURE"
+        summary = _summary(part)
+        for name, m in ((summary or {}).get("measures") or {}).items():
+            layout.label(text=f"{name}: mean {m['mean']:.3f}, std {m['std']:.3f} mm, Cpk {m['cpk']:.2f}, "
+                              f"{m['ppm']:.0f} ppm out")
+
+
+def _draw_located(layout, part, item, index, which):
+    col = layout.column(align=True)
+    row = col.row(align=True)
+    row.prop(item, "name", text="")
+    row.prop(item, "source", text="")
+    op = row.operator("pse.list_item_remove", text="", icon="X")
+    op.which, op.index = which, index
+    if item.source == "GROUP":
+        col.prop_search(item, "group", part, "vertex_groups", text="")
+    else:
+        col.prop(item, "point", text="")
+    row = col.row(align=True)
+    row.prop(item, "direction_kind", text="")
+    if item.direction_kind == "VECTOR":
+        row.prop(item, "direction", text="")
+    return col
+
+
 class PSE_PT_envelope(_Panel, bpy.types.Panel):
     bl_idname = "PSE_PT_envelope"
     bl_label = "Envelope"
@@ -286,6 +335,56 @@ class PSE_OT_region_remove(bpy.types.Operator):
         return {"FINISHED"}
 
 
+class PSE_OT_list_item_add(bpy.types.Operator):
+    """Add a locator or a measure at the centre of the part"""
+
+    bl_idname = "pse.list_item_add"
+    bl_label = "Add"
+    bl_options = {"REGISTER", "UNDO"}
+
+    which: bpy.props.EnumProperty(items=[("LOCATOR", "Locator", ""), ("MEASURE", "Measure", "")])
+
+    def execute(self, context):
+        part = _part(context)
+        if part is None:
+            self.report({"ERROR"}, "select the part first")
+            return {"CANCELLED"}
+        mm = 1000.0 * float(context.scene.unit_settings.scale_length)
+        centre = [round(sum(c[a] for c in part.bound_box) / 8 * mm, 3) for a in range(3)]
+        data = config_store.raw(part)
+        items = config_store.list_of(data, "locators" if self.which == "LOCATOR" else "measures")
+        if self.which == "LOCATOR":
+            items.append({"name": f"L{len(items) + 1}", "point": centre, "direction": "z"})
+        else:
+            items.append({"name": f"M{len(items) + 1}", "point": centre, "direction": "normal",
+                          "lsl": -0.5, "usl": 0.5})
+        config_store.write(part, data)
+        return {"FINISHED"}
+
+
+class PSE_OT_list_item_remove(bpy.types.Operator):
+    """Remove this locator or measure"""
+
+    bl_idname = "pse.list_item_remove"
+    bl_label = "Remove"
+    bl_options = {"REGISTER", "UNDO"}
+
+    which: bpy.props.EnumProperty(items=[("LOCATOR", "Locator", ""), ("MEASURE", "Measure", "")])
+    index: bpy.props.IntProperty()
+
+    def execute(self, context):
+        part = _part(context)
+        if part is None:
+            return {"CANCELLED"}
+        data = config_store.raw(part)
+        items = config_store.list_of(data, "locators" if self.which == "LOCATOR" else "measures")
+        if not 0 <= self.index < len(items):
+            return {"CANCELLED"}
+        del items[self.index]
+        config_store.write(part, data)
+        return {"FINISHED"}
+
+
 class PSE_OT_config_key_reset(bpy.types.Operator):
     """Remove this setting from the study (its default applies)"""
 
@@ -306,5 +405,6 @@ class PSE_OT_config_key_reset(bpy.types.Operator):
         return {"FINISHED"}
 
 
-CLASSES = (PSE_MT_presets, PSE_OT_region_add, PSE_OT_region_remove, PSE_OT_config_key_reset, PSE_PT_part, PSE_PT_envelope,
+CLASSES = (PSE_MT_presets, PSE_OT_region_add, PSE_OT_region_remove, PSE_OT_config_key_reset, PSE_OT_list_item_add,
+           PSE_OT_list_item_remove, PSE_PT_part, PSE_PT_reference, PSE_PT_envelope,
            PSE_PT_zones, PSE_PT_variants, PSE_PT_analysis, PSE_PT_render)
