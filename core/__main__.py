@@ -64,6 +64,7 @@ def main(argv=None) -> int:
     run.add_argument("--variants", type=int, help="K, variants kept")
     run.add_argument("--seed", type=int, help="random seed")
     run.add_argument("--mode", choices=["worst_case", "statistical"], help="zone mode")
+    run.add_argument("--reference", choices=["nominal", "best_fit", "locators"], help="deviation reference")
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:
@@ -75,7 +76,7 @@ def main(argv=None) -> int:
 def _run(args) -> int:
     try:
         cfg = StudyConfig.from_toml(args.preset, samples=args.samples, variants=args.variants,
-                                    seed=args.seed, mode=args.mode)
+                                    seed=args.seed, mode=args.mode, **{"reference.mode": args.reference})
         check_output(args.out, args.overwrite)
         part = hinge_plate()
         print(f"PSE Variation: '{cfg.name}' on the built-in {part.name} "

@@ -75,6 +75,21 @@ class MonteCarloResult:
     cov_x: np.ndarray
     seconds: float = 0.0
     measure_values: np.ndarray | None = None
+    statistics: str = "monte_carlo"           # "exact" once replaced by the closed form (core.exact)
+    exceed_prob_sampled: np.ndarray | None = None
+    exceed_check: dict | None = None
+
+    def exceed_prob_se(self) -> np.ndarray:
+        """Standard error of the sampled exceedance probability per vertex, sqrt(p (1 - p) / Q)."""
+        p = self.exceed_prob if self.exceed_prob_sampled is None else self.exceed_prob_sampled
+        return np.sqrt(np.clip(p * (1 - p), 0.0, None) / max(self.n_samples, 1))
+
+    def use_exact(self, exact: dict, check: dict) -> None:
+        """Replace the per-vertex estimates by their closed forms; keep the sampled exceedance."""
+        self.exceed_prob_sampled = self.exceed_prob
+        self.dev_mean, self.dev_std = exact["dev_mean"], exact["dev_std"]
+        self.exceed_prob, self.cp, self.cpk = exact["exceed_prob"], exact["cp"], exact["cpk"]
+        self.statistics, self.exceed_check = "exact", check
 
     @property
     def n_samples(self) -> int:

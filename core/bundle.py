@@ -41,6 +41,19 @@ class StudyBundle:
     def envelope(self) -> Envelope:
         return Envelope.from_dict(self.arrays)
 
+    def reference(self, W=None):
+        """The study's deviation reference, rebuilt from the bundle (``summary["reference"]``)."""
+        from . import reference as ref
+        info = self.summary.get("reference") or {"mode": "nominal"}
+        if info["mode"] == "best_fit":
+            W = self.envelope.weights(self.vertices, outside="clamp") if W is None else W
+            return ref.best_fit(W, self.normals, self.vertices, self.required)
+        if info["mode"] == "locators":
+            locs = [{"point": np.asarray(l["point"]), "direction": np.asarray(l["direction"]),
+                     "name": l.get("name"), "source": l.get("source", "point")} for l in info["locators"]]
+            return ref.locators(self.envelope, locs)
+        return ref.nominal()
+
     def radii_rows(self) -> list:
         """Rows ``i, j, k, x, y, z, radius_mm, frozen`` (the paper's Table II)."""
         counts = tuple(int(c) for c in self.arrays["counts"])

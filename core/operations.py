@@ -19,9 +19,9 @@ Each pattern is normalized to a largest control displacement of 1 mm.
 from __future__ import annotations
 
 import numpy as np
-import scipy.sparse as sp
 
-__all__ = ["PATTERNS", "pattern", "max_amplitude", "operation_variants", "label_variants"]
+__all__ = ["PATTERNS", "pattern", "max_amplitude", "limit_amplitude", "operation_variants", "label_variants",
+           "outside_zones"]
 
 PATTERNS = ("bend", "twist", "stretch", "punch")
 _AXES = {"u": 0, "v": 1, "w": 2}
@@ -95,14 +95,51 @@ def max_amplitude(U, radii) -> float:
     return float(np.min(np.asarray(radii)[moving] / n[moving]))
 
 
-def operation_variants(U, radii, count=9) -> tuple[np.ndarray, np.ndarray]:
-    """``count`` variants of one pattern, amplitudes evenly from -a_max to +a_max.
+def limit_amplitude(d_unit, lower, upper, required) -> float:
+    """Largest a such that the variants ``+a U`` and ``-a U`` stay within the limits:
+    rho reaches exactly 1 at one of them.
+
+    Parameters
+    ----------
+    d_unit : ndarray (V,)
+        Deviation of the unit pattern ``U`` with the study's reference, mm.
+    lower, upper : ndarray (V,)
+        Limits (``lower <= 0 <= upper``), mm; ``required`` (V,) bool.
+    """
+    d = np.asarray(d_unit, dtype=float)[required]
+    up, lo = np.asarray(upper)[required], -np.asarray(lower)[required]
+    plus = np.max(np.where(d > 0, d / up, -d / lo))           # rho of +1 mm of the pattern
+    minus = np.max(np.where(d < 0, -d / up, d / lo))          # rho of -1 mm
+    worst = max(plus, minus)
+    # U is normalized to a 1 mm largest control move: a real deformation gives rho of order 1 / limit.
+    if not worst > 1e-9:
+        raise ValueError("with this reference the pattern is a rigid motion of the part (it does not change "
+                         "its deviations): it has no amplitude at which the part reaches its tolerance")
+    return 1.0 / worst
+
+
+def operation_variants(U, radii, count=9, amplitude=None) -> tuple[np.ndarray, np.ndarray]:
+    """``count`` variants of one pattern, amplitudes evenly from -a to +a.
+
+    ``a`` is ``amplitude`` if given (e.g. :func:`limit_amplitude`), else the
+    largest amplitude inside every zone (:func:`max_amplitude`).
 
     Returns (displacements (count, g, 3), amplitudes (count,) in mm).
     """
-    a = max_amplitude(U, radii)
+    a = max_amplitude(U, radii) if amplitude is None else float(amplitude)
     amps = np.linspace(-a, a, int(count))
     return amps[:, None, None] * U[None], amps
+
+
+def outside_zones(U, radii, amplitude, envelope) -> list:
+    """Control points that ``amplitude * U`` moves beyond their zone: J, ijk, move, radius, ratio."""
+    moves = abs(amplitude) * np.linalg.norm(U, axis=1)
+    r = np.asarray(radii, dtype=float)
+    out = []
+    for J in np.flatnonzero(moves > r * (1 + 1e-9) + 1e-12):
+        out.append({"J": int(J), "ijk": [int(a) for a in envelope.ijk(J)], "move_mm": float(moves[J]),
+                    "radius_mm": float(r[J]), "ratio": float(moves[J] / r[J]) if r[J] > 0 else None})
+    return sorted(out, key=lambda v: -(v["ratio"] or np.inf))
 
 
 def label_variants(W, normals, patterns: dict, displacements) -> dict:

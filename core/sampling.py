@@ -161,6 +161,11 @@ class Sampler:
         self.drawn = 0
 
     @property
+    def effective_correlation(self) -> np.ndarray | None:
+        """The correlation the samples have between control points, ``L L^T`` (unit diagonal), or None."""
+        return None if self._L is None else self._L @ self._L.T
+
+    @property
     def sigma(self) -> np.ndarray:
         """Gaussian sigma per control point, r / eta, shape (g,), mm."""
         return self.radii / self.eta

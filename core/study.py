@@ -26,6 +26,7 @@ from .analysis import (MonteCarloResult, calibration_factor, clopper_pearson, mo
 from .config import StudyConfig
 from .envelope import Envelope
 from .budget import Estimate, estimate_study
+from .exact import applies as exact_applies, binomial_check, gaussian_statistics
 from .measures import contributors as measure_contributors, measure_statistics, resolve_measures
 from .mesh import check_mesh, size_warning, vertex_normals
 from .parts import BUILTIN_MATES
@@ -133,9 +134,14 @@ class StudyResult:
                     "worst_sample": int(np.argmax(rho))},
             "deviation_mm": {"max": float(np.nanmax(mc.dev_max)), "min": float(np.nanmin(mc.dev_min)),
                              "std_max": float(np.nanmax(mc.dev_std))},
+            "statistics": mc.statistics,
+            "statistics_check": mc.exceed_check,
             "risk": {"max_exceed_prob": float(np.nanmax(mc.exceed_prob)),
-                     "vertices_at_risk": int(np.nansum(mc.exceed_prob > 0)),
-                     "min_cpk": float(np.nanmin(mc.cpk))},
+                     "vertices_at_risk": int(np.nansum(
+                         (mc.exceed_prob if mc.exceed_prob_sampled is None else mc.exceed_prob_sampled) > 0)),
+                     "min_cpk": float(np.nanmin(mc.cpk)),
+                     "max_exceed_prob_se": float(np.nanmax(mc.exceed_prob_se()))
+                     if mc.statistics == "monte_carlo" else 0.0},
             "contributors": self.contributors,
             "reference": self.reference.to_json(),
             "measures": self.measure_summary,
@@ -161,6 +167,10 @@ class StudyResult:
             "dev_min": self.mc.dev_min, "dev_max": self.mc.dev_max,
             "exceed_prob": self.mc.exceed_prob, "cp": self.mc.cp, "cpk": self.mc.cpk,
         }
+        if self.mc.statistics == "exact":
+            arrays["exceed_prob_sampled"] = self.mc.exceed_prob_sampled
+        else:
+            arrays["exceed_prob_se"] = self.mc.exceed_prob_se()
         if self.measures:
             arrays["measure_names"] = np.array([m.name for m in self.measures])
             arrays["measure_values"] = np.array([m.nominal for m in self.measures])[None, :] + self.mc.measure_values
@@ -263,6 +273,12 @@ def run_study(config: StudyConfig, vertices, faces, groups=None, progress=None,
         if check["yield"] < s.target_yield and not check["target_inside_ci"]:
             messages.append(f"calibration check: yield {check['yield']:.5f} on a fresh sample set is below "
                             f"the target {s.target_yield}; use more samples")
+
+    final_sampler = sampler(radii, s.seed)
+    if exact_applies(final_sampler):
+        ex = gaussian_statistics(W, normals_safe, V, limits, final_sampler.sigma,
+                                 final_sampler.effective_correlation, ref)
+        mc.use_exact(ex, binomial_check(ex["exceed_prob"], mc.exceed_prob, mc.n_samples))
 
     t0 = time.perf_counter()
     report("eta table", 0.0)
@@ -468,7 +484,7 @@ def _measure_summary(prep, mc, radii) -> dict:
     patterns = {}
     for k in ops.PATTERNS:
         try:
-            patterns[k] = ops.pattern(prep.envelope, k, frozen=None)
+            patterns[k] = ops.pattern(prep.envelope, k, frozen=radii <= 0)
         except ValueError:
             continue
     out = {}

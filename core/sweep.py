@@ -23,13 +23,57 @@ from .sampling import Sampler
 from .tolerance import deviations
 from .zones import solve_radii
 
-__all__ = ["default_envelopes", "reference_deformation", "resolution_sweep"]
+__all__ = ["default_envelopes", "study_envelopes", "around_study", "reference_deformation", "resolution_sweep"]
 
 
 def default_envelopes(max_count=6):
-    """(label, counts, basis, degree) for Bezier n x n x n (n = 2..max) and quadratic B-splines (n = 3..max)."""
-    out = [(f"bezier {n}x{n}x{n}", (n, n, n), "bezier", None) for n in range(2, max_count + 1)]
-    out += [(f"bspline p2 {n}x{n}x{n}", (n, n, n), "bspline", 2) for n in range(3, max_count + 1)]
+    """Bezier n x n x n (n = 2..max) and quadratic B-splines (n = 3..max), as envelope specs
+    (dicts: ``label``, ``counts``, ``basis``, ``degree``, ``role`` = ``"sweep"``)."""
+    out = [{"label": f"bezier {n}x{n}x{n}", "counts": (n, n, n), "basis": "bezier", "degree": None}
+           for n in range(2, max_count + 1)]
+    out += [{"label": f"bspline p2 {n}x{n}x{n}", "counts": (n, n, n), "basis": "bspline", "degree": 2}
+            for n in range(3, max_count + 1)]
+    return [dict(e, role="sweep") for e in out]
+
+
+def study_envelopes(envelope_config) -> list:
+    """The study's own envelope (``role = "study"``: counts, basis, degrees, knots, weights) and its
+    neighbours with one control point more and one less along each axis (``role = "neighbour"``).
+
+    A neighbour keeps the basis and degree (capped at count - 1) with uniform knots and unit NURBS
+    weights, since the study's knots and weights belong to its own counts. A neighbour with fewer than
+    two points along an axis does not exist and is left out."""
+    e = envelope_config
+    counts = tuple(int(c) for c in e.counts)
+    degree = tuple(e.degree) if isinstance(e.degree, list) else e.degree
+
+    def label(c, extra=""):
+        return f"{e.basis} {'x'.join(map(str, c))}{extra}"
+    out = [{"label": label(counts, " (study)"), "counts": counts, "basis": e.basis, "degree": degree,
+            "knots": e.knots, "weights": e.weights, "role": "study"}]
+    for axis in range(3):
+        for step in (-1, 1):
+            c = list(counts)
+            c[axis] += step
+            if c[axis] < 2:
+                continue
+            deg = None
+            if e.basis != "bezier" and degree is not None:
+                per = degree if isinstance(degree, tuple) else (degree,) * 3
+                deg = tuple(min(int(d), n - 1) for d, n in zip(per, c))
+            out.append({"label": label(c, f" ({'uvw'[axis]}{step:+d})"), "counts": tuple(c), "basis": e.basis,
+                        "degree": deg, "knots": None, "weights": None, "role": "neighbour"})
+    return out
+
+
+def around_study(envelope_config, max_count=6) -> list:
+    """The study's envelope and its neighbours, then the default sweep (without repeats)."""
+    out = study_envelopes(envelope_config)
+    seen = {(tuple(x["counts"]), x["basis"], x["degree"]) for x in out}
+    for x in default_envelopes(max_count):
+        key = (tuple(x["counts"]), x["basis"], x["degree"] if x["basis"] == "bezier" else (x["degree"],) * 3)
+        if key not in seen and (tuple(x["counts"]), x["basis"], x["degree"]) not in seen:
+            out.append(x)
     return out
 
 
@@ -45,14 +89,16 @@ def reference_deformation(points, amplitude=0.5) -> np.ndarray:
 
 
 def resolution_sweep(points, normals, tolerance, envelopes=None, mode="worst_case", eta=3.0,
-                     max_radius=10.0, padding=0.02, samples=300, seed=0, reference=None, progress=None):
+                     max_radius=10.0, padding=0.02, samples=300, seed=0, reference=None, progress=None,
+                     frame="aabb"):
     """Run the sweep. Returns a list of dict rows (see the module docstring).
 
     Parameters
     ----------
     points, normals : ndarray (V, 3)
     tolerance : Tolerance, Limits or number
-    envelopes : list of (label, counts, basis, degree), optional
+    envelopes : list of dict (or (label, counts, basis, degree) tuples), optional
+        Envelope specs (see :func:`default_envelopes`, :func:`study_envelopes`).
     reference : ndarray (V, 3), optional
         Reference displacement field, mm (default :func:`reference_deformation`).
     """
@@ -61,9 +107,13 @@ def resolution_sweep(points, normals, tolerance, envelopes=None, mode="worst_cas
     ref = reference_deformation(X) if reference is None else np.asarray(reference, dtype=float)
     rows = []
     envelopes = envelopes or default_envelopes()
-    for i, (label, counts, basis, degree) in enumerate(envelopes):
+    for i, spec in enumerate(envelopes):
+        if not isinstance(spec, dict):
+            spec = dict(zip(("label", "counts", "basis", "degree"), spec), role="sweep")
+        label, counts, basis, degree = spec["label"], tuple(spec["counts"]), spec["basis"], spec.get("degree")
         t0 = time.perf_counter()
-        env = Envelope.around(X, counts=counts, basis=basis, degree=degree, padding=padding)
+        env = Envelope.around(X, counts=counts, basis=basis, degree=degree, knots=spec.get("knots"),
+                              weights=spec.get("weights"), frame=frame, padding=padding)
         W = env.weights(X)
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
@@ -72,7 +122,8 @@ def resolution_sweep(points, normals, tolerance, envelopes=None, mode="worst_cas
         d = deviations(W, N, D)
         fit = fit_measured(env, X, N, X + ref, np.full(env.g, 1e9), W)
         r = zones.radii[~zones.frozen]
-        rows.append({"label": label, "counts": list(counts), "basis": basis, "degree": list(env.degrees),
+        rows.append({"label": label, "role": spec.get("role", "sweep"), "counts": list(counts), "basis": basis,
+                     "degree": list(env.degrees),
                      "g": env.g, "radius_min_mm": float(r.min()), "radius_mean_mm": float(r.mean()),
                      "radius_max_mm": float(r.max()),
                      "rms_variation_mm": float(np.sqrt(np.mean(d**2))),

@@ -115,6 +115,9 @@ if __name__ == "__main__":
     code = main()
     sys.stdout.flush()
     sys.stderr.flush()
-    if "bpy" in sys.modules and (sys.modules["bpy"].app.background and "--" in sys.argv or code >= 128):
-        os._exit(code)                       # a Blender binary, or an interrupted run: leave now, with our code
+    if "bpy" in sys.modules:
+        # Everything is written and our temporary folder is gone: leave now, with our code. (A Blender
+        # binary would otherwise exit 0; the bpy module of 4.2 crashes in its teardown once its session
+        # folder has been removed.)
+        os._exit(code)
     sys.exit(code)

@@ -51,6 +51,8 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--variants", type=int, help="K, variants kept on the timeline")
     run.add_argument("--seed", type=int, help="random seed")
     run.add_argument("--mode", choices=["worst_case", "statistical"], help="zone mode")
+    run.add_argument("--reference", choices=list(core.reference.MODES),
+                     help="how deviations are measured (default: the preset's [reference], else nominal)")
     run.add_argument("--no-render", action="store_true", help="skip the turntable and images")
     run.add_argument("--engine", choices=["workbench", "cycles"], default="workbench", help="render engine")
     run.add_argument("--frames", type=int, default=36, help="turntable frames (default 36)")
@@ -69,6 +71,8 @@ def parser() -> argparse.ArgumentParser:
     ops.add_argument("study", help="study folder (written by run)")
     ops.add_argument("--pattern", required=True, choices=list(core.operations.PATTERNS))
     ops.add_argument("--count", type=int, default=9, help="variants, amplitudes from -max to +max (default 9)")
+    ops.add_argument("--to-limit", action="store_true",
+                     help="scale to the amplitude where the part reaches its tolerance (rho = 1), not to the zones")
     ops.add_argument("--axis", choices=["u", "v", "w"], help="pattern axis (default: the longest)")
     ops.add_argument("--direction", choices=["u", "v", "w"], help="move direction (default: the shortest axis)")
     ops.add_argument("--out", help="output folder (default STUDY/operations_PATTERN)")
@@ -128,7 +132,7 @@ def main(argv) -> int:
 
 def _run(args, t0) -> int:
     cfg = core.StudyConfig.from_toml(args.preset, samples=args.samples, variants=args.variants,
-                                     seed=args.seed, mode=args.mode)
+                                     seed=args.seed, mode=args.mode, **{"reference.mode": args.reference})
     out = core.output.check_output(args.out, args.overwrite)   # refuse before any work
     bpy.ops.wm.read_homefile(use_empty=True)
     scene = bpy.context.scene
@@ -247,10 +251,13 @@ def _pattern_labels(result, count=12):
 
 
 def _sweep_rows(cfg, vertices, normals, limits, max_count=6, samples=300):
+    """The study's own envelope and its six neighbours first, then the default sweep."""
     z = cfg.zones
-    return core.sweep.resolution_sweep(vertices, normals, limits, envelopes=core.sweep.default_envelopes(max_count),
+    return core.sweep.resolution_sweep(vertices, normals, limits,
+                                       envelopes=core.sweep.around_study(cfg.envelope, max_count),
                                        mode=z.mode, eta=z.eta, max_radius=z.max_radius or None,
-                                       padding=cfg.envelope.padding, samples=samples, seed=cfg.sampling.seed)
+                                       padding=cfg.envelope.padding, samples=samples, seed=cfg.sampling.seed,
+                                       frame=cfg.envelope.frame)
 
 
 def _read_points(spec, unit, scene):
@@ -312,21 +319,40 @@ def _operations(args, t0) -> int:
     core.output.check_output(Path(args.out).resolve() if args.out else study / f"operations_{args.pattern}",
                              args.overwrite)
     env = bundle.envelope
-    U = core.operations.pattern(env, args.pattern, axis=args.axis, direction=args.direction,
-                                frozen=bundle.frozen.astype(bool))
-    D, amps = core.operations.operation_variants(U, bundle.radii, args.count)
+    ops = core.operations
+    U = ops.pattern(env, args.pattern, axis=args.axis, direction=args.direction,
+                    frozen=bundle.frozen.astype(bool))
     W = env.weights(bundle.vertices)
-    d = core.deviations(W, bundle.normals, D)
-    t = np.where(bundle.required, np.minimum(bundle.tol_upper, -bundle.tol_lower), np.inf)
-    rho = np.max(np.abs(d) / t[:, None], axis=0)
+    ref = bundle.reference(W)                       # deviations as the study measures them
+    lower = np.where(bundle.required, bundle.tol_lower, -np.inf)
+    upper = np.where(bundle.required, bundle.tol_upper, np.inf)
+    d_unit = ref.deviations(W, bundle.normals, bundle.vertices, U[None])[:, 0]
+    a_zone = ops.max_amplitude(U, bundle.radii)
+    a_limit = ops.limit_amplitude(d_unit, lower, upper, bundle.required)
+    amplitude = a_limit if args.to_limit else a_zone
+    D, amps = ops.operation_variants(U, bundle.radii, args.count, amplitude)
+    d = np.outer(d_unit, amps)                      # deviations are linear in the amplitude
+    req = bundle.required
+    ratio = np.where(d >= 0, d / np.where(req, upper, 1.0)[:, None], d / np.where(req, lower, -1.0)[:, None])
+    rho = np.max(np.where(req[:, None], ratio, 0.0), axis=0)
+    outside = ops.outside_zones(U, bundle.radii, a_limit, env)
     out = Path(args.out).resolve() if args.out else study / f"operations_{args.pattern}"
+    note = (f"at the limit amplitude {len(outside)} control points leave their zones: the operation then is a "
+            "variation the zones would not have generated" if outside else
+            "the limit amplitude stays inside every zone")
     with core.output.staging_folder(out, kind="operations", overwrite=args.overwrite) as tmp:
         np.savez_compressed(tmp / "operations.npz", displacements=D, amplitudes=amps, pattern=U, rho=rho)
         (tmp / "operations.json").write_text(json.dumps({
-            "pattern": args.pattern, "count": args.count,
+            "pattern": args.pattern, "count": args.count, "reference": ref.mode,
+            "scaled_to": "limit" if args.to_limit else "zones",
+            "zone_amplitude_mm": a_zone, "limit_amplitude_mm": a_limit,
             "max_amplitude_mm": float(amps[-1]), "amplitudes_mm": amps.tolist(), "rho": rho.tolist(),
-            "all_conform": bool(np.all(rho <= 1.0 + 1e-9))}, indent=2) + "\n", encoding="utf-8")
-    say(f"{args.count} {args.pattern} variants, amplitude up to {amps[-1]:.3f} mm; largest rho {rho.max():.3f}")
+            "all_conform": bool(np.all(rho <= 1.0 + 1e-9)),
+            "outside_zones_at_limit": outside, "note": note}, indent=2) + "\n", encoding="utf-8")
+    say(f"{args.count} {args.pattern} variants, amplitude up to {amps[-1]:.3f} mm "
+        f"({'to the tolerance limit' if args.to_limit else 'inside every zone'}; zones allow {a_zone:.3f} mm, "
+        f"the tolerance {a_limit:.3f} mm); largest rho {rho.max():.3f}")
+    say(f"note: {note}")
     say(f"wrote {out}/operations.json, operations.npz in {time.perf_counter() - t0:.1f} s")
     return EXIT_OK
 

@@ -243,6 +243,8 @@ class PSE_OT_operation_variants(_PSEOperator, bpy.types.Operator):
     pattern: EnumProperty(name="Operation", items=[(k, k.title(), f"{k} pattern of the control net")
                                                     for k in core.operations.PATTERNS])
     count: IntProperty(name="Variants", default=9, min=1, max=200)
+    to_limit: BoolProperty(name="To the tolerance limit", default=False,
+                           description="Scale to where the part reaches its tolerance (rho = 1), not to the zones")
 
     @classmethod
     def poll(cls, context):
@@ -250,7 +252,9 @@ class PSE_OT_operation_variants(_PSEOperator, bpy.types.Operator):
 
     def run(self, context, progress):
         part = runner.part_from_context(context)
-        amps, rho = runner.operation_variants(context, part, config_store.config_of(part), self.pattern, self.count)
+        to_limit = self.to_limit if self.properties.is_property_set("to_limit") else part.pse.operations_to_limit
+        amps, rho = runner.operation_variants(context, part, config_store.config_of(part), self.pattern, self.count,
+                                              to_limit=to_limit)
         self.report({"INFO"}, f"{self.count} {self.pattern} variants on frames 1-{self.count}, amplitude up to "
                               f"{amps[-1]:.3f} mm (largest deviation {rho.max():.2f} of the limit)")
         return {"FINISHED"}

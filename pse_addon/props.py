@@ -353,33 +353,37 @@ def _source_set(self, value):
     _entry_update(self, change)
 
 
-def _located_properties():
-    return {
-        "name": _entry_string("name", name="Name"),
-        "source": EnumProperty(name="At", items=[("POINT", "Point", "A point, mm"),
-                                                 ("GROUP", "Group", "A vertex group's centroid")],
-                               get=_source_get, set=_source_set),
-        "point": FloatVectorProperty(name="Point (mm)", size=3, get=_point_get, set=_point_set),
-        "group": _entry_string("group", exclusive="point", name="Vertex group"),
-        "direction_kind": EnumProperty(name="Direction", items=_DIRECTIONS, get=_direction_kind_get,
-                                       set=_direction_kind_set),
-        "direction": FloatVectorProperty(name="Vector", size=3, get=_direction_vector_get,
-                                         set=_direction_vector_set),
-    }
+class PSE_Locator(bpy.types.PropertyGroup):
+    """A locator of the checking fixture: a view of one entry of reference.locators."""
+
+    label: _entry_string("name", name="Name", description="Name of this locator")
+    source: EnumProperty(name="At", items=[("POINT", "Point", "A point, mm"),
+                                           ("GROUP", "Group", "A vertex group's centroid")],
+                         get=_source_get, set=_source_set)
+    point: FloatVectorProperty(name="Point (mm)", size=3, get=_point_get, set=_point_set)
+    group: _entry_string("group", exclusive="point", name="Vertex group")
+    direction_kind: EnumProperty(name="Direction", items=_DIRECTIONS, get=_direction_kind_get,
+                                 set=_direction_kind_set)
+    direction: FloatVectorProperty(name="Vector", size=3, get=_direction_vector_get, set=_direction_vector_set)
 
 
-PSE_Locator = type("PSE_Locator", (bpy.types.PropertyGroup,), {
-    "__doc__": "A locator of the checking fixture: a view of one entry of reference.locators",
-    "__annotations__": _located_properties()})
+class PSE_Measure(bpy.types.PropertyGroup):
+    """A measure with LSL / USL: a view of one entry of [[measures]]."""
 
-PSE_Measure = type("PSE_Measure", (bpy.types.PropertyGroup,), {
-    "__doc__": "A measure with LSL / USL: a view of one entry of [[measures]]",
-    "__annotations__": {**_located_properties(),
-                        "lsl": _entry_float("lsl", -0.5, name="LSL (mm)"),
-                        "usl": _entry_float("usl", 0.5, name="USL (mm)"),
-                        "mate": _entry_string("mate", drop_empty=True, name="Mate",
-                                              description="Mating surface for a gap: an object of the file, "
-                                                          "a file (command line) or builtin:hinge_mate")}})
+    label: _entry_string("name", name="Name", description="Name of this measure")
+    source: EnumProperty(name="At", items=[("POINT", "Point", "A point, mm"),
+                                           ("GROUP", "Group", "A vertex group's centroid")],
+                         get=_source_get, set=_source_set)
+    point: FloatVectorProperty(name="Point (mm)", size=3, get=_point_get, set=_point_set)
+    group: _entry_string("group", exclusive="point", name="Vertex group")
+    direction_kind: EnumProperty(name="Direction", items=_DIRECTIONS, get=_direction_kind_get,
+                                 set=_direction_kind_set)
+    direction: FloatVectorProperty(name="Vector", size=3, get=_direction_vector_get, set=_direction_vector_set)
+    lsl: _entry_float("lsl", -0.5, name="LSL (mm)")
+    usl: _entry_float("usl", 0.5, name="USL (mm)")
+    mate: _entry_string("mate", drop_empty=True, name="Mate",
+                        description="Mating surface for a gap: an object of the file, a file (command line) "
+                                    "or builtin:hinge_mate")
 
 
 class PSE_Settings(bpy.types.PropertyGroup):
@@ -455,6 +459,9 @@ class PSE_Settings(bpy.types.PropertyGroup):
                                  ("RISK", "Risk", "Probability of leaving the tolerance"),
                                  ("STD", "Std", "Standard deviation / limit"),
                                  ("NONE", "None", "Leave the active colour attribute alone")])
+    operations_to_limit: BoolProperty(name="To the limit", default=False,
+                                      description="Operation variants go to where the part reaches its tolerance "
+                                                  "(rho = 1) instead of the largest amplitude inside every zone")
     # ------------------------------------------------------------ results (display)
     has_zones: BoolProperty(default=False)
     has_variants: BoolProperty(default=False)

@@ -118,6 +118,28 @@ def _measures_section(summary, bundle) -> str:
     return "".join(parts)
 
 
+def _statistics_note(s, bundle) -> str:
+    """Whether per-vertex statistics are exact, with the sampled check column, or estimates."""
+    if s.get("statistics") != "exact":
+        se = s["risk"].get("max_exceed_prob_se") or 0.0
+        return (f"<p class='small'>Per-vertex statistics are Monte Carlo estimates over {s['yield']['samples']} "
+                f"variants (standard error of the exceedance up to {100 * se:.3f} %).</p>")
+    c = s.get("statistics_check") or {}
+    note = (f"<p>Per-vertex mean, std, exceedance, Cp and Cpk are <b>exact</b> (closed form: the moves are "
+            f"Gaussian and untruncated, so every deviation is Gaussian). Check: the sampled exceedance lies inside "
+            f"the exact value's 95 % binomial interval at {100 * c.get('inside_binomial_interval', 1):.1f} % of "
+            f"the vertices (largest difference {100 * c.get('max_abs_difference', 0):.3f} %).</p>")
+    exact = bundle.arrays.get("exceed_prob")
+    sampled = bundle.arrays.get("exceed_prob_sampled")
+    if exact is None or sampled is None:
+        return note
+    order = np.argsort(-np.nan_to_num(exact))[:8]
+    Q = s["yield"]["samples"]
+    rows = [(int(v), f"{100 * exact[v]:.4f} %", f"{100 * sampled[v]:.4f} %",
+             f"± {196 * np.sqrt(max(exact[v] * (1 - exact[v]), 0) / Q):.4f} %") for v in order]
+    return note + _table(["vertex", "exceedance (exact)", "sampled", "95 % sampling band"], rows)
+
+
 def _table(headers, rows) -> str:
     head = "".join(f"<th>{html.escape(str(h))}</th>" for h in headers)
     body = "".join("<tr>" + "".join(f"<td>{c}</td>" for c in r) + "</tr>" for r in rows)
@@ -147,13 +169,21 @@ def sweep_plot(rows, path: Path) -> Path | None:
     if plt is None or not rows:
         return None
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 3.6))
+    sweep = [r for r in rows if r.get("role", "sweep") == "sweep"]
     for basis, marker in (("bezier", "o"), ("bspline", "s")):
-        rs = [r for r in rows if r["basis"] == basis]
+        rs = sorted((r for r in sweep if r["basis"] == basis), key=lambda r: r["g"])
         if not rs:
             continue
         g = [r["g"] for r in rs]
-        a1.plot(g, [r["reference_fit_rms_mm"] for r in rs], marker=marker, label=basis)
-        a2.plot(g, [r["rms_variation_mm"] for r in rs], marker=marker, label=basis)
+        a1.plot(g, [r["reference_fit_rms_mm"] for r in rs], marker=marker, label=f"{basis} n x n x n")
+        a2.plot(g, [r["rms_variation_mm"] for r in rs], marker=marker, label=f"{basis} n x n x n")
+    for role, style in (("neighbour", dict(marker="^", color="darkorange", s=45, zorder=3)),
+                        ("study", dict(marker="*", color="firebrick", s=220, zorder=4))):
+        rs = [r for r in rows if r.get("role") == role]
+        if rs:
+            label = "the study's envelope" if role == "study" else "its neighbours (±1 point per axis)"
+            a1.scatter([r["g"] for r in rs], [r["reference_fit_rms_mm"] for r in rs], label=label, **style)
+            a2.scatter([r["g"] for r in rs], [r["rms_variation_mm"] for r in rs], label=label, **style)
     a1.set_xscale("log"); a1.set_yscale("log")
     a1.set_xlabel("control points g"); a1.set_ylabel("reference fit residual RMS (mm)")
     a2.set_xscale("log")
@@ -170,9 +200,12 @@ def sweep_plot(rows, path: Path) -> Path | None:
 def _sweep_section(rows, plot_path) -> str:
     parts = ["<h2>Resolution sweep</h2><p>Each envelope: its radii, the RMS normal deviation of its sampled "
              "variants, and how closely it can reproduce a smooth reference deformation (unconstrained fit).</p>"]
+    parts.append("<p>First the study's own envelope (★), then its neighbours with one control point more and "
+                 "one less along each axis, then the default sweep.</p>")
     parts.append(_table(["envelope", "g", "radius min / mean / max (mm)", "variation RMS (mm)",
                          "reference fit RMS (mm)"], [
-        (html.escape(r["label"]), r["g"],
+        (("<b>★ " if r.get("role") == "study" else "") + html.escape(r["label"])
+         + ("</b>" if r.get("role") == "study" else ""), r["g"],
          f"{r['radius_min_mm']:.3f} / {r['radius_mean_mm']:.3f} / {r['radius_max_mm']:.3f}",
          f"{r['rms_variation_mm']:.4f}", f"{r['reference_fit_rms_mm']:.4f}") for r in rows]))
     img = _img_file(plot_path)
@@ -252,8 +285,9 @@ def write_report(path: Path, summary: dict, bundle, images: dict, extras=None) -
     parts.append("<h2>Risk map</h2>")
     risk = s["risk"]
     parts.append(f"<p>Largest exceedance probability {100 * (risk['max_exceed_prob'] or 0):.3f} %, "
-                 f"{risk['vertices_at_risk']} vertices ever out of tolerance, smallest Cpk "
+                 f"{risk['vertices_at_risk']} vertices ever out of tolerance in the samples, smallest Cpk "
                  f"{(risk['min_cpk'] or 0):.2f}.</p>")
+    parts.append(_statistics_note(s, bundle))
     if img:
         kind = images.get("risk_kind", "RISK")
         caption = ("exceedance probability, dark = never out, bright = most often out" if kind == "RISK" else

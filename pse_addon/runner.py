@@ -246,14 +246,21 @@ def measured_fit(context, part, measured_obj, noise_mm=0.01):
     return fit
 
 
-def operation_variants(context, part, cfg, kind, count, axis=None, direction=None):
-    """Variants of one manufacturing operation on the timeline, in place of the random ones
-    (their deviations measured against the limits of ``cfg``)."""
+def operation_variants(context, part, cfg, kind, count, axis=None, direction=None, to_limit=False):
+    """Variants of one manufacturing operation on the timeline, in place of the random ones.
+
+    Deviations are measured as ``cfg`` measures them (its limits and reference);
+    amplitudes go up to the largest inside every zone, or with ``to_limit`` to
+    where the part reaches its tolerance (rho = 1). Returns (amplitudes, rho per variant)."""
     results, geo, env, W, N = _study_inputs(context, part)
-    U = core.operations.pattern(env, kind, axis=axis, direction=direction, frozen=results["frozen"])
-    D, amps = core.operations.operation_variants(U, results["radii"], count)
-    d = core.deviations(W, N, D)
+    ops = core.operations
+    U = ops.pattern(env, kind, axis=axis, direction=direction, frozen=results["frozen"])
     lim = core.study.resolve_limits(cfg, len(N), geo.groups)
+    ref = core.study.make_reference(cfg, env, W, geo.vertices, N, lim.required, geo.groups)
+    d_unit = ref.deviations(W, N, geo.vertices, U[None])[:, 0]
+    amplitude = ops.limit_amplitude(d_unit, lim.lower, lim.upper, lim.required) if to_limit else None
+    D, amps = ops.operation_variants(U, results["radii"], count, amplitude)
+    d = np.outer(d_unit, amps)
     ratios = heatmap.deviation_ratio(d, lim.lower, lim.upper, lim.required)
     # Scene writes from here on.
     stash.remember(part, context.scene)

@@ -135,7 +135,7 @@ class PSE_PT_reference(_Panel, bpy.types.Panel):
 def _draw_located(layout, part, item, index, which):
     col = layout.column(align=True)
     row = col.row(align=True)
-    row.prop(item, "name", text="")
+    row.prop(item, "label", text="")
     row.prop(item, "source", text="")
     op = row.operator("pse.list_item_remove", text="", icon="X")
     op.which, op.index = which, index
@@ -239,6 +239,7 @@ class PSE_PT_analysis(_Panel, bpy.types.Panel):
         layout.prop(s, "heatmap", expand=True)
         row = layout.row(align=True)
         row.operator_menu_enum("pse.operation_variants", "pattern", text="Operation Variants", icon="MOD_SIMPLEDEFORM")
+        row.prop(s, "operations_to_limit", text="", icon="FULLSCREEN_ENTER")
         row.operator("pse.measured_fit", icon="SNAP_ON")
         results = part.get(names.RESULTS)
         summary = _summary(part) if results is not None else None

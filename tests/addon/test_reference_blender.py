@@ -47,7 +47,7 @@ def test_the_panel_edits_the_reference_locators_and_measures(part):
     assert s.reference_mode == "nominal" and len(s.measures) == 0
     assert bpy.ops.pse.list_item_add(which="MEASURE") == {"FINISHED"}
     m = s.measures[0]
-    m.name = "flange_tip"
+    m.label = "flange_tip"
     m.point = (150.0, 90.0, 22.0)
     m.direction_kind = "y"
     m.lsl, m.usl = -0.6, 0.8
@@ -66,7 +66,7 @@ def test_the_panel_edits_the_reference_locators_and_measures(part):
         bpy.ops.pse.zones_compute()
     presets = core.StudyConfig.from_toml(GAP).to_dict()["reference"]["locators"]
     for loc, spec in zip(s.locators, presets):
-        loc.name = spec["name"]
+        loc.label = spec["name"]
         loc.point = spec["point"]
         loc.direction_kind = spec["direction"]
     assert cs.raw(part)["reference"]["locators"] == presets

@@ -170,9 +170,20 @@ def test_cli_fit_operations_sweep_and_a_deck(tmp_path):
     assert out.returncode == 0, out.stdout + out.stderr
     ops = json.loads((tmp_path / "study" / "operations_bend" / "operations.json").read_text())
     assert ops["all_conform"] and len(ops["rho"]) == 5 and max(ops["rho"]) > 0.3
+    assert ops["scaled_to"] == "zones" and ops["limit_amplitude_mm"] > ops["zone_amplitude_mm"]
+    out = run_cli("operations", "study", "--pattern", "twist", "--count", "5", "--to-limit", cwd=tmp_path)
+    assert out.returncode == 0, out.stdout + out.stderr
+    lim = json.loads((tmp_path / "study" / "operations_twist" / "operations.json").read_text())
+    assert lim["scaled_to"] == "limit" and abs(max(lim["rho"]) - 1.0) < 1e-9
+    assert lim["max_amplitude_mm"] == lim["limit_amplitude_mm"] > lim["zone_amplitude_mm"]
+    assert lim["outside_zones_at_limit"] and "would not have generated" in lim["note"]
+    assert "would not have generated" in out.stdout
     out = run_cli("sweep", PRESET, "--mesh", "sheet.bdf", "--max-count", "3", "--samples", "50", "--out", "sweep",
                   cwd=tmp_path)
     assert out.returncode == 0, out.stdout + out.stderr
     rows = json.loads((tmp_path / "sweep" / "sweep.json").read_text())
-    assert [r["g"] for r in rows] == [8, 27, 27]
+    # the study's 2 x 3 x 4 first, its five neighbours (no 1-point axis), then the default sweep
+    assert [r["role"] for r in rows] == ["study"] + ["neighbour"] * 5 + ["sweep"] * 3
+    assert [r["g"] for r in rows] == [24, 36, 16, 32, 18, 30, 8, 27, 27]
+    assert "★" in (tmp_path / "sweep" / "sweep.html").read_text()
     assert "Resolution sweep" in (tmp_path / "sweep" / "sweep.html").read_text()

@@ -126,7 +126,7 @@ def test_resolution_sweep_finer_envelopes_represent_the_reference_better():
     part = hinge_plate(spacing=3.0)
     X = part.vertices
     N = vertex_normals(X, part.faces)
-    envs = [e for e in default_envelopes(5) if e[2] == "bezier"] + [default_envelopes(5)[-1]]
+    envs = [e for e in default_envelopes(5) if e["basis"] == "bezier"] + [default_envelopes(5)[-1]]
     rows = resolution_sweep(X, N, 1.0, envelopes=envs, samples=200)
     assert [r["g"] for r in rows] == [8, 27, 64, 125, 125]
     bez = [r for r in rows if r["basis"] == "bezier"]
