@@ -13,7 +13,7 @@ PY42   := $(VENV42)/bin/python
 STAMP42 := $(VENV42)/.installed
 PIP_FLAGS := --quiet --disable-pip-version-check
 
-.PHONY: test demo bench extension venv clean
+.PHONY: test demo bench extension venv clean ccx
 
 venv: $(STAMP)
 
@@ -31,11 +31,21 @@ $(STAMP42): requirements-blender42.txt
 extension: $(STAMP)
 	$(PY) tools/build_extension.py
 
-test: $(STAMP) $(STAMP42) extension
+# CalculiX (ccx) for the restrained (compliant) analysis: installed where missing and the machine allows.
+ccx:
+	@command -v ccx >/dev/null 2>&1 || { \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
+	    echo "installing CalculiX (apt-get install calculix-ccx)"; \
+	    (apt-get install -y -qq calculix-ccx >/dev/null 2>&1 || (apt-get update -qq && apt-get install -y -qq calculix-ccx)) ; \
+	  else \
+	    echo "CalculiX (ccx) is missing: install it (Debian/Ubuntu: sudo apt-get install calculix-ccx; FreeCAD ships it on Windows/macOS) or set PSE_CCX"; \
+	  fi; }
+
+test: $(STAMP) $(STAMP42) extension ccx
 	$(PY) -m pytest
 	$(PY42) -m pytest tests/addon
 
-demo: $(STAMP)
+demo: $(STAMP) ccx
 	$(PY) pse_addon/cli.py run presets/hinge_plate_six_sigma.toml --out out/demo --overwrite
 
 bench: $(STAMP)

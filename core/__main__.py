@@ -64,7 +64,8 @@ def main(argv=None) -> int:
     run.add_argument("--variants", type=int, help="K, variants kept")
     run.add_argument("--seed", type=int, help="random seed")
     run.add_argument("--mode", choices=["worst_case", "statistical"], help="zone mode")
-    run.add_argument("--reference", choices=["nominal", "best_fit", "locators"], help="deviation reference")
+    run.add_argument("--reference", choices=["nominal", "best_fit", "locators", "restrained"],
+                     help="deviation reference")
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:

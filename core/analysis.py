@@ -219,7 +219,7 @@ def monte_carlo(W, normals, limits, sampler, samples: int, keep: int = 0, chunk:
     if Q > 1:
         cov_x *= Q / (Q - 1)
     dev_mean = _rowwise_mean(W, N, mean_x) if ref is None else np.concatenate(
-        [np.einsum("sjc,jc->s", ref.rows(W[lo:hi], N[lo:hi], points[lo:hi]), mean_x.reshape(-1, 3))
+        [np.einsum("sjc,jc->s", ref.rows(W[lo:hi], N[lo:hi], points[lo:hi], slice(lo, hi)), mean_x.reshape(-1, 3))
          for lo, hi in blocks])
     # a^T C a per vertex from the float32 blocks (relative precision ~1e-6).
     C32 = cov_x.astype(np.float32)
@@ -322,7 +322,7 @@ def variance_shares(W, normals, cov_x, vertices, reference=None, points=None) ->
     if reference is None or reference.is_nominal:
         A = (Wv[:, :, None] * np.asarray(normals)[idx][:, None, :]).reshape(len(idx), -1)
     else:
-        A = reference.rows(Wv, np.asarray(normals)[idx], np.asarray(points)[idx]).reshape(len(idx), -1)
+        A = reference.rows(Wv, np.asarray(normals)[idx], np.asarray(points)[idx], idx).reshape(len(idx), -1)
     return row_shares(A, cov_x)
 
 
@@ -350,7 +350,7 @@ def _scaled_block_T(W, N, scale, lo, hi, reference=None, points=None):
     """``(diag(scale) A)[lo:hi].T`` in float32, shape (3g, hi - lo); sparse if W is
     (dense with a best-fit or locator reference, whose rigid correction is global)."""
     if reference is not None:
-        a = reference.rows(W[lo:hi], N[lo:hi], points[lo:hi]).reshape(hi - lo, -1) * scale[lo:hi, None]
+        a = reference.rows(W[lo:hi], N[lo:hi], points[lo:hi], slice(lo, hi)).reshape(hi - lo, -1) * scale[lo:hi, None]
         return np.ascontiguousarray(a.T.astype(np.float32))
     Wb = W[lo:hi]
     Wb = sp.csr_array(sp.diags_array(scale[lo:hi]) @ Wb) if sp.issparse(Wb) else np.asarray(Wb) * scale[lo:hi, None]

@@ -20,7 +20,7 @@ from .reference import MODES as REFERENCE_MODES
 from .zones import MODES, OBJECTIVES, resolve_frozen
 
 __all__ = ["StudyConfig", "EnvelopeConfig", "ToleranceConfig", "ZonesConfig", "SamplingConfig",
-           "ReferenceConfig"]
+           "ReferenceConfig", "MaterialConfig", "FixtureConfig"]
 
 
 @dataclass
@@ -89,11 +89,30 @@ class ReferenceConfig:
     locators: list = field(default_factory=list)   # [{point = [x, y, z] | group = "g", direction = ...}, ...]
 
 
+@dataclass
+class MaterialConfig:
+    """``[material]``: the shell model of the restrained analysis (mm, MPa). ``None``: from the
+    study's CAE deck (``*SHELL SECTION`` / ``*ELASTIC``) if it has them, else 1.0 mm steel."""
+
+    thickness: object = None          # mm
+    E: object = None                  # MPa
+    nu: object = None
+
+
+@dataclass
+class FixtureConfig:
+    """``[fixture]``: the fixture of the restrained analysis; each point is one constrained DOF."""
+
+    points: list = field(default_factory=list)   # [{point | group, direction = x | y | z, kind = locator | clamp}]
+
+
 _SECTIONS = {"envelope": EnvelopeConfig, "tolerance": ToleranceConfig,
-             "zones": ZonesConfig, "sampling": SamplingConfig, "reference": ReferenceConfig}
+             "zones": ZonesConfig, "sampling": SamplingConfig, "reference": ReferenceConfig,
+             "material": MaterialConfig, "fixture": FixtureConfig}
 _TOP = ("name", "description")
 _MEASURE_KEYS = ("name", "point", "group", "direction", "lsl", "usl", "mate")
 _LOCATOR_KEYS = ("name", "point", "group", "direction")
+_FIXTURE_KEYS = ("name", "point", "group", "direction", "kind")
 _LIMIT_KINDS = ("limit", "profile", "lower", "upper")
 #: The limit |d| <= 1 mm when a preset gives no tolerance.
 DEFAULT_LIMIT = 1.0
@@ -110,6 +129,8 @@ class StudyConfig:
     zones: ZonesConfig = field(default_factory=ZonesConfig)
     sampling: SamplingConfig = field(default_factory=SamplingConfig)
     reference: ReferenceConfig = field(default_factory=ReferenceConfig)
+    material: MaterialConfig = field(default_factory=MaterialConfig)
+    fixture: FixtureConfig = field(default_factory=FixtureConfig)
     measures: list = field(default_factory=list)   # [[measures]]: name, point | group, direction, lsl, usl, mate
     #: The preset file this came from (mating-surface files are relative to it); not a setting.
     source: object = field(default=None, compare=False, repr=False)
@@ -341,6 +362,23 @@ class StudyConfig:
         if r.mode == "locators" and len(r.locators) < 6:
             raise ValueError(f"reference.locators: a locating scheme needs at least 6 locators (3-2-1), "
                              f"got {len(r.locators)}")
+        mat = self.material
+        for k in ("thickness", "E"):
+            if getattr(mat, k) is not None:
+                _number(getattr(mat, k), f"material.{k}", positive=True)
+        if mat.nu is not None:
+            _number(mat.nu, "material.nu")
+            if not -1.0 < mat.nu < 0.5:
+                raise ValueError(f"material.nu must lie between -1 and 0.5, got {mat.nu}")
+        if not isinstance(self.fixture.points, list):
+            raise ValueError("fixture.points must be a list of tables")
+        for i, f in enumerate(self.fixture.points):
+            _located(f, f"fixture.points[{i}]", _FIXTURE_KEYS)
+            if f.get("kind", "locator") not in ("locator", "clamp"):
+                raise ValueError(f"fixture.points[{i}].kind must be 'locator' or 'clamp', got {f['kind']!r}")
+        if r.mode == "restrained" and len(self.fixture.points) < 6:
+            raise ValueError(f"reference.mode = 'restrained' needs [fixture] points that hold the part (at least 6, "
+                             f"3-2-1), got {len(self.fixture.points)}")
         names = set()
         for i, m in enumerate(self.measures):
             where = f"measures[{i}]"

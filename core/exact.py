@@ -55,7 +55,7 @@ def gaussian_statistics(W, normals, points, limits, sigma, correlation=None, ref
             Wb = Wb.toarray() if sp.issparse(Wb) else np.asarray(Wb)   # |n| = 1: a_sJ . a_sK = W_sJ W_sK
             rows = Wb
         else:
-            rows = reference.rows(W[lo:hi], normals[lo:hi], points[lo:hi])   # (h, g, 3)
+            rows = reference.rows(W[lo:hi], normals[lo:hi], points[lo:hi], slice(lo, hi))   # (h, g, 3)
         if correlation is None:
             sq = rows**2 if rows.ndim == 2 else np.sum(rows**2, axis=2)
             var[lo:hi] = sq @ sigma**2

@@ -114,7 +114,7 @@ def resolve_measures(specs, vertices, normals, groups, envelope, reference, mate
     P = np.array([m["point"] for m in located])
     D = np.array([m["direction"] for m in located])
     W = envelope.weights(P, outside="clamp")
-    rows = reference.point_rows(W, P, D)
+    rows = reference.point_rows(W, P, D, [m["vertex"] for m in located])
     out = []
     for spec, loc, r in zip(specs, located, rows):
         mate = spec.get("mate")

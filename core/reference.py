@@ -11,6 +11,10 @@ point J (mm per mm):
     vertices is removed. With ``G_s = [n_s, x_s x n_s]`` (the normal deviation of
     a rigid motion ``u = t + w x x`` is ``G_s (t, w)``), the rigid motion is
     ``theta = G_R^+ A_R dP`` and ``a = A - G Theta``.
+``restrained`` (ISO 10579, a compliant part clamped in its fixture)
+    ``u_r = u - sum_c S_c (m_c . u(p_c))`` with ``S_c`` the finite-element
+    displacement field of a unit move of fixture DOF c (:mod:`core.calculix`):
+    ``a_sJ = W_sJ n_s - sum_c (n_s . S_c(x_s)) W_J(p_c) m_c``.
 ``locators`` (an N-2-1 checking fixture)
     The rigid motion that brings each locator ``i`` (point ``p_i``, direction
     ``m_i``) back onto its nominal position along ``m_i``:
@@ -31,10 +35,10 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["Reference", "MODES", "nominal", "best_fit", "locators", "rigid_rows", "resolve_points",
-           "describe_motion"]
+__all__ = ["Reference", "MODES", "nominal", "best_fit", "locators", "restrained", "rigid_rows",
+           "resolve_points", "describe_motion"]
 
-MODES = ("nominal", "best_fit", "locators")
+MODES = ("nominal", "best_fit", "locators", "restrained")
 _AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
 
 
@@ -64,37 +68,64 @@ class Reference:
     theta: np.ndarray | None = None
     locators: list = field(default_factory=list)
     notes: list = field(default_factory=list)
+    #: Restrained state: S (N, V, 3) fixture influence fields and their normal parts (V, N).
+    sensitivity: np.ndarray | None = None
+    vertex_basis: np.ndarray | None = None
+    fixture: list = field(default_factory=list)
+
+    def _basis(self, points, directions, index):
+        """Per-row coefficients of the correction: ``[m, x x m]`` (rigid) or ``m . S_c`` (restrained)."""
+        if self.vertex_basis is None:
+            return rigid_rows(points, directions)
+        return self.vertex_basis[slice(0, len(points)) if index is None else index]
 
     @property
     def is_nominal(self) -> bool:
         return self.theta is None
 
-    def rows(self, W, normals, points) -> np.ndarray:
+    def rows(self, W, normals, points, index=None) -> np.ndarray:
         """``a_sJ`` of the given vertices, shape (h, g, 3).
 
         Parameters
         ----------
         W : ndarray or sparse (h, g)
         normals, points : ndarray (h, 3)
+        index : slice or ndarray of int, optional
+            Which vertices these rows are (default: the first h); the restrained
+            state needs it for its per-vertex influence coefficients.
         """
         Wd = W.toarray() if sp.issparse(W) else np.asarray(W, dtype=float)
         N = np.asarray(normals, dtype=float)
         a = Wd[:, :, None] * N[:, None, :]
         if self.theta is not None:
-            a -= np.einsum("sa,ajc->sjc", rigid_rows(points, N), self.theta)
+            a -= np.einsum("sa,ajc->sjc", self._basis(points, N, index), self.theta)
         return a
 
-    def point_rows(self, W, points, directions) -> np.ndarray:
+    def point_rows(self, W, points, directions, vertices=None) -> np.ndarray:
         """Rows of point measures: ``m . u_ref(p)`` per unit control move, shape (k, g, 3).
 
         ``W`` (k, g) are the envelope weights of the points ``p``; ``directions``
-        (k, 3) unit vectors ``m``."""
+        (k, 3) unit vectors ``m``; ``vertices`` (k,) their nearest vertices (the
+        restrained state takes the influence fields there)."""
         Wd = W.toarray() if sp.issparse(W) else np.asarray(W, dtype=float)
         M = np.asarray(directions, dtype=float)
         a = Wd[:, :, None] * M[:, None, :]
         if self.theta is not None:
-            a -= np.einsum("sa,ajc->sjc", rigid_rows(points, M), self.theta)
+            if self.sensitivity is None:
+                basis = rigid_rows(points, M)
+            else:
+                basis = np.einsum("kc,nkc->kn", M, self.sensitivity[:, np.asarray(vertices)])
+            a -= np.einsum("sa,ajc->sjc", basis, self.theta)
         return a
+
+    def restrained_displacements(self, W, displacements) -> np.ndarray:
+        """Restrained displacement fields of variants, ``u - sum_c S_c (m_c . u(p_c))``, (K, V, 3), mm."""
+        D = np.asarray(displacements, dtype=float)
+        U = np.einsum("vj,kjc->kvc", W.toarray() if sp.issparse(W) else np.asarray(W), D)
+        if self.sensitivity is None:
+            return U
+        moves = np.einsum("njc,kjc->kn", self.theta, D)                 # m_c . u(p_c) per variant
+        return U - np.einsum("kn,nvc->kvc", moves, self.sensitivity)
 
     def deviations(self, W, normals, points, displacements, block: int = 8192) -> np.ndarray:
         """Deviations ``d = sum_J a_sJ . dP_J`` of variants, shape (V, K), mm.
@@ -108,7 +139,7 @@ class Reference:
         out = np.empty((V, len(D)))
         for lo in range(0, V, block):
             hi = min(V, lo + block)
-            out[lo:hi] = np.einsum("sjc,kjc->sk", self.rows(W[lo:hi], normals[lo:hi], points[lo:hi]), D)
+            out[lo:hi] = np.einsum("sjc,kjc->sk", self.rows(W[lo:hi], normals[lo:hi], points[lo:hi], slice(lo, hi)), D)
         return out
 
     def magnitudes(self, W, normals, points, block: int = 8192) -> np.ndarray:
@@ -117,7 +148,7 @@ class Reference:
         out = np.empty((V, g))
         for lo in range(0, V, block):
             hi = min(V, lo + block)
-            out[lo:hi] = np.linalg.norm(self.rows(W[lo:hi], normals[lo:hi], points[lo:hi]), axis=2)
+            out[lo:hi] = np.linalg.norm(self.rows(W[lo:hi], normals[lo:hi], points[lo:hi], slice(lo, hi)), axis=2)
         return out
 
     def describe(self) -> str:
@@ -125,6 +156,10 @@ class Reference:
             return "nominal (CAD frame)"
         if self.mode == "best_fit":
             return "best fit (least-squares rigid motion removed over the required vertices)"
+        if self.mode == "restrained":
+            kinds = [f["kind"] for f in self.fixture]
+            return (f"restrained in its fixture ({kinds.count('locator')} locators, {kinds.count('clamp')} clamps; "
+                    "CalculiX influence coefficients)")
         return f"locators ({len(self.locators)}: {'3-2-1' if len(self.locators) == 6 else 'N-2-1'} scheme)"
 
     def to_json(self) -> dict:
@@ -132,7 +167,10 @@ class Reference:
                 "locators": [{"name": l.get("name"), "point": np.round(l["point"], 9).tolist(),
                               "direction": np.round(l["direction"], 12).tolist(), "source": l["source"],
                               "vertex": l.get("vertex"), "snap_mm": l.get("snap_mm")}
-                             for l in self.locators], "notes": list(self.notes)}
+                             for l in self.locators], "notes": list(self.notes),
+                "fixture": [{"name": f["name"], "kind": f["kind"], "point": np.round(f["point"], 9).tolist(),
+                             "direction": f["direction"].tolist(), "vertex": int(f["vertex"]),
+                             "snap_mm": float(f["snap_mm"])} for f in self.fixture]}
 
 
 def nominal() -> Reference:
@@ -199,6 +237,27 @@ def locators(envelope, locs) -> Reference:
     theta = np.einsum("ai,ijc->ajc", np.linalg.pinv(H), L)
     notes = [] if len(locs) == 6 else [f"{len(locs)} locators: the rigid motion is a least-squares fit over them"]
     return Reference("locators", theta, list(locs), notes)
+
+
+def restrained(envelope, fixture, sensitivity, normals, notes=None) -> Reference:
+    """The restrained state of a compliant part in its fixture (see the module docstring).
+
+    Parameters
+    ----------
+    fixture : list of dict
+        Resolved fixture DOFs (:func:`core.calculix.resolve_fixture`): ``point``, ``direction``.
+    sensitivity : ndarray (N, V, 3)
+        Influence fields S_c of the fixture DOFs, mm per mm.
+    normals : ndarray (V, 3)
+    """
+    P = np.array([f["point"] for f in fixture])
+    M = np.array([f["direction"] for f in fixture])
+    Wp = envelope.weights(P, outside="clamp")
+    Wp = Wp.toarray() if sp.issparse(Wp) else np.asarray(Wp)
+    theta = Wp[:, :, None] * M[:, None, :]                          # (N, g, 3): m_c . u(p_c) per unit move
+    S = np.asarray(sensitivity, dtype=float)
+    basis = np.einsum("vc,nvc->vn", np.asarray(normals, dtype=float), S)
+    return Reference("restrained", theta, [], list(notes or []), S, basis, list(fixture))
 
 
 def describe_motion(v) -> str:

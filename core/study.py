@@ -30,7 +30,9 @@ from .exact import applies as exact_applies, binomial_check, gaussian_statistics
 from .measures import contributors as measure_contributors, measure_statistics, resolve_measures
 from .mesh import check_mesh, size_warning, vertex_normals
 from .parts import BUILTIN_MATES
+from .calculix import Material, influence_coefficients, resolve_fixture
 from .reference import Reference, best_fit as best_fit_reference, locators as locator_reference
+from .reference import restrained as restrained_reference
 from .reference import nominal as nominal_reference, resolve_points
 from .sampling import Sampler, correlation_matrix
 from .tolerance import Limits, Tolerance
@@ -74,6 +76,7 @@ class StudyResult:
     reference: Reference = field(default_factory=nominal_reference)
     measures: list = field(default_factory=list)           # core.measures.Measure
     measure_summary: dict = field(default_factory=dict)    # name -> statistics
+    free_mc: MonteCarloResult | None = None                # the free state beside a restrained study
 
     @property
     def displacements(self) -> np.ndarray:
@@ -144,6 +147,9 @@ class StudyResult:
                      if mc.statistics == "monte_carlo" else 0.0},
             "contributors": self.contributors,
             "reference": self.reference.to_json(),
+            "free_state": None if self.free_mc is None else _state_summary(self.free_mc),
+            "restrained_state": None if self.free_mc is None else _state_summary(mc),
+            "material": None if self.free_mc is None else vars(self.reference.material),
             "measures": self.measure_summary,
             "eta_table": self.eta_rows,
             "timings_s": self.timings,
@@ -167,6 +173,17 @@ class StudyResult:
             "dev_min": self.mc.dev_min, "dev_max": self.mc.dev_max,
             "exceed_prob": self.mc.exceed_prob, "cp": self.mc.cp, "cpk": self.mc.cpk,
         }
+        if self.reference.sensitivity is not None:
+            fix = self.reference.fixture
+            arrays["fixture_sensitivity"] = self.reference.sensitivity
+            arrays["fixture_points"] = np.array([f["point"] for f in fix])
+            arrays["fixture_directions"] = np.array([f["direction"] for f in fix])
+            arrays["fixture_vertices"] = np.array([f["vertex"] for f in fix], dtype=np.int64)
+            arrays["variant_restrained"] = self.reference.deviations(
+                self.weights, self.normals, self.vertices, self.mc.displacements).T
+        if self.free_mc is not None:
+            arrays["free_rho"] = self.free_mc.rho
+            arrays["free_exceed_prob"] = self.free_mc.exceed_prob
         if self.mc.statistics == "exact":
             arrays["exceed_prob_sampled"] = self.mc.exceed_prob_sampled
         else:
@@ -182,7 +199,7 @@ class StudyResult:
 
 
 def run_study(config: StudyConfig, vertices, faces, groups=None, progress=None,
-              allow_large: bool = False, mates=None) -> StudyResult:
+              allow_large: bool = False, mates=None, compliant=None) -> StudyResult:
     """Run a whole study on a mesh.
 
     Parameters
@@ -202,6 +219,10 @@ def run_study(config: StudyConfig, vertices, faces, groups=None, progress=None,
     mates : dict of str -> (vertices (n, 3), faces), optional
         Mating surfaces of gap measures, by the name their ``mate`` gives
         (built-in ones such as ``builtin:hinge_mate`` need not be given).
+    compliant : dict, optional
+        Options of the restrained analysis (``reference.mode = "restrained"``):
+        ``ccx`` (the CalculiX executable), ``keep`` (a folder for its deck and
+        messages), ``deck_material`` (thickness, E, nu read from a CAE deck).
 
     Returns
     -------
@@ -216,7 +237,8 @@ def run_study(config: StudyConfig, vertices, faces, groups=None, progress=None,
     report = progress or (lambda phase, fraction, detail=None: None)
     timings = {}
     t_all = time.perf_counter()
-    prep = prepare_study(config, vertices, faces, groups, report, timings, allow_large=allow_large, mates=mates)
+    prep = prepare_study(config, vertices, faces, groups, report, timings, allow_large=allow_large, mates=mates,
+                         compliant=compliant)
     messages = list(prep.messages)
     V, env, W, limits, normals_safe = prep.vertices, prep.envelope, prep.W, prep.limits, prep.normals_safe
 
@@ -274,6 +296,12 @@ def run_study(config: StudyConfig, vertices, faces, groups=None, progress=None,
             messages.append(f"calibration check: yield {check['yield']:.5f} on a fresh sample set is below "
                             f"the target {s.target_yield}; use more samples")
 
+    free = None
+    if not ref.is_nominal and config.reference.mode == "restrained":
+        t0 = time.perf_counter()
+        free = monte_carlo(W, normals_safe, limits, sampler(radii, s.seed), s.samples, chunk=s.chunk,
+                           progress=lambda f: report("free state", f))
+        timings["free_state"] = time.perf_counter() - t0
     final_sampler = sampler(radii, s.seed)
     if exact_applies(final_sampler):
         ex = gaussian_statistics(W, normals_safe, V, limits, final_sampler.sigma,
@@ -293,7 +321,7 @@ def run_study(config: StudyConfig, vertices, faces, groups=None, progress=None,
     timings["total"] = time.perf_counter() - t_all
     return StudyResult(config, V, prep.faces, prep.normals, limits, env, zones, radii, radii_uncal, factor,
                        correlation_factor, mc, check, eta_rows, contributors, timings, messages,
-                       prep.mesh_problems, W, prep.t_joint_edges, ref, prep.measures, measures)
+                       prep.mesh_problems, W, prep.t_joint_edges, ref, prep.measures, measures, free)
 
 
 @dataclass
@@ -315,9 +343,40 @@ class PreparedStudy:
     measures: list = field(default_factory=list)
 
 
-def make_reference(config: StudyConfig, envelope, W, vertices, normals, required, groups) -> Reference:
-    """The study's deviation reference (``[reference]``), built once."""
+def study_material(config: StudyConfig, deck_material=None) -> Material:
+    """The shell material: the preset's ``[material]``, else the deck's, else 1 mm steel."""
+    deck = deck_material or {}
+    default = Material()
+    values = {}
+    for k in ("thickness", "E", "nu"):
+        v = getattr(config.material, k)
+        values[k] = float(v if v is not None else deck.get(k, getattr(default, k)))
+    return Material(**values)
+
+
+def make_reference(config: StudyConfig, envelope, W, vertices, normals, required, groups, faces=None,
+                   compliant=None) -> Reference:
+    """The study's deviation reference (``[reference]``), built once.
+
+    ``compliant``: options of the restrained analysis — ``ccx`` (path), ``keep``
+    (folder for the deck and ccx's messages), ``deck_material``, ``progress``."""
     r = config.reference
+    if r.mode == "restrained":
+        opts = compliant or {}
+        fixture = resolve_fixture(config.fixture.points, vertices, normals, groups)
+        material = study_material(config, opts.get("deck_material"))
+        S, info = influence_coefficients(vertices, faces, material, fixture, ccx=opts.get("ccx"),
+                                         keep=opts.get("keep"), progress=opts.get("progress"))
+        far = [f for f in fixture if f["snap_mm"] > 1.0]
+        notes = [f"CalculiX: {info['load_cases']} fixture load cases on {info['nodes']} nodes in "
+                 f"{info['seconds']:.1f} s (t = {material.thickness:g} mm, E = {material.E:g} MPa, "
+                 f"nu = {material.nu:g})"]
+        if far:
+            notes.append(f"{len(far)} fixture points snapped more than 1 mm to the nearest vertex (largest "
+                         f"{max(f['snap_mm'] for f in far):.2f} mm)")
+        ref = restrained_reference(envelope, fixture, S, normals, notes)
+        ref.material, ref.ccx = material, info
+        return ref
     if r.mode == "best_fit":
         return best_fit_reference(W, normals, vertices, required)
     if r.mode == "locators":
@@ -338,7 +397,7 @@ def load_mates(config: StudyConfig, given=None) -> dict:
 
 
 def prepare_study(config: StudyConfig, vertices, faces, groups=None, progress=None, timings=None,
-                  allow_large: bool = False, mates=None) -> PreparedStudy:
+                  allow_large: bool = False, mates=None, compliant=None) -> PreparedStudy:
     """Check the mesh and build normals, limits, envelope and weights (the first
     phases of :func:`run_study`; the Blender extension also uses them alone).
 
@@ -391,7 +450,9 @@ def prepare_study(config: StudyConfig, vertices, faces, groups=None, progress=No
                           knots=e.knots, weights=e.weights, frame=e.frame, padding=e.padding)
     W = env.weights(V)
     timings["envelope"] = time.perf_counter() - t0
-    reference = make_reference(config, env, W, V, normals_safe, limits.required, groups or {})
+    report("fixture" if config.reference.mode == "restrained" else "envelope", 0.0)
+    reference = make_reference(config, env, W, V, normals_safe, limits.required, groups or {}, faces_arr,
+                               dict(compliant or {}, progress=lambda text: report("fixture", 0.0, text)))
     messages += reference.notes
     measures = resolve_measures(config.measures, V, normals_safe, groups or {}, env, reference,
                                 load_mates(config, mates))
@@ -474,6 +535,13 @@ def _eta_rows(config, mc, unit_rho_fn):
                      "samples": int(len(rho_unit)),
                      "source": "study samples" if own else "independent untruncated Gaussian samples"})
     return rows
+
+
+def _state_summary(mc) -> dict:
+    """Yield, rho and risk of one state (free or restrained) of the same variants."""
+    lo, hi = mc.yield_ci()
+    return {"yield": mc.yield_, "ci95": [lo, hi], "rho_max": float(mc.rho.max()), "rho_mean": float(mc.rho.mean()),
+            "rho_p99": float(np.quantile(mc.rho, 0.99)), "max_exceed_prob": float(np.nanmax(mc.exceed_prob))}
 
 
 def _measure_summary(prep, mc, radii) -> dict:

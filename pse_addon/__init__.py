@@ -6,9 +6,9 @@ Everything that touches ``bpy`` lives here and reaches the engine with
 
 import bpy
 
-from . import operators, props, ui
+from . import operators, preferences, props, ui
 
-_CLASSES = props.CLASSES + operators.CLASSES + ui.CLASSES
+_CLASSES = preferences.CLASSES + props.CLASSES + operators.CLASSES + ui.CLASSES
 
 
 def register():

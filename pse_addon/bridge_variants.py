@@ -17,7 +17,7 @@ from . import compat, names
 from .bridge_lattice import blender_order, local_points
 
 
-def write_variants(part, lattice, env, W, displacements_mm, mm_per_unit, scene) -> None:
+def write_variants(part, lattice, env, W, displacements_mm, mm_per_unit, scene, restrained_mm=None) -> None:
     """Replace the variant shape keys of ``part`` (and ``lattice``) and key them on frames 1..K.
 
     Parameters
@@ -25,6 +25,9 @@ def write_variants(part, lattice, env, W, displacements_mm, mm_per_unit, scene) 
     W : ndarray or sparse (V, g)
         Envelope weights of the part's vertices.
     displacements_mm : ndarray (K, g, 3)
+    restrained_mm : ndarray (K, V, 3), optional
+        The variants' restrained displacement fields (compliant studies): a second set of keys
+        ``PSE_R_####`` on their own track, shown by default (see :func:`show_state`).
     """
     remove_variants(part)
     K = len(displacements_mm)
@@ -45,6 +48,14 @@ def write_variants(part, lattice, env, W, displacements_mm, mm_per_unit, scene) 
         kb.relative_key = basis
         kb.data.foreach_set("co", (rest + offsets[:, q]).astype(np.float32).ravel())
     _key_frames(key, names.action_name(part.name), K)
+    if restrained_mm is not None:
+        for q in range(K):
+            kb = part.shape_key_add(name=names.RESTRAINED_KEY.format(q + 1), from_mix=False)
+            kb.relative_key = basis
+            kb.data.foreach_set("co", (rest + restrained_mm[q] / mm_per_unit).astype(np.float32).ravel())
+        _key_frames(key, names.action_name(part.name) + "_restrained", K, names.RESTRAINED_KEY,
+                    names.NLA_TRACK_RESTRAINED)
+        show_state(part, "RESTRAINED")
     if lattice is not None:
         lat = lattice.data
         if lat.shape_keys is None:
@@ -61,6 +72,28 @@ def write_variants(part, lattice, env, W, displacements_mm, mm_per_unit, scene) 
         scene.frame_current = 1
 
 
+def show_state(part, state: str) -> None:
+    """Play the free (``"FREE"``) or the restrained (``"RESTRAINED"``) shapes of the variants on the
+    timeline (mutes the other track) and switch the heat map to that state's deviations."""
+    key = part.data.shape_keys
+    ad = key.animation_data if key is not None else None
+    if ad is None:
+        return
+    tracks = {t.name: t for t in ad.nla_tracks}
+    if names.NLA_TRACK_RESTRAINED not in tracks:
+        return
+    tracks[names.NLA_TRACK].mute = state == "RESTRAINED"
+    tracks[names.NLA_TRACK_RESTRAINED].mute = state != "RESTRAINED"
+    # A muted track no longer writes its keys: they would keep their last evaluated value.
+    silent = names.SHAPE_KEY if state == "RESTRAINED" else names.RESTRAINED_KEY
+    prefix = silent.split("{")[0]
+    for kb in key.key_blocks:
+        if kb.name.startswith(prefix) and kb.name[len(prefix):].isdigit():
+            kb.value = 0.0
+    from . import heatmap
+    heatmap.set_state(part, state)
+
+
 def check_shape_keys(part) -> None:
     """Refuse parts whose shape keys cannot carry relative variants (before anything is written)."""
     key = part.data.shape_keys
@@ -69,13 +102,14 @@ def check_shape_keys(part) -> None:
                          "relative shape keys: switch Relative on, or study a copy of the part")
 
 
-def _key_frames(key, action_name, K) -> None:
+def _key_frames(key, action_name, K, key_format=names.SHAPE_KEY, track_name=names.NLA_TRACK) -> None:
     """Our action on its own NLA track: key block PSE_000f is 1 on frame f and 0 on its neighbours."""
-    _remove_timeline(key)
+    if track_name == names.NLA_TRACK:
+        _remove_timeline(key)
     action = bpy.data.actions.new(action_name)
     action[names.MARK] = True
     constant = compat.interpolation_value("CONSTANT")
-    paths = [f'key_blocks["{names.SHAPE_KEY.format(q + 1)}"].value' for q in range(K)]
+    paths = [f'key_blocks["{key_format.format(q + 1)}"].value' for q in range(K)]
     curves, slot = compat.new_unassigned_fcurves(action, key, paths)
     for q, fc in enumerate(curves):
         f = q + 1
@@ -85,8 +119,8 @@ def _key_frames(key, action_name, K) -> None:
         fc.update()
     ad = key.animation_data or key.animation_data_create()
     track = ad.nla_tracks.new()
-    track.name = names.NLA_TRACK
-    strip = compat.nla_strip(track, names.NLA_TRACK, 0, action, slot)
+    track.name = track_name
+    strip = compat.nla_strip(track, track_name, 0, action, slot)
     strip.extrapolation = "HOLD"      # 0 beyond the last variant
     strip.blend_type = "REPLACE"
 
@@ -96,7 +130,7 @@ def _remove_timeline(key) -> None:
     ad = key.animation_data
     if ad is None:
         return
-    for track in [t for t in ad.nla_tracks if t.name == names.NLA_TRACK]:
+    for track in [t for t in ad.nla_tracks if t.name in (names.NLA_TRACK, names.NLA_TRACK_RESTRAINED)]:
         actions = [s.action for s in track.strips if s.action is not None and s.action.get(names.MARK)]
         if len(actions) != len(track.strips):
             continue                   # a track of that name the user made: not ours

@@ -65,3 +65,24 @@ def read_deck(path) -> tuple[np.ndarray, list, list]:
     if points.shape[1] == 2:
         points = np.column_stack([points, np.zeros(len(points))])
     return points[used], [remap[f] for f in faces], notes
+
+
+def deck_material(path) -> dict | None:
+    """Thickness, E and nu of an Abaqus / CalculiX deck's first ``*SHELL SECTION`` and ``*ELASTIC``
+    (None for other files or when the deck has neither)."""
+    path = Path(str(path))
+    if path.suffix.lower() != ".inp" or not path.is_file():
+        return None
+    out = {}
+    lines = path.read_text(encoding="utf-8", errors="replace").splitlines()
+    for i, line in enumerate(lines):
+        key = line.strip().upper()
+        data = lines[i + 1].split(",") if i + 1 < len(lines) else []
+        try:
+            if key.startswith("*SHELL SECTION") and "thickness" not in out:
+                out["thickness"] = float(data[0])
+            elif key.startswith("*ELASTIC") and "E" not in out:
+                out["E"], out["nu"] = float(data[0]), float(data[1])
+        except (ValueError, IndexError):
+            continue
+    return out or None

@@ -18,7 +18,7 @@ from .bridge_mesh import remove_pse_attributes, set_color_attribute, set_float_a
 from .compat import new_socket
 
 HEATMAPS = ("DEVIATION", "RISK", "STD", "NONE")
-_ATTRIBUTE = {"DEVIATION": names.DEVIATION, "RISK": names.RISK, "STD": names.STD}
+_ATTRIBUTE = {"DEVIATION": names.DEVIATION, "RISK": names.RISK, "STD": names.STD, "RISK_FREE": names.RISK + "_free"}
 
 
 def deviation_ratio(d, lower, upper, required) -> np.ndarray:
@@ -31,7 +31,7 @@ def deviation_ratio(d, lower, upper, required) -> np.ndarray:
     return np.where(mask, ratio, 0.0)
 
 
-def write_heatmaps(part, ratios, exceed_prob, dev_std, t, stats) -> None:
+def write_heatmaps(part, ratios, exceed_prob, dev_std, t, stats, free_ratios=None, free_exceed=None) -> None:
     """Write all heat-map data of a study onto the part's mesh.
 
     Parameters
@@ -41,12 +41,19 @@ def write_heatmaps(part, ratios, exceed_prob, dev_std, t, stats) -> None:
     exceed_prob, dev_std, t : ndarray (V,)
     stats : dict of str -> ndarray (V,)
         Per-vertex statistics stored as float attributes.
+    free_ratios, free_exceed : ndarray (V, K), (V,), optional
+        The free state beside a restrained study (``PSE_devfree_<f>``, ``PSE_risk_free``).
     """
     me = part.data
     remove_heatmaps(part)
     K = ratios.shape[1]
     for q in range(K):
         set_float_attribute(me, names.DEV_ATTRIBUTE.format(q + 1), ratios[:, q])
+        if free_ratios is not None:
+            set_float_attribute(me, names.DEV_FREE_ATTRIBUTE.format(q + 1), free_ratios[:, q])
+    if free_exceed is not None:
+        f = np.nan_to_num(free_exceed, nan=0.0)
+        set_color_attribute(me, names.RISK + "_free", colormaps.apply(colormaps.SEQUENTIAL, f / max(float(f.max()), 1e-12)))
     for name, values in stats.items():
         set_float_attribute(me, name, np.nan_to_num(values, nan=0.0))
     risk = np.nan_to_num(exceed_prob, nan=0.0)
@@ -69,6 +76,17 @@ def show(part, which: str) -> None:
     me.color_attributes.active_color_name = name
     names_list = [a.name for a in me.color_attributes]
     me.color_attributes.render_color_index = names_list.index(name)
+
+
+def set_state(part, state: str) -> None:
+    """Deviations of the restrained (``"RESTRAINED"``) or the free (``"FREE"``) shapes in the frame heat map."""
+    tree = bpy.data.node_groups.get(names.heatmap_group_name(part.name))
+    if tree is None or "PSE prefix" not in tree.nodes:
+        return
+    fmt = names.DEV_ATTRIBUTE if state == "RESTRAINED" else names.DEV_FREE_ATTRIBUTE
+    if state == "FREE" and names.DEV_FREE_ATTRIBUTE.format(1) not in part.data.attributes:
+        fmt = names.DEV_ATTRIBUTE
+    tree.nodes["PSE prefix"].string = fmt.format("")
 
 
 def remove_heatmaps(part) -> None:
@@ -102,6 +120,7 @@ def _build_tree(name):
     to_str = nodes.new("FunctionNodeValueToString")
     to_str.inputs["Decimals"].default_value = 0
     prefix = nodes.new("FunctionNodeInputString")
+    prefix.name = "PSE prefix"
     prefix.string = names.DEV_ATTRIBUTE.format("")
     join = nodes.new("GeometryNodeStringJoin")
     join.inputs["Delimiter"].default_value = ""

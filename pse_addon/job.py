@@ -21,7 +21,7 @@ import bpy
 import numpy as np
 
 from .. import core
-from . import bridge_mesh, importers, render, report, runner, units
+from . import bridge_mesh, cae, importers, render, report, runner, units
 
 EXIT_OK, EXIT_INTERNAL, EXIT_USAGE = 0, 1, 2
 
@@ -53,6 +53,8 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--mode", choices=["worst_case", "statistical"], help="zone mode")
     run.add_argument("--reference", choices=list(core.reference.MODES),
                      help="how deviations are measured (default: the preset's [reference], else nominal)")
+    run.add_argument("--ccx", help="CalculiX executable for the restrained analysis (default: PSE_CCX, then ccx on "
+                                   "the PATH)")
     run.add_argument("--no-render", action="store_true", help="skip the turntable and images")
     run.add_argument("--engine", choices=["workbench", "cycles"], default="workbench", help="render engine")
     run.add_argument("--frames", type=int, default=36, help="turntable frames (default 36)")
@@ -146,8 +148,10 @@ def _run(args, t0) -> int:
         say(f"  study: Q = {cfg.sampling.samples}, K = {cfg.sampling.variants}, {cfg.zones.mode}")
         progress = runner.Progress(None, echo=True)
         mates = _load_mates(cfg, args, scene)
+        compliant = {"ccx": args.ccx, "keep": tmp / "ccx",
+                     "deck_material": cae.deck_material(args.mesh) if args.mesh else None}
         result, notes = runner.generate_variants(bpy.context, part, cfg, progress, allow_large=args.allow_large,
-                                                 mates=mates)
+                                                 mates=mates, compliant=compliant)
         bundle = result.bundle()
         bundle.write_files(tmp)
         images = {}
@@ -229,8 +233,11 @@ def _render(args, scene, part, result, tmp: Path) -> dict:
     # Where no vertex ever left the tolerance, the spread (std / limit) shows where the risk would come from.
     which = "RISK" if result.mc.exceed_prob[result.limits.required].max() > 0 else "STD"
     risk = render.render_risk_map(scene, part, tmp / "risk_map.png", which)
+    images = {"turntable": paths[0], "contact_sheet": sheet, "risk_map": risk, "risk_kind": which}
+    if result.free_mc is not None:          # a restrained study: the free state's risk beside it
+        images["risk_map_free"] = render.render_risk_map(scene, part, tmp / "risk_map_free.png", "RISK_FREE")
     scene.frame_end = len(result.displacements)
-    return {"turntable": paths[0], "contact_sheet": sheet, "risk_map": risk, "risk_kind": which}
+    return images
 
 
 def _pattern_labels(result, count=12):

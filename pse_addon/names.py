@@ -3,8 +3,10 @@ find exactly what an earlier run made (and nothing else)."""
 
 PREFIX = "PSE_"
 SHAPE_KEY = "PSE_{:04d}"                 # variant shape keys, frame f shows PSE_000f
+RESTRAINED_KEY = "PSE_R_{:04d}"          # the same variants in their restrained state (compliant studies)
 BASIS = "Basis"
 DEV_ATTRIBUTE = "PSE_dev_{}"             # per-variant deviation / limit, picked by frame
+DEV_FREE_ATTRIBUTE = "PSE_devfree_{}"    # the free state's, beside a restrained study's
 DEVIATION = "PSE_deviation"              # colour of the variant on screen (written by Geometry Nodes)
 RISK = "PSE_risk"                        # colour: exceedance probability
 STD = "PSE_std"                          # colour: standard deviation / limit
@@ -12,6 +14,7 @@ STAT_ATTRIBUTES = ("PSE_dev_mean", "PSE_dev_std", "PSE_dev_min", "PSE_dev_max", 
 INFLUENCE_GROUP = "PSE_P{}_{}_{}"        # vertex group of control point (i, j, k)
 HEATMAP_MODIFIER = "PSE heat map"
 NLA_TRACK = "PSE variants"               # NLA track (and strip) that plays the variant keys
+NLA_TRACK_RESTRAINED = "PSE variants (restrained)"
 FIT_KEY = "PSE_fit"                      # shape key of the fitted measured part
 FIT_RESIDUAL = "PSE_fit_residual"        # per-vertex residual of the fit, mm
 FIT_COLOR = "PSE_fit_color"              # colour: |residual| / its maximum

@@ -18,6 +18,13 @@ from . import config_store as cs
 DEFAULTS = core.StudyConfig()
 
 
+def _update_timeline_state(self, context):
+    from . import bridge_variants
+    obj = self.id_data
+    if obj is not None and obj.type == "MESH":
+        bridge_variants.show_state(obj, self.timeline_state)
+
+
 def _update_heatmap(self, context):
     from . import heatmap
     obj = self.id_data
@@ -459,6 +466,10 @@ class PSE_Settings(bpy.types.PropertyGroup):
                                  ("RISK", "Risk", "Probability of leaving the tolerance"),
                                  ("STD", "Std", "Standard deviation / limit"),
                                  ("NONE", "None", "Leave the active colour attribute alone")])
+    timeline_state: EnumProperty(name="Show", default="RESTRAINED", update=_update_timeline_state,
+                                 items=[("RESTRAINED", "Restrained", "The variants as clamped in their fixture"),
+                                        ("FREE", "Free", "The variants in their free state")],
+                                 description="Which shapes of a restrained study the timeline plays")
     operations_to_limit: BoolProperty(name="To the limit", default=False,
                                       description="Operation variants go to where the part reaches its tolerance "
                                                   "(rho = 1) instead of the largest amplitude inside every zone")

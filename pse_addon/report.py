@@ -118,6 +118,41 @@ def _measures_section(summary, bundle) -> str:
     return "".join(parts)
 
 
+def _states_section(s, images) -> str:
+    """Free and restrained results side by side (a compliant study in its fixture)."""
+    free, held = s.get("free_state"), s.get("restrained_state")
+    if not free or not held:
+        return ""
+    fix = s["reference"].get("fixture", [])
+    mat = s.get("material") or {}
+    parts = ["<h2>Free and restrained</h2>",
+             f"<p>The tolerance applies to the part as held in its fixture ({len(fix)} fixture DOFs: "
+             f"{sum(f['kind'] == 'locator' for f in fix)} locators, {sum(f['kind'] == 'clamp' for f in fix)} clamps; "
+             f"shells t = {mat.get('thickness', 0):g} mm, E = {mat.get('E', 0):g} MPa, ν = {mat.get('nu', 0):g}; "
+             "CalculiX influence coefficients). The same variants in both states:</p>",
+             _table(["state", "part-level yield", "95 % CI", "ρ max", "ρ mean", "ρ p99", "largest exceedance"], [
+                 (name, f"{100 * st['yield']:.2f} %", f"{100 * st['ci95'][0]:.2f} – {100 * st['ci95'][1]:.2f} %",
+                  f"{st['rho_max']:.3f}", f"{st['rho_mean']:.3f}", f"{st['rho_p99']:.3f}",
+                  f"{100 * st['max_exceed_prob']:.3f} %") for name, st in (("free", free), ("restrained", held))])]
+    cells = []
+    held_caption = ("restrained state: exceedance probability, bright = most often out" if images.get("risk_kind") == "RISK"
+                    else "restrained state: no vertex ever out; std / limit, bright = largest spread")
+    free_caption = (f"free state: exceedance probability (bright = {100 * free['max_exceed_prob']:.3f} %, "
+                    "dark = never out)")
+    for key, caption in (("risk_map_free", free_caption), ("risk_map", held_caption)):
+        img = _img_file(images.get(key))
+        if img:
+            cells.append(f'<td><img src="data:image/png;base64,{img}" alt="{caption} risk map" '
+                         f'style="max-width:470px"><br>{caption}</td>')
+    if cells:
+        parts.append("<table><tr>" + "".join(cells) + "</tr></table>")
+    parts.append(_table(["fixture DOF", "kind", "point (mm)", "direction", "snap (mm)"], [
+        (html.escape(f["name"]), f["kind"], ", ".join(f"{x:.2f}" for x in f["point"]),
+         "xyz"[int(np.argmax(np.abs(f["direction"])))] + ("+" if max(f["direction"]) > 0 else "−"),
+         f"{f['snap_mm']:.2f}") for f in fix]))
+    return "".join(parts)
+
+
 def _statistics_note(s, bundle) -> str:
     """Whether per-vertex statistics are exact, with the sampled check column, or estimates."""
     if s.get("statistics") != "exact":
@@ -297,6 +332,7 @@ def write_report(path: Path, summary: dict, bundle, images: dict, extras=None) -
     parts.append("<h2>Contributors</h2><p>Share of the deviation variance at the riskiest vertices.</p>")
     parts.append(_table(["control point", "share of variance"], [
         (f"P<sub>{''.join(map(str, c['ijk']))}</sub>", f"{100 * c['share']:.1f} %") for c in contrib["ranking"]]))
+    parts.append(_states_section(s, images))
     parts.append(_measures_section(s, bundle))
     img = _img_file(images.get("contact_sheet"))
     if img:

@@ -95,7 +95,7 @@ def compute_zones(context, part, cfg, progress=None, allow_large=False):
     return zones, geo.notes + messages
 
 
-def generate_variants(context, part, cfg, progress=None, allow_large=False, mates=None):
+def generate_variants(context, part, cfg, progress=None, allow_large=False, mates=None, compliant=None):
     """The whole study: zones, Q analysed variants, K kept on the timeline, heat maps.
 
     Returns (core.StudyResult, notes). The part's stored configuration
@@ -103,12 +103,20 @@ def generate_variants(context, part, cfg, progress=None, allow_large=False, mate
     geo = bridge_mesh.read_part(part, context.evaluated_depsgraph_get(), context.scene)
     bridge_variants.check_shape_keys(part)
     mates = scene_mates(part, cfg, geo.mm_per_unit) if mates is None else mates
+    if compliant is None and cfg.reference.mode == "restrained":
+        compliant = {"ccx": preferences_ccx()}
     result = core.run_study(cfg, geo.vertices, geo.faces, geo.groups, progress=progress, allow_large=allow_large,
-                            mates=mates)
+                            mates=mates, compliant=compliant)
     W = result.weights
-    # The heat map follows the study's reference (nominal, best fit or the locators).
+    # The heat map follows the study's reference (nominal, best fit, the locators or the restrained state).
     d = result.reference.deviations(W, result.normals, result.vertices, result.displacements)   # (V, K)
-    ratios = heatmap.deviation_ratio(d, result.limits.lower, result.limits.upper, result.limits.required)
+    lim = result.limits
+    ratios = heatmap.deviation_ratio(d, lim.lower, lim.upper, lim.required)
+    restrained = free_ratios = None
+    if result.reference.sensitivity is not None:
+        restrained = result.reference.restrained_displacements(W, result.displacements)           # (K, V, 3)
+        free_ratios = heatmap.deviation_ratio(core.deviations(W, result.normals, result.displacements),
+                                              lim.lower, lim.upper, lim.required)
     # Scene writes from here on.
     stash.remember(part, context.scene)
     config_store.store(part, cfg)
@@ -118,11 +126,14 @@ def generate_variants(context, part, cfg, progress=None, allow_large=False, mate
     bridge_zones.write_zones(part, env.control_points(), result.radii, result.zones.frozen, mm)
     if part.pse.influence_groups:
         bridge_mesh.write_influence_groups(part, W, env.counts)
-    bridge_variants.write_variants(part, lattice, env, W, result.displacements, mm, context.scene)
+    bridge_variants.write_variants(part, lattice, env, W, result.displacements, mm, context.scene, restrained)
     _write_markers(part, cfg, result, mm)
     mc = result.mc
     stats = dict(zip(names.STAT_ATTRIBUTES, (mc.dev_mean, mc.dev_std, mc.dev_min, mc.dev_max, mc.exceed_prob)))
-    heatmap.write_heatmaps(part, ratios, mc.exceed_prob, mc.dev_std, result.limits.t, stats)
+    heatmap.write_heatmaps(part, ratios, mc.exceed_prob, mc.dev_std, result.limits.t, stats, free_ratios,
+                           None if result.free_mc is None else result.free_mc.exceed_prob)
+    if restrained is not None:
+        bridge_variants.show_state(part, part.pse.timeline_state)
     store.save_results(part, result, mm)
     s = part.pse
     r = result.radii[~result.zones.frozen]
@@ -134,6 +145,13 @@ def generate_variants(context, part, cfg, progress=None, allow_large=False, mate
     s.heatmap = "DEVIATION"
     _vertex_color_shading(context)
     return result, geo.notes + result.messages
+
+
+def preferences_ccx():
+    """The CalculiX executable set in the add-on's preferences (None: PSE_CCX, then the PATH)."""
+    addon = bpy.context.preferences.addons.get(__package__.rsplit(".", 1)[0])
+    prefs = getattr(addon, "preferences", None) if addon is not None else None
+    return getattr(prefs, "ccx_path", "") or None
 
 
 def scene_mates(part, cfg, mm_per_unit) -> dict:

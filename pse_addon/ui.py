@@ -237,6 +237,13 @@ class PSE_PT_analysis(_Panel, bpy.types.Panel):
         part = _part(context)
         s = part.pse
         layout.prop(s, "heatmap", expand=True)
+        summary_now = _summary(part) if part.get(names.RESULTS) is not None else None
+        if summary_now and summary_now.get("free_state"):
+            layout.prop(s, "timeline_state", expand=True)
+            fr, rs = summary_now["free_state"], summary_now["restrained_state"]
+            col = layout.column(align=True)
+            col.label(text=f"Free: yield {100 * fr['yield']:.2f}%, rho max {fr['rho_max']:.2f}")
+            col.label(text=f"Restrained: yield {100 * rs['yield']:.2f}%, rho max {rs['rho_max']:.2f}")
         row = layout.row(align=True)
         row.operator_menu_enum("pse.operation_variants", "pattern", text="Operation Variants", icon="MOD_SIMPLEDEFORM")
         row.prop(s, "operations_to_limit", text="", icon="FULLSCREEN_ENTER")

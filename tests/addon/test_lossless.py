@@ -45,7 +45,7 @@ def every_key_dict():
 def test_the_preset_uses_every_key_of_the_schema():
     data = tomllib.loads(EVERY_KEY.read_text())
     cfg = core.StudyConfig()
-    for section in ("envelope", "tolerance", "zones", "sampling", "reference"):
+    for section in ("envelope", "tolerance", "zones", "sampling", "reference", "material", "fixture"):
         schema = set(cfg.to_dict()[section]) - ({"limit", "profile"} if section == "tolerance" else set())
         assert set(data[section]) == schema, section
     assert set(data) == set(cfg.to_dict())
@@ -53,6 +53,7 @@ def test_the_preset_uses_every_key_of_the_schema():
     assert kinds == {"lower", "upper", "profile", "limit"}
     assert {k for m in data["measures"] for k in m} == set(core.config._MEASURE_KEYS)
     assert {k for loc in data["reference"]["locators"] for k in loc} == set(core.config._LOCATOR_KEYS)
+    assert {k for p in data["fixture"]["points"] for k in p} == set(core.config._FIXTURE_KEYS)
 
 
 def test_summary_records_exactly_what_ran(three_runs):

@@ -1,0 +1,56 @@
+"""The restrained (compliant) analysis on the demo part (26k vertices) with 12 fixture DOFs (issue 15).
+
+Measured: the CalculiX run that gives all influence coefficients (one ccx run, 12 load cases),
+and the Monte Carlo per variant of the restrained state against the free one on the same shapes
+(Q = 10,000, interleaved, best of three). Target: restrained at most 1.3x free.
+"""
+
+import time
+import tomllib
+
+import numpy as np
+
+from _common import ROOT, write
+
+
+def main():
+    from core import Tolerance, hinge_plate, vertex_normals, Envelope, solve_radii
+    from core import calculix as cx
+    from core.analysis import monte_carlo
+    from core.reference import restrained
+    from core.sampling import Sampler
+
+    part = hinge_plate()
+    V, F = part.vertices, part.faces
+    N = vertex_normals(V, F)
+    cfg = tomllib.loads((ROOT / "presets" / "hinge_plate_restrained.toml").read_text())
+    fixture = cx.resolve_fixture(cfg["fixture"]["points"], V, N, part.groups)
+    t0 = time.perf_counter()
+    S, info = cx.influence_coefficients(V, F, cx.Material(1.2), fixture)
+    t_ccx = time.perf_counter() - t0
+    env = Envelope.around(V, counts=(2, 3, 4), padding=0.02)
+    W = env.weights(V)
+    lim = Tolerance.symmetric(1.0).resolve(len(V))
+    t0 = time.perf_counter()
+    ref = restrained(env, fixture, S, N)
+    t_ref = time.perf_counter() - t0
+    radii = solve_radii(env, V, N, lim, max_radius=10.0, weights=W, reference=ref).radii
+    Q = 10_000
+
+    def run(r):
+        t0 = time.perf_counter()
+        monte_carlo(W, N, lim, Sampler(radii, seed=0), Q, reference=r, points=V)
+        return time.perf_counter() - t0
+
+    free = held = np.inf
+    for _ in range(3):
+        free = min(free, run(None))
+        held = min(held, run(ref))
+    write("restrained", {"V": len(V), "fixture_dofs": len(fixture), "ccx_s": t_ccx, "ccx_reported_s": info["seconds"],
+                         "build_reference_s": t_ref, "Q": Q, "free_monte_carlo_s": free,
+                         "restrained_monte_carlo_s": held, "restrained_over_free": held / free, "target_ratio": 1.3,
+                         "per_variant_free_ms": 1e3 * free / Q, "per_variant_restrained_ms": 1e3 * held / Q})
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,86 @@
+"""The restrained state in Blender and on the command line (issue 15), with CalculiX itself."""
+
+import json
+import os
+import subprocess
+import sys
+
+import bpy
+import numpy as np
+import pytest
+
+from addon_helpers import ROOT, evaluated, ext
+
+core = ext("core")
+names = ext("pse_addon.names")
+colormaps = ext("pse_addon.colormaps")
+PRESET = ROOT / "presets" / "hinge_plate_restrained.toml"
+CLI = ROOT / "pse_addon" / "cli.py"
+
+
+@pytest.fixture(scope="module")
+def ccx():
+    try:
+        return core.calculix.find_ccx()
+    except core.calculix.CalculixError as exc:
+        if os.environ.get("CI"):
+            pytest.fail(str(exc))
+        pytest.skip(str(exc))
+
+
+def test_the_timeline_plays_the_restrained_or_the_free_shapes(part, demo_geometry, ccx):
+    assert bpy.ops.pse.preset_apply(filepath=str(PRESET)) == {"FINISHED"}
+    part.pse.samples, part.pse.variants = 300, 3
+    assert bpy.ops.pse.variants_generate() == {"FINISHED"}
+    keys = [k.name for k in part.data.shape_keys.key_blocks]
+    assert [k for k in keys if k.startswith("PSE_R_")] == ["PSE_R_0001", "PSE_R_0002", "PSE_R_0003"]
+    res = ext("pse_addon.store").load_results(part)
+    env = res["envelope"]
+    V = demo_geometry.vertices
+    W = env.weights(V)
+    N = core.vertex_normals(V, demo_geometry.faces)
+    cfg = core.StudyConfig.from_toml(PRESET)
+    fixture = core.calculix.resolve_fixture(cfg.fixture.points, V, N, demo_geometry.groups)
+    S, _ = core.calculix.influence_coefficients(V, demo_geometry.faces, core.calculix.Material(1.2), fixture, ccx=ccx)
+    ref = core.reference.restrained(env, fixture, S, N)
+    held = ref.restrained_displacements(W, res["displacements"])
+    assert part.pse.timeline_state == "RESTRAINED"
+    for f in (1, 3):
+        co, col = evaluated(part, f)
+        np.testing.assert_allclose(co, V + held[f - 1], atol=2e-4)
+        d = np.einsum("vc,vc->v", held[f - 1], N)
+        np.testing.assert_allclose(col, colormaps.deviation_colors(d / 1.0), atol=2e-3)
+    part.pse.timeline_state = "FREE"
+    for f in (2,):
+        co, col = evaluated(part, f)
+        free = env.deform(V, res["displacements"][f - 1], weights=W)
+        np.testing.assert_allclose(co, free, atol=2e-4)
+        d = np.einsum("vc,vc->v", free - V, N)
+        np.testing.assert_allclose(col, colormaps.deviation_colors(d / 1.0), atol=2e-3)
+    summary = res["summary"]
+    assert summary["free_state"] and summary["restrained_state"]["yield"] == summary["yield"]["value"]
+    assert bpy.ops.pse.results_clear() == {"FINISHED"}
+    assert part.data.shape_keys is None
+
+
+def test_the_command_line_keeps_the_deck_and_reports_both_states(tmp_path, ccx):
+    env = {k: v for k, v in os.environ.items() if k != "BLENDER_USER_RESOURCES"}
+    out = subprocess.run([sys.executable, str(CLI), "run", str(PRESET), "--out", "res", "--samples", "300",
+                          "--variants", "2", "--no-render", "--ccx", ccx], cwd=tmp_path, env=env,
+                         capture_output=True, text=True, timeout=900)
+    assert out.returncode == 0, out.stdout + out.stderr
+    res = tmp_path / "res"
+    deck = (res / "ccx" / "fixture.inp").read_text()
+    assert deck.count("*STEP") == 12 and "*SHELL SECTION" in deck and "1.2" in deck
+    assert (res / "ccx" / "fixture.log").exists()
+    s = json.loads((res / "summary.json").read_text())
+    assert s["reference"]["mode"] == "restrained" and s["free_state"]["yield"] <= s["restrained_state"]["yield"]
+    assert "Free and restrained" in (res / "report.html").read_text()
+    b = core.load_study(res)
+    assert b.arrays["fixture_sensitivity"].shape[0] == 12 and b.arrays["variant_restrained"].shape[0] == 2
+    # CalculiX missing: a clear error naming where to get it, nothing written
+    bad = subprocess.run([sys.executable, str(CLI), "run", str(PRESET), "--out", "res2", "--samples", "100",
+                          "--variants", "1", "--no-render", "--ccx", str(tmp_path / "nowhere" / "ccx")],
+                         cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    assert bad.returncode == 2 and "apt-get install calculix-ccx" in bad.stderr and "Traceback" not in bad.stderr
+    assert not (tmp_path / "res2").exists()
