@@ -53,8 +53,8 @@ class Estimate:
     constraints: int
 
     def describe(self) -> str:
-        return (f"{self.g} control points and {self.constraints} constraints: about "
-                f"{_duration(self.seconds)} and {self.bytes / 1024**3:.1f} GB")
+        size = f"{self.bytes / 1024**3:.1f} GB" if self.bytes >= 0.1 * 1024**3 else f"{self.bytes / 1024**2:.0f} MB"
+        return f"{self.g} control points and {self.constraints} constraints: about {_duration(self.seconds)} and {size}"
 
     def over_limit(self) -> list[str]:
         """Which documented limits the estimate exceeds (empty: within them)."""
@@ -99,6 +99,8 @@ def estimate_study(n_vertices: int, counts, mode: str = "worst_case", constraint
 
 
 def _duration(s: float) -> str:
+    if s < 1:
+        return "a second"
     if s < 90:
         return f"{s:.0f} s"
     if s < 5400:
