@@ -64,11 +64,13 @@ def find_ccx(explicit=None) -> str:
     raise CalculixError(f"the restrained (compliant) analysis needs CalculiX (ccx), which was not found: {CCX_HINT}")
 
 
-def resolve_fixture(specs, vertices, normals, groups) -> list:
+def resolve_fixture(specs, vertices, normals, groups, faces=None) -> list:
     """Fixture DOFs: each spec's nearest vertex, axis (0, 1, 2) and sign, kind and snap distance.
 
     Raises ValueError for a direction not along x, y or z, two DOFs on the same
-    vertex and axis, or a fixture that leaves a rigid motion free (naming it)."""
+    vertex and axis, or a fixture that leaves a rigid motion free (naming it) —
+    of the whole part, or, given ``faces``, of any separate piece of it (the
+    stiffness would be singular there)."""
     if not specs:
         raise ValueError("fixture.points: the restrained analysis needs fixture points (at least 6, 3-2-1)")
     located = resolve_points(specs, vertices, normals, groups, what="fixture point")
@@ -96,7 +98,38 @@ def resolve_fixture(specs, vertices, normals, groups) -> list:
     free = free_rigid_motion(P, M)
     if free is not None:
         raise ValueError(f"fixture.points: the fixture leaves a rigid motion free: {free}; add or re-orient points")
+    if faces is not None:
+        _check_pieces(out, X, faces)
     return out
+
+
+def _check_pieces(fixture, X, faces) -> None:
+    """Every connected piece of the mesh must be held on its own (else its stiffness is singular)."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+    from .mesh import triangulate
+
+    tris, _ = triangulate(faces, len(X))
+    rows = np.r_[tris[:, 0], tris[:, 1], tris[:, 2]]
+    cols = np.r_[tris[:, 1], tris[:, 2], tris[:, 0]]
+    graph = sp.coo_array((np.ones(len(rows)), (rows, cols)), shape=(len(X), len(X)))
+    n, label = connected_components(graph, directed=False)
+    if n == 1:
+        return
+    used = np.zeros(len(X), dtype=bool)
+    used[tris.ravel()] = True
+    for piece in range(n):
+        members = np.flatnonzero(label == piece)
+        if not used[members].any():
+            continue                                     # a loose vertex, not a piece
+        held = [f for f in fixture if label[f["vertex"]] == piece]
+        why = "no fixture point" if not held else free_rigid_motion(
+            np.array([f["point"] for f in held]), np.array([f["direction"] for f in held]))
+        if why is not None:
+            centre = np.round(X[members].mean(axis=0), 1).tolist()
+            raise CalculixError(f"the model is singular: the part has {n} separate pieces and piece {piece + 1} "
+                                f"({len(members)} vertices, around {centre} mm) is not held by the fixture "
+                                f"({why}); add fixture points on it, or study the pieces separately")
 
 
 def free_rigid_motion(points, directions) -> str | None:

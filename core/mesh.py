@@ -58,6 +58,10 @@ def triangulate(faces, n_vertices: int | None = None) -> tuple[np.ndarray, np.nd
         fan = [np.stack([arr[:, 0], arr[:, i], arr[:, i + 1]], axis=1) for i in range(1, k - 1)]
         tris = np.stack(fan, axis=1).reshape(-1, 3)
         owner = np.repeat(np.arange(len(arr)), k - 2)
+        if k > 3 and np.any(arr[:, 3:] < 0):
+            # -1 pads mixed polygon sizes (the results bundle's faces): drop the padding's triangles
+            keep = np.all(tris >= 0, axis=1)
+            tris, owner = tris[keep], owner[keep]
     else:
         faces = list(faces)
         if not faces:
@@ -157,6 +161,8 @@ class OrientationReport:
 
 def orientation_report(faces, n_vertices: int) -> OrientationReport:
     """Check that faces are consistently oriented; report the share that is not."""
+    if isinstance(faces, np.ndarray) and faces.ndim == 2 and np.any(faces < 0):
+        faces = [f[f >= 0] for f in faces.astype(np.int64)]    # -1 padding of mixed polygon sizes
     if isinstance(faces, np.ndarray) and faces.ndim == 2:
         face_list = faces.astype(np.int64)
         sizes = np.full(len(face_list), face_list.shape[1])

@@ -38,7 +38,7 @@ from .sampling import Sampler, correlation_matrix
 from .tolerance import Limits, Tolerance
 from .zones import PSEWarning, RadiiResult, eta_table, solve_radii
 
-__all__ = ["run_study", "prepare_study", "resolve_limits", "solve_study_zones", "PreparedStudy", "StudyResult", "StudyBundle",
+__all__ = ["run_study", "prepare_study", "resolve_limits", "auto_exaggeration", "solve_study_zones", "PreparedStudy", "StudyResult", "StudyBundle",
            "load_study", "ETA_TABLE"]
 
 #: Reliability coefficients listed in the eta table of every study.
@@ -77,6 +77,7 @@ class StudyResult:
     measures: list = field(default_factory=list)           # core.measures.Measure
     measure_summary: dict = field(default_factory=dict)    # name -> statistics
     free_mc: MonteCarloResult | None = None                # the free state beside a restrained study
+    display: dict = field(default_factory=dict)            # how it is shown (e.g. {"exaggeration": 25.0})
 
     @property
     def displacements(self) -> np.ndarray:
@@ -151,6 +152,7 @@ class StudyResult:
             "restrained_state": None if self.free_mc is None else _state_summary(mc),
             "material": None if self.free_mc is None else vars(self.reference.material),
             "measures": self.measure_summary,
+            "display": dict(self.display),
             "eta_table": self.eta_rows,
             "timings_s": self.timings,
             "software": _versions(),
@@ -363,7 +365,7 @@ def make_reference(config: StudyConfig, envelope, W, vertices, normals, required
     r = config.reference
     if r.mode == "restrained":
         opts = compliant or {}
-        fixture = resolve_fixture(config.fixture.points, vertices, normals, groups)
+        fixture = resolve_fixture(config.fixture.points, vertices, normals, groups, faces)
         material = study_material(config, opts.get("deck_material"))
         S, info = influence_coefficients(vertices, faces, material, fixture, ccx=opts.get("ccx"),
                                          keep=opts.get("keep"), progress=opts.get("progress"))
@@ -535,6 +537,21 @@ def _eta_rows(config, mc, unit_rho_fn):
                      "samples": int(len(rho_unit)),
                      "source": "study samples" if own else "independent untruncated Gaussian samples"})
     return rows
+
+
+def auto_exaggeration(max_deviation_mm: float, size_mm: float, share: float = 0.02) -> float:
+    """Display scale F at which the largest deviation shows as about ``share`` of the part's size,
+    rounded down to a 1-2-5 step (at least 1)."""
+    if not max_deviation_mm > 0:
+        return 1.0
+    raw = share * size_mm / max_deviation_mm
+    if raw <= 1:
+        return 1.0
+    exp = np.floor(np.log10(raw))
+    for step in (5.0, 2.0, 1.0):
+        if step * 10**exp <= raw * (1 + 1e-12):
+            return float(step * 10**exp)
+    return float(10**exp)
 
 
 def _state_summary(mc) -> dict:

@@ -101,13 +101,17 @@ def _faces(me) -> np.ndarray:
         return np.zeros((0, 3), dtype=np.int64)
     totals = np.empty(n_poly, dtype=np.int32)
     me.polygons.foreach_get("loop_total", totals)
-    if np.all(totals == totals[0]):
+    if np.all(totals == totals[0]) or (totals.min() >= 3 and totals.max() == 4):
+        # One polygon size, or triangles and quads (CAE shells): kept as they are, -1 padding the triangles.
         loops = np.empty(len(me.loops), dtype=np.int32)
         me.loops.foreach_get("vertex_index", loops)
         starts = np.empty(n_poly, dtype=np.int32)
         me.polygons.foreach_get("loop_start", starts)
-        idx = starts[:, None] + np.arange(totals[0])[None, :]
-        return loops[idx].astype(np.int64)
+        k = int(totals.max())
+        idx = starts[:, None] + np.arange(k)[None, :]
+        out = loops[np.minimum(idx, len(loops) - 1)].astype(np.int64)
+        out[np.arange(k)[None, :] >= totals[:, None]] = -1
+        return out
     me.calc_loop_triangles()
     tris = np.empty(len(me.loop_triangles) * 3, dtype=np.int32)
     me.loop_triangles.foreach_get("vertices", tris)
@@ -182,6 +186,10 @@ def new_mesh(name, vertices, faces):
     V = np.asarray(vertices, dtype=float)
     blocks = [np.asarray(faces, dtype=np.int64)] if isinstance(faces, np.ndarray) else \
         [np.asarray(f, dtype=np.int64) for f in faces]          # one (F, k) array per polygon size
+    if len(blocks) == 1 and blocks[0].ndim == 2 and np.any(blocks[0] < 0):   # -1 padding of mixed sizes
+        arr = blocks[0]
+        size = np.sum(arr >= 0, axis=1)
+        blocks = [arr[size == k][:, :k] for k in np.unique(size)]
     loops = np.concatenate([b.ravel() for b in blocks])
     sizes = np.concatenate([np.full(len(b), b.shape[1]) for b in blocks])
     me = bpy.data.meshes.new(name)

@@ -18,6 +18,7 @@ from .bridge_mesh import remove_pse_attributes, set_color_attribute, set_float_a
 from .compat import new_socket
 
 HEATMAPS = ("DEVIATION", "RISK", "STD", "NONE")
+EXAGGERATION = "Exaggeration"
 _ATTRIBUTE = {"DEVIATION": names.DEVIATION, "RISK": names.RISK, "STD": names.STD, "RISK_FREE": names.RISK + "_free"}
 
 
@@ -31,7 +32,8 @@ def deviation_ratio(d, lower, upper, required) -> np.ndarray:
     return np.where(mask, ratio, 0.0)
 
 
-def write_heatmaps(part, ratios, exceed_prob, dev_std, t, stats, free_ratios=None, free_exceed=None) -> None:
+def write_heatmaps(part, ratios, exceed_prob, dev_std, t, stats, free_ratios=None, free_exceed=None,
+                   exaggerate: float = 1.0) -> None:
     """Write all heat-map data of a study onto the part's mesh.
 
     Parameters
@@ -63,8 +65,21 @@ def write_heatmaps(part, ratios, exceed_prob, dev_std, t, stats, free_ratios=Non
     set_color_attribute(me, names.STD, colormaps.apply(colormaps.SEQUENTIAL, rel / max(float(rel.max()), 1e-12)))
     # Placeholder the modifier overwrites on evaluation; its stored value is variant 1.
     set_color_attribute(me, names.DEVIATION, colormaps.deviation_colors(ratios[:, 0] if K else np.zeros(len(t))))
+    _store_nominal(me)
     _add_modifier(part)
+    set_exaggeration(part, exaggerate)
     show(part, "DEVIATION")
+
+
+def _store_nominal(me) -> None:
+    """The nominal positions (the basis shape) as a point attribute, for the display exaggeration."""
+    key = me.shape_keys
+    co = np.empty(len(me.vertices) * 3, dtype=np.float32)
+    (key.reference_key.data if key is not None else me.vertices).foreach_get("co", co)
+    attr = me.attributes.get(names.NOMINAL)
+    if attr is not None:
+        me.attributes.remove(attr)
+    me.attributes.new(names.NOMINAL, "FLOAT_VECTOR", "POINT").data.foreach_set("vector", co)
 
 
 def show(part, which: str) -> None:
@@ -112,6 +127,8 @@ def _build_tree(name):
     tree = bpy.data.node_groups.new(name, "GeometryNodeTree")
     tree[names.MARK] = True
     new_socket(tree, "Geometry", "INPUT", "NodeSocketGeometry")
+    factor = new_socket(tree, EXAGGERATION, "INPUT", "NodeSocketFloat")
+    factor.default_value, factor.min_value = 1.0, 0.0
     new_socket(tree, "Geometry", "OUTPUT", "NodeSocketGeometry")
     nodes, links = tree.nodes, tree.links
     gin = nodes.new("NodeGroupInput")
@@ -143,10 +160,50 @@ def _build_tree(name):
     links.new(join.outputs["String"], read.inputs["Name"])
     links.new(read.outputs["Attribute"], to_unit.inputs[0])
     links.new(to_unit.outputs["Value"], ramp.inputs["Fac"])
+    # Display exaggeration: position + (F - 1) (position - nominal), so the shown shape is
+    # nominal + F (variant - nominal); the shape keys, and everything computed, stay true.
+    position = nodes.new("GeometryNodeInputPosition")
+    nominal = nodes.new("GeometryNodeInputNamedAttribute")
+    nominal.data_type = "FLOAT_VECTOR"
+    nominal.inputs["Name"].default_value = names.NOMINAL
+    delta = nodes.new("ShaderNodeVectorMath")
+    delta.operation = "SUBTRACT"
+    minus_one = nodes.new("ShaderNodeMath")
+    minus_one.operation = "SUBTRACT"
+    minus_one.inputs[1].default_value = 1.0
+    offset = nodes.new("ShaderNodeVectorMath")
+    offset.operation = "SCALE"
+    move = nodes.new("GeometryNodeSetPosition")
+    links.new(position.outputs["Position"], delta.inputs[0])
+    links.new(nominal.outputs["Attribute"], delta.inputs[1])
+    links.new(gin.outputs[EXAGGERATION], minus_one.inputs[0])
+    links.new(delta.outputs["Vector"], offset.inputs[0])
+    links.new(minus_one.outputs["Value"], offset.inputs["Scale"])
+    links.new(offset.outputs["Vector"], move.inputs["Offset"])
     links.new(gin.outputs[0], store.inputs["Geometry"])
     links.new(ramp.outputs["Color"], store.inputs["Value"])
-    links.new(store.outputs["Geometry"], gout.inputs[0])
+    links.new(store.outputs["Geometry"], move.inputs["Geometry"])
+    links.new(move.outputs["Geometry"], gout.inputs[0])
     return tree
+
+
+def set_exaggeration(part, factor: float) -> None:
+    """The display scale F of the variation (display only: nominal + F (shown - nominal))."""
+    mod = part.modifiers.get(names.HEATMAP_MODIFIER)
+    if mod is None or mod.node_group is None or not mod.node_group.get(names.MARK):
+        return
+    item = mod.node_group.interface.items_tree.get(EXAGGERATION)
+    if item is not None:
+        mod[item.identifier] = float(factor)
+        part.update_tag()
+
+
+def exaggeration(part) -> float:
+    mod = part.modifiers.get(names.HEATMAP_MODIFIER)
+    if mod is None or mod.node_group is None:
+        return 1.0
+    item = mod.node_group.interface.items_tree.get(EXAGGERATION)
+    return float(mod[item.identifier]) if item is not None and item.identifier in mod else 1.0
 
 
 def _set_ramp(ramp, stops) -> None:

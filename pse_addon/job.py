@@ -55,6 +55,9 @@ def parser() -> argparse.ArgumentParser:
                      help="how deviations are measured (default: the preset's [reference], else nominal)")
     run.add_argument("--ccx", help="CalculiX executable for the restrained analysis (default: PSE_CCX, then ccx on "
                                    "the PATH)")
+    run.add_argument("--exaggerate", default="auto",
+                     help="display scale F of the variation in the viewport, renders and study.blend: a number, or "
+                          "'auto' (default: the largest deviation shows as about 2%% of the part's size)")
     run.add_argument("--no-render", action="store_true", help="skip the turntable and images")
     run.add_argument("--engine", choices=["workbench", "cycles"], default="workbench", help="render engine")
     run.add_argument("--frames", type=int, default=36, help="turntable frames (default 36)")
@@ -135,6 +138,7 @@ def main(argv) -> int:
 def _run(args, t0) -> int:
     cfg = core.StudyConfig.from_toml(args.preset, samples=args.samples, variants=args.variants,
                                      seed=args.seed, mode=args.mode, **{"reference.mode": args.reference})
+    exaggerate = _exaggeration_arg(args.exaggerate)
     out = core.output.check_output(args.out, args.overwrite)   # refuse before any work
     bpy.ops.wm.read_homefile(use_empty=True)
     scene = bpy.context.scene
@@ -151,7 +155,9 @@ def _run(args, t0) -> int:
         compliant = {"ccx": args.ccx, "keep": tmp / "ccx",
                      "deck_material": cae.deck_material(args.mesh) if args.mesh else None}
         result, notes = runner.generate_variants(bpy.context, part, cfg, progress, allow_large=args.allow_large,
-                                                 mates=mates, compliant=compliant)
+                                                 mates=mates, compliant=compliant, exaggerate=exaggerate)
+        say(f"  display: deformation x {result.display['exaggeration']:g}"
+            f"{' (auto)' if exaggerate == 'auto' else ''}")
         bundle = result.bundle()
         bundle.write_files(tmp)
         images = {}
@@ -180,6 +186,18 @@ def _run(args, t0) -> int:
         if not p.name.startswith("."):
             say(f"  {p.name}{'/' if p.is_dir() else ''}")
     return EXIT_OK
+
+
+def _exaggeration_arg(text):
+    if text == "auto":
+        return "auto"
+    try:
+        value = float(text)
+    except ValueError:
+        raise UsageError(f"--exaggerate must be a number > 0 or 'auto', got {text!r}") from None
+    if not value > 0 or value != value or value == float("inf"):
+        raise UsageError(f"--exaggerate must be a number > 0 or 'auto', got {text!r}")
+    return value
 
 
 def _load_mates(cfg, args, scene) -> dict:
@@ -228,7 +246,8 @@ def _render(args, scene, part, result, tmp: Path) -> dict:
     render.encode_mp4(tmp / "turntable", frames, tmp / "turntable.mp4")
     say("  contact sheet and risk map")
     stills = render.render_contact_sheet(scene, part, tmp / "variants", result.mc.rho)
-    sheet = report.contact_sheet(stills, result.mc.rho, tmp / "contact_sheet.png")
+    sheet = report.contact_sheet(stills, result.mc.rho, tmp / "contact_sheet.png",
+                                 exaggeration=result.display.get("exaggeration", 1.0))
     shutil.rmtree(tmp / "variants", ignore_errors=True)
     # Where no vertex ever left the tolerance, the spread (std / limit) shows where the risk would come from.
     which = "RISK" if result.mc.exceed_prob[result.limits.required].max() > 0 else "STD"

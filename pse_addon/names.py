@@ -10,6 +10,7 @@ DEV_FREE_ATTRIBUTE = "PSE_devfree_{}"    # the free state's, beside a restrained
 DEVIATION = "PSE_deviation"              # colour of the variant on screen (written by Geometry Nodes)
 RISK = "PSE_risk"                        # colour: exceedance probability
 STD = "PSE_std"                          # colour: standard deviation / limit
+NOMINAL = "PSE_nominal"                  # the nominal positions (display exaggeration)
 STAT_ATTRIBUTES = ("PSE_dev_mean", "PSE_dev_std", "PSE_dev_min", "PSE_dev_max", "PSE_exceed_prob")
 INFLUENCE_GROUP = "PSE_P{}_{}_{}"        # vertex group of control point (i, j, k)
 HEATMAP_MODIFIER = "PSE heat map"

@@ -18,6 +18,13 @@ from . import config_store as cs
 DEFAULTS = core.StudyConfig()
 
 
+def _update_exaggeration(self, context):
+    from . import heatmap
+    obj = self.id_data
+    if obj is not None and obj.type == "MESH":
+        heatmap.set_exaggeration(obj, self.exaggeration)
+
+
 def _update_timeline_state(self, context):
     from . import bridge_variants
     obj = self.id_data
@@ -360,32 +367,27 @@ def _source_set(self, value):
     _entry_update(self, change)
 
 
-class PSE_Locator(bpy.types.PropertyGroup):
+class _Located:
+    """A point or vertex group and a direction: the properties locators and measures share."""
+
+    label: _entry_string("name", name="Name", description="Name of this locator or measure")
+    source: EnumProperty(name="At", items=[("POINT", "Point", "A point, mm"),
+                                           ("GROUP", "Group", "A vertex group's centroid")],
+                         get=_source_get, set=_source_set)
+    point: FloatVectorProperty(name="Point (mm)", size=3, get=_point_get, set=_point_set)
+    group: _entry_string("group", exclusive="point", name="Vertex group")
+    direction_kind: EnumProperty(name="Direction", items=_DIRECTIONS, get=_direction_kind_get,
+                                 set=_direction_kind_set)
+    direction: FloatVectorProperty(name="Vector", size=3, get=_direction_vector_get, set=_direction_vector_set)
+
+
+class PSE_Locator(_Located, bpy.types.PropertyGroup):
     """A locator of the checking fixture: a view of one entry of reference.locators."""
 
-    label: _entry_string("name", name="Name", description="Name of this locator")
-    source: EnumProperty(name="At", items=[("POINT", "Point", "A point, mm"),
-                                           ("GROUP", "Group", "A vertex group's centroid")],
-                         get=_source_get, set=_source_set)
-    point: FloatVectorProperty(name="Point (mm)", size=3, get=_point_get, set=_point_set)
-    group: _entry_string("group", exclusive="point", name="Vertex group")
-    direction_kind: EnumProperty(name="Direction", items=_DIRECTIONS, get=_direction_kind_get,
-                                 set=_direction_kind_set)
-    direction: FloatVectorProperty(name="Vector", size=3, get=_direction_vector_get, set=_direction_vector_set)
 
-
-class PSE_Measure(bpy.types.PropertyGroup):
+class PSE_Measure(_Located, bpy.types.PropertyGroup):
     """A measure with LSL / USL: a view of one entry of [[measures]]."""
 
-    label: _entry_string("name", name="Name", description="Name of this measure")
-    source: EnumProperty(name="At", items=[("POINT", "Point", "A point, mm"),
-                                           ("GROUP", "Group", "A vertex group's centroid")],
-                         get=_source_get, set=_source_set)
-    point: FloatVectorProperty(name="Point (mm)", size=3, get=_point_get, set=_point_set)
-    group: _entry_string("group", exclusive="point", name="Vertex group")
-    direction_kind: EnumProperty(name="Direction", items=_DIRECTIONS, get=_direction_kind_get,
-                                 set=_direction_kind_set)
-    direction: FloatVectorProperty(name="Vector", size=3, get=_direction_vector_get, set=_direction_vector_set)
     lsl: _entry_float("lsl", -0.5, name="LSL (mm)")
     usl: _entry_float("usl", 0.5, name="USL (mm)")
     mate: _entry_string("mate", drop_empty=True, name="Mate",
@@ -466,6 +468,10 @@ class PSE_Settings(bpy.types.PropertyGroup):
                                  ("RISK", "Risk", "Probability of leaving the tolerance"),
                                  ("STD", "Std", "Standard deviation / limit"),
                                  ("NONE", "None", "Leave the active colour attribute alone")])
+    exaggeration: FloatProperty(name="Exaggeration", default=1.0, min=0.0, soft_max=500.0, precision=1,
+                                update=_update_exaggeration,
+                                description="Display scale of the variation: the part shows nominal + F (variant - "
+                                            "nominal); shape keys, results and statistics stay true (F = 1)")
     timeline_state: EnumProperty(name="Show", default="RESTRAINED", update=_update_timeline_state,
                                  items=[("RESTRAINED", "Restrained", "The variants as clamped in their fixture"),
                                         ("FREE", "Free", "The variants in their free state")],

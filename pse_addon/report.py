@@ -24,7 +24,7 @@ _STYLE = ("body{font-family:sans-serif;max-width:980px;margin:2em auto;color:#22
           ".small{color:#777;font-size:0.85em}.hero{border:1px solid #ddd}")
 
 
-def contact_sheet(images, rho, path: Path, columns=4) -> Path | None:
+def contact_sheet(images, rho, path: Path, columns=4, exaggeration=1.0) -> Path | None:
     """A grid of variant renders labelled with their rho; None without matplotlib."""
     if plt is None or not images:
         return None
@@ -38,7 +38,8 @@ def contact_sheet(images, rho, path: Path, columns=4) -> Path | None:
         ok = rho[q] <= 1.0
         ax.set_title(f"variant {q + 1}   ρ = {rho[q]:.3f}" + ("" if ok else "  (out)"),
                      fontsize=10, color="black" if ok else "firebrick")
-    fig.suptitle("Variants (frame f shows variant f); ρ = largest deviation / limit", fontsize=11)
+    fig.suptitle(f"Variants (frame f shows variant f), deformation × {exaggeration:g}; "
+                 "ρ = largest deviation / limit", fontsize=11)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
@@ -292,6 +293,8 @@ def write_report(path: Path, summary: dict, bundle, images: dict, extras=None) -
                      f"seed {st['seed']}, Q = {st['Q']}, K = {st['K']}"),
         ("target yield", "—" if st["target_yield"] is None else f"{st['target_yield']}"),
         ("reference", html.escape(s.get("reference", {}).get("description", "nominal (CAD frame)"))),
+        ("display", f"deformation × {(s.get('display') or {}).get('exaggeration', 1):g} in every image "
+                    "(display only: all figures are true, F = 1)"),
     ]))
     lo, hi = y["ci95"]
     parts.append(f"<h2>Part-level yield</h2><p class='big'>{100 * y['value']:.2f} % of variant parts "

@@ -95,7 +95,8 @@ def compute_zones(context, part, cfg, progress=None, allow_large=False):
     return zones, geo.notes + messages
 
 
-def generate_variants(context, part, cfg, progress=None, allow_large=False, mates=None, compliant=None):
+def generate_variants(context, part, cfg, progress=None, allow_large=False, mates=None, compliant=None,
+                      exaggerate="auto"):
     """The whole study: zones, Q analysed variants, K kept on the timeline, heat maps.
 
     Returns (core.StudyResult, notes). The part's stored configuration
@@ -130,8 +131,11 @@ def generate_variants(context, part, cfg, progress=None, allow_large=False, mate
     _write_markers(part, cfg, result, mm)
     mc = result.mc
     stats = dict(zip(names.STAT_ATTRIBUTES, (mc.dev_mean, mc.dev_std, mc.dev_min, mc.dev_max, mc.exceed_prob)))
+    factor = exaggeration_for(result, d, exaggerate)
+    result.display = {"exaggeration": factor, "auto": exaggerate == "auto"}
     heatmap.write_heatmaps(part, ratios, mc.exceed_prob, mc.dev_std, result.limits.t, stats, free_ratios,
-                           None if result.free_mc is None else result.free_mc.exceed_prob)
+                           None if result.free_mc is None else result.free_mc.exceed_prob, factor)
+    part.pse["exaggeration"] = factor          # the panel field, without re-running its update
     if restrained is not None:
         bridge_variants.show_state(part, part.pse.timeline_state)
     store.save_results(part, result, mm)
@@ -145,6 +149,18 @@ def generate_variants(context, part, cfg, progress=None, allow_large=False, mate
     s.heatmap = "DEVIATION"
     _vertex_color_shading(context)
     return result, geo.notes + result.messages
+
+
+def exaggeration_for(result, deviations, exaggerate="auto") -> float:
+    """The display scale: a number as given, or ``"auto"`` (the largest deviation of the kept
+    variants about 2 % of the part's largest side, on a 1-2-5 step)."""
+    if exaggerate != "auto":
+        factor = float(exaggerate)
+        if not np.isfinite(factor) or factor <= 0:
+            raise ValueError(f"the exaggeration must be a number > 0 or 'auto', got {exaggerate!r}")
+        return factor
+    size = float(np.ptp(result.vertices, axis=0).max())
+    return core.study.auto_exaggeration(float(np.max(np.abs(deviations))) if np.size(deviations) else 0.0, size)
 
 
 def preferences_ccx():
@@ -291,6 +307,6 @@ def operation_variants(context, part, cfg, kind, count, axis=None, direction=Non
             stats[name] = values
     exceed = stats.get("PSE_exceed_prob", np.zeros(len(N)))
     std = stats.get("PSE_dev_std", np.zeros(len(N)))
-    heatmap.write_heatmaps(part, ratios, exceed, std, lim.t, stats)
+    heatmap.write_heatmaps(part, ratios, exceed, std, lim.t, stats, exaggerate=part.pse.exaggeration)
     part.pse.has_variants = True
     return amps, np.abs(ratios).max(axis=0)

@@ -237,6 +237,8 @@ class PSE_PT_analysis(_Panel, bpy.types.Panel):
         part = _part(context)
         s = part.pse
         layout.prop(s, "heatmap", expand=True)
+        if s.has_variants:
+            layout.prop(s, "exaggeration", text="Deformation ×")
         summary_now = _summary(part) if part.get(names.RESULTS) is not None else None
         if summary_now and summary_now.get("free_state"):
             layout.prop(s, "timeline_state", expand=True)

@@ -72,6 +72,7 @@ def test_each_operator_on_the_demo_part(part, demo_geometry):
 
 def test_frame_f_shows_exactly_variant_f_and_its_heat_map(part, demo_geometry):
     bpy.ops.pse.variants_generate()
+    part.pse.exaggeration = 1.0                 # the true shapes (the display scale is tested in test_display)
     res, env, W, N = engine_view(part, demo_geometry)
     lim = core.Tolerance.symmetric(1.0).resolve(len(N))
     for f in (1, 4, 6):
@@ -256,6 +257,7 @@ def test_bad_input_gets_a_clear_report_and_leaves_the_scene_as_it_was(part, case
 
 def test_saved_file_reopens_and_plays_without_the_extension(part, demo_geometry, tmp_path):
     bpy.ops.pse.variants_generate()
+    part.pse.exaggeration = 1.0
     res, env, W, N = engine_view(part, demo_geometry)
     expect = {f: env.deform(demo_geometry.vertices, res["displacements"][f - 1], weights=W) for f in (2, 5)}
     cols = {f: evaluated(part, f)[1] for f in (2, 5)}

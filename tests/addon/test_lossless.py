@@ -167,6 +167,7 @@ print("RESULT" + json.dumps(out))
     assert not got["addon"] and got["version"] == list(bpy.app.version)
     env = cli.envelope
     V = cli.vertices[:1000]
+    F = cli.summary["display"]["exaggeration"]              # shown: nominal + F (variant - nominal)
     for f in (1, 3):
-        expected = env.deform(V, cli.displacements[f - 1])
-        np.testing.assert_allclose(np.reshape(got[str(f)], (-1, 3)), expected, atol=2e-4)
+        expected = V + F * (env.deform(V, cli.displacements[f - 1]) - V)
+        np.testing.assert_allclose(np.reshape(got[str(f)], (-1, 3)), expected, atol=2e-4 * max(F, 1))

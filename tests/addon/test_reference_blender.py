@@ -95,3 +95,36 @@ def test_heat_map_and_rho_follow_the_reference(part, demo_geometry):
     # rho of the analysed variants is the best-fit one
     rho_kept = np.abs(ref.deviations(W, N, V, res["displacements"])).max(axis=0)
     np.testing.assert_allclose(res["rho"][:4], rho_kept, rtol=1e-5)
+
+
+def test_a_gap_to_a_mating_object_of_the_file(part):
+    mate = core.parts.hinge_mate()
+    ext("pse_addon.bridge_mesh").create_part_object("door_inner", mate.vertices, mate.faces, bpy.context.scene)
+    bpy.context.view_layer.objects.active = part
+    assert bpy.ops.pse.preset_apply(filepath=str(GAP)) == {"FINISHED"}
+    part.pse.measures[2].mate = "door_inner"
+    part.pse.samples, part.pse.variants = 200, 2
+    assert bpy.ops.pse.variants_generate() == {"FINISHED"}
+    gap = ext("pse_addon.store").load_results(part)["summary"]["measures"]["gap_door_inner"]
+    assert gap["mate"] == "door_inner" and gap["nominal"] == pytest.approx(2.0, abs=1e-4)
+
+
+def test_a_gap_to_a_mating_file_beside_the_preset(tmp_path):
+    import json
+    import os
+    import subprocess
+    import sys
+    mate = core.parts.hinge_mate()
+    lines = [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in mate.vertices]
+    lines += ["f " + " ".join(str(i + 1) for i in q) for q in mate.faces]
+    (tmp_path / "door_inner.obj").write_text("\n".join(lines) + "\n")
+    text = GAP.read_text().replace('mate = "builtin:hinge_mate"', 'mate = "door_inner.obj"')
+    (tmp_path / "gap.toml").write_text(text)
+    env = {k: v for k, v in os.environ.items() if k != "BLENDER_USER_RESOURCES"}
+    out = subprocess.run([sys.executable, str(ROOT / "pse_addon" / "cli.py"), "run", str(tmp_path / "gap.toml"),
+                          "--out", "res", "--samples", "200", "--variants", "2", "--no-render"],
+                         cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stdout + out.stderr
+    gap = json.loads((tmp_path / "res" / "summary.json").read_text())["measures"]["gap_door_inner"]
+    assert gap["mate"] == "door_inner.obj" and gap["nominal"] == pytest.approx(2.0, abs=1e-4)
+    assert "gap_door_inner" in (tmp_path / "res" / "measures.csv").read_text()

@@ -32,6 +32,7 @@ def test_the_timeline_plays_the_restrained_or_the_free_shapes(part, demo_geometr
     assert bpy.ops.pse.preset_apply(filepath=str(PRESET)) == {"FINISHED"}
     part.pse.samples, part.pse.variants = 300, 3
     assert bpy.ops.pse.variants_generate() == {"FINISHED"}
+    part.pse.exaggeration = 1.0
     keys = [k.name for k in part.data.shape_keys.key_blocks]
     assert [k for k in keys if k.startswith("PSE_R_")] == ["PSE_R_0001", "PSE_R_0002", "PSE_R_0003"]
     res = ext("pse_addon.store").load_results(part)
@@ -84,3 +85,43 @@ def test_the_command_line_keeps_the_deck_and_reports_both_states(tmp_path, ccx):
                          cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
     assert bad.returncode == 2 and "apt-get install calculix-ccx" in bad.stderr and "Traceback" not in bad.stderr
     assert not (tmp_path / "res2").exists()
+
+
+def test_a_deck_gives_its_material_and_keeps_its_quads_for_calculix(tmp_path, ccx):
+    """An Abaqus deck of S4 and S3 shells with its own *SHELL SECTION / *ELASTIC: the restrained study
+    uses them (the preset gives no [material]) and CalculiX gets the same quads and triangles."""
+    nx, ny = 12, 8
+    xs, ys = np.linspace(0, 60, nx + 1), np.linspace(0, 40, ny + 1)
+    nodes = [(x, y) for x in xs for y in ys]
+    nid = lambda i, j: i * (ny + 1) + j + 1                    # noqa: E731
+    quads, tris = [], []
+    for i in range(nx):
+        for j in range(ny):
+            a, b, c, d = nid(i, j), nid(i + 1, j), nid(i + 1, j + 1), nid(i, j + 1)
+            if j == 0:
+                tris += [(a, b, c), (a, c, d)]
+            else:
+                quads.append((a, b, c, d))
+    lines = ["*NODE"] + [f"{k + 1}, {x:.4f}, {y:.4f}, 0.0" for k, (x, y) in enumerate(nodes)]
+    lines += ["*ELEMENT, TYPE=S4, ELSET=P"] + [f"{e + 1}, " + ", ".join(map(str, q)) for e, q in enumerate(quads)]
+    lines += ["*ELEMENT, TYPE=S3, ELSET=P"] + [f"{len(quads) + e + 1}, " + ", ".join(map(str, t))
+                                              for e, t in enumerate(tris)]
+    lines += ["*SHELL SECTION, ELSET=P, MATERIAL=AL", "2.0", "*MATERIAL, NAME=AL", "*ELASTIC", "70000.0, 0.33"]
+    (tmp_path / "panel.inp").write_text("\n".join(lines) + "\n")
+    fixture = [{"point": [5.0, 5.0, 0.0], "direction": "z"}, {"point": [55.0, 5.0, 0.0], "direction": "z"},
+               {"point": [30.0, 35.0, 0.0], "direction": "z"}, {"point": [10.0, 0.0, 0.0], "direction": "y"},
+               {"point": [50.0, 0.0, 0.0], "direction": "y"}, {"point": [0.0, 20.0, 0.0], "direction": "x"}]
+    points = ",\n".join("  { point = %s, direction = \"%s\" }" % (f["point"], f["direction"]) for f in fixture)
+    (tmp_path / "held.toml").write_text(f'[reference]\nmode = "restrained"\n[fixture]\npoints = [\n{points}\n]\n'
+                                        "[sampling]\nsamples = 200\nvariants = 2\n")
+    env = {k: v for k, v in os.environ.items() if k != "BLENDER_USER_RESOURCES"}
+    out = subprocess.run([sys.executable, str(CLI), "run", "held.toml", "--mesh", "panel.inp", "--out", "res",
+                          "--no-render"], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stdout + out.stderr
+    s = json.loads((tmp_path / "res" / "summary.json").read_text())
+    assert s["material"] == {"thickness": 2.0, "E": 70000.0, "nu": 0.33}
+    deck = (tmp_path / "res" / "ccx" / "fixture.inp").read_text()
+    body = deck.split("*ELEMENT, TYPE=S4, ELSET=PART")[1]
+    s4 = body.split("*ELEMENT, TYPE=S3, ELSET=PART")[0].strip().splitlines()
+    s3 = body.split("*ELEMENT, TYPE=S3, ELSET=PART")[1].split("*MATERIAL")[0].strip().splitlines()
+    assert len(s4) == len(quads) and len(s3) == len(tris)

@@ -123,3 +123,17 @@ def test_missing_or_failing_calculix_is_a_clear_error(monkeypatch, tmp_path):
     fake.chmod(0o755)
     with pytest.raises(cx.CalculixError, match=r"CalculiX failed \(exit code 1\): \*ERROR reading \*MATERIAL"):
         cx.influence_coefficients(V, F, cx.Material(), fixture, ccx=str(fake))
+
+
+def test_a_piece_of_the_part_the_fixture_does_not_hold_is_a_singular_model():
+    V1, F1 = strip(nx=8, ny=2)
+    V = np.vstack([V1, V1 + [0.0, 0.0, 30.0]])            # a second, separate strip
+    F = np.vstack([F1, F1 + len(V1)])
+    N = vertex_normals(V, F)
+    points = [{"point": V1[i].tolist(), "direction": d} for i in (0, 2, 6) for d in "xyz"]
+    cx.resolve_fixture(points, V, N, {})                   # the whole part looks held ...
+    with pytest.raises(cx.CalculixError, match=r"the model is singular: the part has 2 separate pieces and piece 2 "
+                                               r"\(27 vertices, around \[50.0, 5.0, 30.0\] mm\) is not held"):
+        cx.resolve_fixture(points, V, N, {}, F)            # ... but its second piece is not
+    held = points + [{"point": V[len(V1) + i].tolist(), "direction": d} for i in (0, 2, 6) for d in "xyz"]
+    assert len(cx.resolve_fixture(held, V, N, {}, F)) == 18
