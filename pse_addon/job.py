@@ -61,6 +61,7 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--no-render", action="store_true", help="skip the turntable and images")
     run.add_argument("--engine", choices=["workbench", "cycles"], default="workbench", help="render engine")
     run.add_argument("--frames", type=int, default=36, help="turntable frames (default 36)")
+    run.add_argument("--resolution", default="640x480", help="image size WIDTHxHEIGHT (default 640x480)")
     run.add_argument("--sweep", action="store_true", help="add the resolution sweep to the report")
 
     fit = sub.add_parser("fit", help="fit a measured part (mesh or scan) to a study's zones")
@@ -105,6 +106,7 @@ def main(argv) -> int:
         if args.command == "run":
             if args.frames < 1:
                 raise UsageError("--frames must be >= 1")
+            args.resolution = _resolution_arg(args.resolution)
             return _run(args, t0)
         if args.command == "fit":
             return _fit(args, t0)
@@ -188,6 +190,16 @@ def _run(args, t0) -> int:
     return EXIT_OK
 
 
+def _resolution_arg(text):
+    try:
+        w, h = (int(x) for x in str(text).lower().split("x"))
+    except ValueError:
+        raise UsageError(f"--resolution must be WIDTHxHEIGHT, e.g. 1280x720; got {text!r}") from None
+    if not (16 <= w <= 8192 and 16 <= h <= 8192):
+        raise UsageError(f"--resolution must lie between 16x16 and 8192x8192, got {text!r}")
+    return w, h
+
+
 def _exaggeration_arg(text):
     if text == "auto":
         return "auto"
@@ -235,7 +247,7 @@ def _load_part(args, scene):
 
 def _render(args, scene, part, result, tmp: Path) -> dict:
     frames = args.frames
-    render.setup_turntable(scene, part, frames=frames, engine=args.engine)
+    render.setup_turntable(scene, part, frames=frames, engine=args.engine, resolution=args.resolution)
     scene.frame_start, scene.frame_end = 1, max(frames, len(result.displacements))
     t = time.perf_counter()
     paths = render.render_frames(scene, tmp / "turntable", frames,

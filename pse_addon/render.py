@@ -11,7 +11,7 @@ import bpy
 import numpy as np
 from mathutils import Vector
 
-from . import compat, heatmap
+from . import compat, framing, heatmap
 
 CAMERA = "PSE_camera"
 PIVOT = "PSE_turntable"
@@ -25,6 +25,15 @@ def _bounds(part):
     world = co @ M[:3, :3].T + M[:3, 3]
     lo, hi = world.min(axis=0), world.max(axis=0)
     return 0.5 * (lo + hi), float(np.linalg.norm(hi - lo))
+
+
+def _sample_points(part, centre, count=3000):
+    """Up to ``count`` of the part's vertices (world space, relative to ``centre``) for the framing."""
+    co = np.empty(len(part.data.vertices) * 3, dtype=np.float32)
+    part.data.vertices.foreach_get("co", co)
+    co = co.reshape(-1, 3)[:: max(1, len(part.data.vertices) // count)]
+    M = np.array(part.matrix_world)
+    return co @ M[:3, :3].T + M[:3, 3] - centre
 
 
 def setup_turntable(scene, part, frames=36, engine="workbench", resolution=(640, 480)):
@@ -41,14 +50,40 @@ def setup_turntable(scene, part, frames=36, engine="workbench", resolution=(640,
     cam = bpy.data.objects.new(CAMERA, cam_data)
     scene.collection.objects.link(cam)
     cam.parent = pivot
-    dist = 2.0 * diag
     elev = math.radians(32)
+    cam_data.lens = 50
+    cam_data.sensor_fit = "HORIZONTAL"
+    # Framing: per frame, the distance at which the part spans about two thirds of the image width
+    # (at least 60 %) and stays inside it; keyed with constant interpolation (a plain Blender plays it).
+    angles = 2 * math.pi * np.arange(frames) / frames
+    sample = _sample_points(part, centre)
+    dists, shifts = framing.frame_views(sample, angles, elev, cam_data.lens, cam_data.sensor_width,
+                                        resolution[0] / resolution[1])
+    dist = float(dists[0])
     cam.location = (0.0, -dist * math.cos(elev), dist * math.sin(elev))
     direction = -Vector(cam.location)
     cam.rotation_euler = direction.to_track_quat("-Z", "Y").to_euler()
-    cam_data.lens = 50
+    cam_ad = cam.animation_data_create()
+    cam_action = bpy.data.actions.new(CAMERA)
+    cam_ad.action = cam_action
+    constant = compat.interpolation_value("CONSTANT")
+    for index, values in ((1, -dists * math.cos(elev)), (2, dists * math.sin(elev))):
+        fc = compat.fcurve(cam_action, cam, "location", index=index)
+        fc.keyframe_points.add(frames)
+        fc.keyframe_points.foreach_set("co", np.column_stack([np.arange(1, frames + 1), values]).ravel().tolist())
+        fc.keyframe_points.foreach_set("interpolation", [constant] * frames)
+        fc.update()
+    data_ad = cam_data.animation_data_create()
+    data_action = bpy.data.actions.new(CAMERA + "_shift")
+    data_ad.action = data_action
+    for path, values in (("shift_x", shifts[:, 0]), ("shift_y", shifts[:, 1])):
+        fc = compat.fcurve(data_action, cam_data, path)
+        fc.keyframe_points.add(frames)
+        fc.keyframe_points.foreach_set("co", np.column_stack([np.arange(1, frames + 1), values]).ravel().tolist())
+        fc.keyframe_points.foreach_set("interpolation", [constant] * frames)
+        fc.update()
     cam_data.clip_start = diag * 0.01
-    cam_data.clip_end = diag * 20
+    cam_data.clip_end = float(dists.max()) + diag * 20
     scene.camera = cam
     # One full turn: frame 1 at 0 degrees, frame frames + 1 back at 360 (linear).
     ad = pivot.animation_data_create()
