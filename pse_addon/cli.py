@@ -9,7 +9,8 @@
 Without --mesh it runs on the built-in demo part. Meshes come in through
 Blender's importers (STL, OBJ, PLY, glTF) or as ``file.blend:ObjectName``.
 Exit codes: 0 success, 2 bad usage or bad input, 1 internal error,
-130 / 143 interrupted by SIGINT (Ctrl-C) / SIGTERM.
+130 / 143 interrupted by SIGINT (Ctrl-C) / SIGTERM. Blender's own log is hidden
+unless --verbose; --quiet keeps only warnings, errors and the result.
 
 With the bpy module, everything temporary — Blender's session folder, the
 isolated user-resources folder, the extension link — lives in one private
@@ -86,12 +87,28 @@ def _bootstrap(root: Path | None):
     return module
 
 
+def _quiet_blender(root: Path) -> None:
+    """Send what Blender itself prints (its render log, "Saved:" lines, EGL noise) to a log in the
+    private temporary folder; our own lines keep the terminal (through copies of the descriptors)."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    out, err = os.dup(1), os.dup(2)
+    log = os.open(root / "blender.log", os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o600)
+    os.dup2(log, 1)
+    os.dup2(log, 2)
+    os.close(log)
+    sys.stdout = os.fdopen(out, "w", buffering=1, encoding="utf-8", errors="replace")
+    sys.stderr = os.fdopen(err, "w", buffering=1, encoding="utf-8", errors="replace")
+
+
 def main(argv=None) -> int:
     argv = _argv() if argv is None else argv
     root = None
     try:
         with interrupts.handled():
             root = _private_temp()
+            if root is not None and "--verbose" not in argv:
+                _quiet_blender(root)
             try:
                 package = _bootstrap(root)
             except KeyboardInterrupt:

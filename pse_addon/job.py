@@ -10,6 +10,8 @@ once every staging and temporary folder is gone."""
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import json
 import shutil
 import sys
@@ -37,7 +39,16 @@ class _Parser(argparse.ArgumentParser):
 
 def parser() -> argparse.ArgumentParser:
     p = _Parser(prog="pse_addon/cli.py", description="PSE Variation: variation simulation of compliant parts.")
-    sub = p.add_subparsers(dest="command", required=True)
+    common = argparse.ArgumentParser(add_help=False)
+    talk = common.add_mutually_exclusive_group()
+    talk.add_argument("--verbose", action="store_true", help="also show Blender's own log (renders, saves, EGL)")
+    talk.add_argument("--quiet", action="store_true", help="only warnings, errors and the result (for scripts)")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    add = sub.add_parser
+
+    def add_parser(name, **kw):
+        return add(name, parents=[common], **kw)
+    sub.add_parser = add_parser
     run = sub.add_parser("run", help="run a study preset on a part")
     run.add_argument("preset", help="study preset (TOML), e.g. presets/hinge_plate_six_sigma.toml")
     run.add_argument("--mesh", help="part: STL, OBJ, PLY, glTF file, or file.blend:ObjectName "
@@ -95,14 +106,42 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
-def say(text: str) -> None:
+#: Command-line output: "quiet" keeps warnings, errors and the result (set by main for this process).
+_OUTPUT = {"quiet": False}
+
+
+def say(text: str, result: bool = False) -> None:
+    """One line of the command line's output (dropped with --quiet unless it is a result or a warning)."""
+    if _OUTPUT["quiet"] and not result and not text.startswith(("warning", "note")):
+        return
     print(text, flush=True)
+
+
+class _Bar:
+    """A progress line for a long phase: redrawn in place on a terminal, a few lines otherwise."""
+
+    def __init__(self, label, total):
+        self.label, self.total, self.t0, self.next = label, max(1, int(total)), time.perf_counter(), 0.5
+        self.tty = sys.stdout.isatty() and not _OUTPUT["quiet"]
+
+    def __call__(self, done, total=None):
+        frac = done / self.total
+        elapsed = time.perf_counter() - self.t0
+        if self.tty:
+            bar = "#" * int(24 * frac)
+            end = "\n" if done >= self.total else ""
+            sys.stdout.write(f"\r  {self.label} [{bar:<24}] {done}/{self.total} ({elapsed:.1f} s){end}")
+            sys.stdout.flush()
+        elif done >= self.total or frac >= self.next:
+            say(f"  {self.label} {done}/{self.total} ({elapsed:.1f} s)")
+            self.next = 1.01 if frac >= 0.5 else 0.5
 
 
 def main(argv) -> int:
     t0 = time.perf_counter()
     try:
         args = parser().parse_args(argv)
+        _OUTPUT["quiet"] = bool(getattr(args, "quiet", False))
         if args.command == "run":
             if args.frames < 1:
                 raise UsageError("--frames must be >= 1")
@@ -152,7 +191,7 @@ def _run(args, t0) -> int:
     part.select_set(True)
     with core.output.staging_folder(out, kind="study", overwrite=args.overwrite) as tmp:
         say(f"  study: Q = {cfg.sampling.samples}, K = {cfg.sampling.variants}, {cfg.zones.mode}")
-        progress = runner.Progress(None, echo=True)
+        progress = runner.Progress(None, echo=not _OUTPUT["quiet"])
         mates = _load_mates(cfg, args, scene)
         compliant = {"ccx": args.ccx, "keep": tmp / "ccx",
                      "deck_material": cae.deck_material(args.mesh) if args.mesh else None}
@@ -173,20 +212,19 @@ def _run(args, t0) -> int:
         say("  report")
         report.write_report(tmp / "report.html", bundle.summary, bundle, images, extras)
         scene.frame_set(1)
-        bpy.ops.wm.save_as_mainfile(filepath=str(tmp / "study.blend"), copy=True, check_existing=False,
-                                    compress=True)
+        with contextlib.redirect_stdout(io.StringIO()) if not args.verbose else contextlib.nullcontext():
+            bpy.ops.wm.save_as_mainfile(filepath=str(tmp / "study.blend"), copy=True, check_existing=False,
+                                        compress=True)
         for leftover in tmp.glob("*.blend1"):
             leftover.unlink()
     s = bundle.summary
     y = s["yield"]
     say(f"part-level yield {100 * y['value']:.2f}% (95% CI {100 * y['ci95'][0]:.2f}-{100 * y['ci95'][1]:.2f}%), "
-        f"radii {s['zones']['radius_mm']['min']:.3f}-{s['zones']['radius_mm']['max']:.3f} mm")
+        f"radii {s['zones']['radius_mm']['min']:.3f}-{s['zones']['radius_mm']['max']:.3f} mm", result=True)
     for m in notes:
         say(f"{'warning' if 'implausible' in m else 'note'}: {m}")
-    say(f"wrote {args.out}/ in {time.perf_counter() - t0:.1f} s:")
-    for p in sorted(out.iterdir()):
-        if not p.name.startswith("."):
-            say(f"  {p.name}{'/' if p.is_dir() else ''}")
+    files = [f"{p.name}{'/' if p.is_dir() else ''}" for p in sorted(out.iterdir()) if not p.name.startswith(".")]
+    say(f"wrote {args.out}/ in {time.perf_counter() - t0:.1f} s: {', '.join(files)}", result=True)
     return EXIT_OK
 
 
@@ -249,11 +287,7 @@ def _render(args, scene, part, result, tmp: Path) -> dict:
     frames = args.frames
     render.setup_turntable(scene, part, frames=frames, engine=args.engine, resolution=args.resolution)
     scene.frame_start, scene.frame_end = 1, max(frames, len(result.displacements))
-    t = time.perf_counter()
-    paths = render.render_frames(scene, tmp / "turntable", frames,
-                                 progress=lambda f, n: say(f"  turntable frame {f}/{n} "
-                                                           f"({time.perf_counter() - t:.1f} s)")
-                                 if f == 1 or f % 6 == 0 or f == n else None)
+    paths = render.render_frames(scene, tmp / "turntable", frames, progress=_Bar("turntable", frames))
     say("  encoding turntable.mp4")
     render.encode_mp4(tmp / "turntable", frames, tmp / "turntable.mp4")
     say("  contact sheet and risk map")

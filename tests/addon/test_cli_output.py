@@ -1,0 +1,48 @@
+"""A quiet command line (issue 16, item 7): one line per phase, Blender's own log hidden unless
+--verbose, --quiet for scripts; warnings and errors always shown."""
+
+import os
+import subprocess
+import sys
+
+from addon_helpers import ROOT
+
+CLI = ROOT / "pse_addon" / "cli.py"
+PRESET = ROOT / "presets" / "hinge_plate_six_sigma.toml"
+
+
+def cli(*args, cwd):
+    env = {k: v for k, v in os.environ.items() if k != "BLENDER_USER_RESOURCES"}
+    return subprocess.run([sys.executable, str(CLI), "run", str(PRESET), "--samples", "200", "--variants", "12",
+                           "--frames", "6", *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=600)
+
+
+def test_the_run_fits_one_screen_and_hides_blenders_log(tmp_path):
+    out = cli("--out", "res", cwd=tmp_path)
+    assert out.returncode == 0, out.stdout + out.stderr
+    lines = out.stdout.splitlines()
+    assert len(lines) < 40, out.stdout
+    text = out.stdout + out.stderr
+    for noise in ("Saved:", "EGL", "Fra:", "Info: Saved", "Video append"):
+        assert noise not in text, noise
+    for phase in ("zones", "monte carlo", "turntable", "report", "part-level yield", "wrote res/"):
+        assert phase in out.stdout, phase
+
+
+def test_verbose_shows_blenders_log_and_quiet_keeps_the_result_and_warnings(tmp_path):
+    loud = cli("--out", "loud", "--verbose", cwd=tmp_path)
+    assert loud.returncode == 0 and "Saved:" in loud.stdout + loud.stderr
+    # a part in metres read as mm: the warning stays even with --quiet
+    sys.path.insert(0, str(ROOT / "tests" / "addon"))
+    from test_cli import write_stl
+    from addon_helpers import ext
+    part = ext("core").hinge_plate(spacing=8.0)
+    write_stl(tmp_path / "m.stl", part.vertices / 1000.0, part.faces)
+    quiet = cli("--mesh", "m.stl", "--out", "quiet", "--quiet", "--no-render", cwd=tmp_path)
+    assert quiet.returncode == 0, quiet.stderr
+    lines = quiet.stdout.splitlines()
+    assert any(ln.startswith("warning: the part's largest side") for ln in lines)
+    assert any(ln.startswith("part-level yield") for ln in lines) and any(ln.startswith("wrote quiet/") for ln in lines)
+    assert not any("monte carlo" in ln or ln.startswith("  ") for ln in lines)
+    bad = cli("--out", "x", "--quiet", "--verbose", cwd=tmp_path)
+    assert bad.returncode == 2 and "not allowed with argument" in bad.stderr
