@@ -1,0 +1,122 @@
+"""Every panel and menu draws, in every state of the workflow, with each property, operator, menu
+and icon checked against the registered RNA (issue 16, item 3); region add / remove and every
+heat-map choice exercised."""
+
+import bpy
+import pytest
+
+from addon_helpers import ROOT, ext
+from recording_layout import draw
+
+names = ext("pse_addon.names")
+UI = ext("pse_addon.ui")
+PANELS = [c for c in UI.CLASSES if issubclass(c, bpy.types.Panel)]
+MENUS = [c for c in UI.CLASSES if issubclass(c, bpy.types.Menu)]
+
+
+def draw_all(context):
+    """Draw every panel whose poll passes and every menu; returns {panel: calls}."""
+    drawn = {}
+    for cls in PANELS:
+        if cls.poll(context):
+            drawn[cls.__name__] = draw(cls, context)
+            if hasattr(cls, "draw_header_preset"):
+                drawn[cls.__name__ + ".header"] = draw(cls, context, header_preset=True)
+    for cls in MENUS:
+        drawn[cls.__name__] = draw(cls, context)
+    return drawn
+
+
+def operators(drawn, panel):
+    return {name for kind, name in drawn[panel] if kind in ("operator", "operator_menu_enum")}
+
+
+def test_panels_draw_in_every_state(part, scene):
+    ctx = bpy.context
+    bpy.context.view_layer.objects.active = None
+    assert list(draw_all(ctx)) == ["PSE_PT_part", "PSE_PT_part.header", "PSE_MT_presets"]   # no part yet
+    bpy.context.view_layer.objects.active = part
+    drawn = draw_all(ctx)
+    assert {"PSE_PT_part", "PSE_PT_reference", "PSE_PT_envelope", "PSE_PT_zones", "PSE_PT_variants",
+            "PSE_PT_analysis"} <= set(drawn)
+    assert "pse.variants_generate" in operators(drawn, "PSE_PT_variants")
+    # regions of every kind
+    for _ in range(4):
+        assert bpy.ops.pse.region_add() == {"FINISHED"}
+    for region, kind in zip(part.pse.regions, ("LIMIT", "PROFILE", "LOWER_UPPER", "EXCLUDE")):
+        region.kind = kind
+    drawn = draw_all(ctx)
+    props = [name for kind, name in drawn["PSE_PT_part"] if kind == "prop"]
+    assert {"limit", "profile", "lower", "upper", "kind"} <= set(props)
+    assert bpy.ops.pse.region_remove(index=3) == {"FINISHED"} and len(part.pse.regions) == 3
+    # envelope, then the lattice in Edit Mode (the panel follows the lattice's part)
+    assert bpy.ops.pse.envelope_create() == {"FINISHED"}
+    lat = bpy.data.objects[names.lattice_name(part.name)]
+    bpy.context.view_layer.objects.active = lat
+    bpy.ops.object.mode_set(mode="EDIT")
+    drawn = draw_all(ctx)
+    assert "pse.points_freeze" in operators(drawn, "PSE_PT_envelope")
+    bpy.ops.object.mode_set(mode="OBJECT")
+    bpy.context.view_layer.objects.active = part
+    for r in range(3):
+        bpy.ops.pse.region_remove(index=0)
+    assert bpy.ops.pse.zones_compute() == {"FINISHED"}
+    draw_all(ctx)
+    # a study with a fixture reference and measures, then its results
+    assert bpy.ops.pse.preset_apply(filepath=str(ROOT / "presets" / "hinge_plate_gap.toml")) == {"FINISHED"}
+    part.pse.samples, part.pse.variants = 200, 3
+    drawn = draw_all(ctx)
+    ref = drawn["PSE_PT_reference"]
+    assert ("prop", "reference_mode") in ref and sum(1 for c in ref if c == ("prop", "lsl")) == 3
+    assert bpy.ops.pse.variants_generate() == {"FINISHED"}
+    drawn = draw_all(ctx)
+    labels = [t for kind, t in drawn["PSE_PT_reference"] if kind == "label"]
+    assert any(t.startswith("gap_door_inner: mean") for t in labels)
+    assert ("prop", "exaggeration") in drawn["PSE_PT_analysis"]
+    # every heat-map choice
+    for choice in ("RISK", "STD", "DEVIATION"):
+        part.pse.heatmap = choice
+        attr = {"RISK": names.RISK, "STD": names.STD, "DEVIATION": names.DEVIATION}[choice]
+        assert part.data.color_attributes.active_color_name == attr
+        draw_all(ctx)
+    part.pse.heatmap = "NONE"                                  # leaves the active attribute alone
+    assert part.data.color_attributes.active_color_name == names.DEVIATION
+    # keys without a widget are listed, and can be reset
+    ext("pse_addon.config_store").put(part, "zones", "sample_points", 500)
+    drawn = draw_all(ctx)
+    assert ("label", "zones.sample_points = 500") in drawn["PSE_PT_part"]
+    assert bpy.ops.pse.config_key_reset(section="zones", key="sample_points") == {"FINISHED"}
+    assert bpy.ops.pse.results_clear() == {"FINISHED"}
+    draw_all(ctx)
+
+
+def test_the_restrained_state_rows_draw(part):
+    try:
+        ext("core").calculix.find_ccx()
+    except ext("core").calculix.CalculixError as exc:
+        pytest.skip(str(exc))
+    assert bpy.ops.pse.preset_apply(filepath=str(ROOT / "presets" / "hinge_plate_restrained.toml")) == {"FINISHED"}
+    part.pse.samples, part.pse.variants = 100, 2
+    assert bpy.ops.pse.variants_generate() == {"FINISHED"}
+    drawn = draw_all(bpy.context)
+    assert ("prop", "timeline_state") in drawn["PSE_PT_analysis"]
+    assert any(kind == "label" and t.startswith("Restrained: yield") for kind, t in drawn["PSE_PT_analysis"])
+
+
+@pytest.mark.parametrize("body,message", [
+    (lambda layout, s: layout.prop(s, "limt"), "has no property 'limt'"),
+    (lambda layout, s: layout.operator("pse.zones_computer"), "unknown operator 'pse.zones_computer'"),
+    (lambda layout, s: layout.label(text="x", icon="NOT_AN_ICON"), "unknown icon 'NOT_AN_ICON'"),
+    (lambda layout, s: layout.menu("PSE_MT_nothing"), "unknown menu 'PSE_MT_nothing'"),
+    (lambda layout, s: setattr(layout.operator("pse.region_remove"), "idx", 1), "has no property 'idx'"),
+])
+def test_the_recording_layout_catches_typos(part, body, message):
+    from recording_layout import DrawError
+
+    class Broken:
+        @staticmethod
+        def draw(self, context):
+            body(self.layout, context.active_object.pse)
+
+    with pytest.raises(DrawError, match=message):
+        draw(Broken, bpy.context)
