@@ -132,9 +132,10 @@ class _Bar:
             end = "\n" if done >= self.total else ""
             sys.stdout.write(f"\r  {self.label} [{bar:<24}] {done}/{self.total} ({elapsed:.1f} s){end}")
             sys.stdout.flush()
-        elif done >= self.total or frac >= self.next:
+        elif done == 0 or done >= self.total or frac >= self.next:
             say(f"  {self.label} {done}/{self.total} ({elapsed:.1f} s)")
-            self.next = 1.01 if frac >= 0.5 else 0.5
+            if done:
+                self.next = 1.01 if frac >= 0.5 else 0.5
 
 
 def main(argv) -> int:
@@ -287,7 +288,9 @@ def _render(args, scene, part, result, tmp: Path) -> dict:
     frames = args.frames
     render.setup_turntable(scene, part, frames=frames, engine=args.engine, resolution=args.resolution)
     scene.frame_start, scene.frame_end = 1, max(frames, len(result.displacements))
-    paths = render.render_frames(scene, tmp / "turntable", frames, progress=_Bar("turntable", frames))
+    bar = _Bar("turntable", frames)
+    bar(0)                                      # the phase starts (a line, or the empty bar on a terminal)
+    paths = render.render_frames(scene, tmp / "turntable", frames, progress=bar)
     say("  encoding turntable.mp4")
     render.encode_mp4(tmp / "turntable", frames, tmp / "turntable.mp4")
     say("  contact sheet and risk map")

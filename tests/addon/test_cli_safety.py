@@ -127,7 +127,7 @@ def test_bad_input_is_exit_2_with_a_message_and_nothing_written(work, case, mess
         assert time.perf_counter() - t0 < 120                # refused before the weights are built
 
 
-def _wait_for(path, text, timeout=300):
+def _wait_for(path, text, timeout=120):
     t0 = time.time()
     while time.time() - t0 < timeout:
         if path.exists() and text in path.read_text():
@@ -138,7 +138,7 @@ def _wait_for(path, text, timeout=300):
 
 @pytest.mark.parametrize("sig,code,phase", [
     (signal.SIGINT, 130, "monte carlo"), (signal.SIGTERM, 143, "monte carlo"),
-    (signal.SIGTERM, 143, "turntable frame 1/"), (signal.SIGINT, 130, "PSE Variation: preset")])
+    (signal.SIGTERM, 143, "turntable 0/"), (signal.SIGINT, 130, "PSE Variation: preset")])
 def test_interrupts_leave_no_output_no_staging_and_no_temporary_files(work, sig, code, phase):
     run, tmp = work
     env = {k: v for k, v in os.environ.items() if k not in ("BLENDER_USER_RESOURCES", "TMPDIR")}
