@@ -1,6 +1,6 @@
 # PSE Variation — developer entry points.
-#   make test       set up .venv (Blender 5.0) and .venv42 (Blender 4.2 LTS), build the extension zips,
-#                   run every test on 5.0 and the add-on tests on 4.2
+#   make test       set up .venv (Blender 5.0), .venv42 (Blender 4.2 LTS) and .venv45 (Blender 4.5 LTS),
+#                   build the extension zips, run every test on 5.0 and the add-on tests on 4.2 and 4.5
 #   make demo       set up .venv and run the main study on the built-in demo part into out/demo/
 #   make extension  download the scipy wheels and build the per-platform zips into dist/
 #   make bench      run the benchmarks in bench/ (results as JSON in bench/results/)
@@ -11,6 +11,9 @@ STAMP  := $(VENV)/.installed
 VENV42 := .venv42
 PY42   := $(VENV42)/bin/python
 STAMP42 := $(VENV42)/.installed
+VENV45 := .venv45
+PY45   := $(VENV45)/bin/python
+STAMP45 := $(VENV45)/.installed
 PIP_FLAGS := --quiet --disable-pip-version-check
 
 .PHONY: test demo bench extension venv clean ccx
@@ -28,6 +31,11 @@ $(STAMP42): requirements-blender42.txt
 	$(PY42) -m pip install $(PIP_FLAGS) -r requirements-blender42.txt
 	@touch $(STAMP42)
 
+$(STAMP45): requirements-blender45.txt
+	$(PYTHON) -m venv $(VENV45)
+	$(PY45) -m pip install $(PIP_FLAGS) -r requirements-blender45.txt
+	@touch $(STAMP45)
+
 extension: $(STAMP)
 	$(PY) tools/build_extension.py
 
@@ -41,9 +49,10 @@ ccx:
 	    echo "CalculiX (ccx) is missing: install it (Debian/Ubuntu: sudo apt-get install calculix-ccx; FreeCAD ships it on Windows/macOS) or set PSE_CCX"; \
 	  fi; }
 
-test: $(STAMP) $(STAMP42) extension ccx
+test: $(STAMP) $(STAMP42) $(STAMP45) extension ccx
 	$(PY) -m pytest
 	$(PY42) -m pytest tests/addon
+	$(PY45) -m pytest tests/addon
 
 demo: $(STAMP) ccx
 	$(PY) pse_addon/cli.py run presets/hinge_plate_six_sigma.toml --out out/demo --overwrite

@@ -212,7 +212,6 @@ def read_frd(path, n_nodes: int) -> np.ndarray:
 
 def _run(ccx, folder: Path, job: str, progress=None) -> str:
     """Run ccx in ``folder``; returns its output. Raises CalculixError with ccx's own message."""
-    t0 = time.perf_counter()
     proc = subprocess.Popen([ccx, "-i", job], cwd=folder, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True, env={**os.environ, "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "2")})
     lines = []
@@ -230,7 +229,8 @@ def _run(ccx, folder: Path, job: str, progress=None) -> str:
     (folder / f"{job}.log").write_text(out, encoding="utf-8")
     errors = [ln.strip() for ln in out.splitlines() if "*ERROR" in ln]
     if proc.returncode != 0 or errors:
-        text = " ".join(errors[:3]) or out.strip().splitlines()[-1:] and out.strip().splitlines()[-1]
+        tail = out.strip().splitlines()
+        text = " ".join(errors[:3]) or (tail[-1] if tail else "no output")
         if any(k in out.lower() for k in ("singular", "zero pivot", "not positive definite")):
             raise CalculixError(f"CalculiX: the model is singular (the fixture does not hold the part): {text}")
         raise CalculixError(f"CalculiX failed (exit code {proc.returncode}): {text}")
