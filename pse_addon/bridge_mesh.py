@@ -198,7 +198,8 @@ def new_mesh(name, vertices, faces):
     me.loops.add(len(loops))
     me.loops.foreach_set("vertex_index", loops.astype(np.int32))
     me.polygons.add(len(sizes))
-    me.polygons.foreach_set("loop_start", np.r_[0, np.cumsum(sizes)[:-1]].astype(np.int32))
+    if len(sizes):                               # a point cloud (a scan) has no faces
+        me.polygons.foreach_set("loop_start", np.r_[0, np.cumsum(sizes)[:-1]].astype(np.int32))
     me.update()
     me.validate()
     return me

@@ -13,6 +13,23 @@ from .. import core
 from . import cae
 
 UNITS_MM = {"mm": 1.0, "m": 1000.0, "in": 25.4}
+POINT_FORMATS = (".xyz", ".csv", ".txt", ".npy")
+
+
+def read_points(spec, mm_per_unit: float = 1.0) -> np.ndarray:
+    """Points (N, 3) in mm from ``.xyz`` / ``.txt`` (whitespace), ``.csv`` or ``.npy``: x y z per row."""
+    p = Path(spec).resolve()
+    if not p.is_file():
+        raise ValueError(f"measured file not found: {p}")
+    ext = p.suffix.lower()
+    try:
+        pts = np.load(p) if ext == ".npy" else np.loadtxt(p, delimiter="," if ext == ".csv" else None, ndmin=2)
+    except Exception as exc:
+        raise ValueError(f"could not read {p.name} as points: {exc}") from None
+    pts = np.asarray(pts, dtype=float)
+    if pts.ndim != 2 or pts.shape[1] < 3:
+        raise ValueError(f"{p.name} must hold x y z per line (got shape {pts.shape})")
+    return pts[:, :3] * mm_per_unit
 
 
 def import_part(spec: str, scene):

@@ -338,19 +338,8 @@ def _sweep_rows(cfg, vertices, normals, limits, max_count=6, samples=300):
 def _read_points(spec, unit, scene):
     """A measured part as points (N, 3) in mm: a mesh (its vertices) or a point cloud file."""
     ext = Path(spec).suffix.lower()
-    mm = importers.UNITS_MM[unit or "mm"]
-    if ext in (".xyz", ".csv", ".txt", ".npy"):
-        p = Path(spec).resolve()
-        if not p.is_file():
-            raise ValueError(f"measured file not found: {p}")
-        try:
-            pts = np.load(p) if ext == ".npy" else np.loadtxt(p, delimiter="," if ext == ".csv" else None, ndmin=2)
-        except Exception as exc:
-            raise ValueError(f"could not read {p.name} as points: {exc}") from None
-        pts = np.asarray(pts, dtype=float)
-        if pts.ndim != 2 or pts.shape[1] < 3:
-            raise ValueError(f"{p.name} must hold x y z per line (got shape {pts.shape})")
-        return pts[:, :3] * mm
+    if ext in importers.POINT_FORMATS:
+        return importers.read_points(spec, importers.UNITS_MM[unit or "mm"])
     obj, file_mm = importers.import_part(spec, scene)
     co = np.empty(len(obj.data.vertices) * 3, dtype=np.float32)
     obj.data.vertices.foreach_get("co", co)

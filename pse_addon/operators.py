@@ -10,6 +10,7 @@ from pathlib import Path
 import bpy
 import numpy as np
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
+from bpy_extras.io_utils import ImportHelper
 
 from .. import core
 from . import bridge_lattice, bridge_zones, config_store, names, presets, runner, store
@@ -260,21 +261,22 @@ class PSE_OT_operation_variants(_PSEOperator, bpy.types.Operator):
         return {"FINISHED"}
 
 
-class PSE_OT_import_cae(_PSEOperator, bpy.types.Operator):
+class PSE_OT_import_cae(_PSEOperator, ImportHelper, bpy.types.Operator):
     """Import a shell mesh from an Abaqus (.inp) or Nastran (.bdf, .nas) deck"""
 
     bl_idname = "pse.import_cae"
     bl_label = "Import CAE Shell Mesh"
     bl_options = {"REGISTER", "UNDO"}
 
-    filepath: StringProperty(subtype="FILE_PATH")
+    filepath: StringProperty(subtype="FILE_PATH", options={"SKIP_SAVE"})
     filter_glob: StringProperty(default="*.inp;*.bdf;*.nas", options={"HIDDEN"})
     unit: EnumProperty(name="Deck unit", default="mm",
                        items=[("mm", "Millimetres", ""), ("m", "Metres", ""), ("in", "Inches", "")])
 
     def invoke(self, context, event):
-        context.window_manager.fileselect_add(self)
-        return {"RUNNING_MODAL"}
+        if self.filepath:                       # dropped on the viewport: no file browser
+            return self.execute(context)
+        return ImportHelper.invoke(self, context, event)
 
     def run(self, context, progress):
         from . import cae, bridge_mesh, importers
@@ -290,8 +292,72 @@ class PSE_OT_import_cae(_PSEOperator, bpy.types.Operator):
         return {"FINISHED"}
 
 
+class PSE_OT_import_scan(_PSEOperator, ImportHelper, bpy.types.Operator):
+    """Import a measured scan (points: .xyz, .csv, .txt, .npy) as a point-cloud mesh, to fit with Fit Measured Part"""
+
+    bl_idname = "pse.import_scan"
+    bl_label = "Import Scan Points"
+    bl_options = {"REGISTER", "UNDO"}
+
+    filepath: StringProperty(subtype="FILE_PATH", options={"SKIP_SAVE"})
+    filter_glob: StringProperty(default="*.xyz;*.csv;*.txt;*.npy", options={"HIDDEN"})
+    unit: EnumProperty(name="Scan unit", default="mm",
+                       items=[("mm", "Millimetres", ""), ("m", "Metres", ""), ("in", "Inches", "")])
+
+    def invoke(self, context, event):
+        if self.filepath:
+            return self.execute(context)
+        return ImportHelper.invoke(self, context, event)
+
+    def run(self, context, progress):
+        from . import bridge_mesh, importers
+        pts = importers.read_points(self.filepath, importers.UNITS_MM[self.unit])
+        scene = context.scene
+        me = bridge_mesh.new_mesh(Path(self.filepath).stem, pts / (1000.0 * scene.unit_settings.scale_length),
+                                  np.zeros((0, 3), dtype=np.int64))
+        obj = bpy.data.objects.new(Path(self.filepath).stem, me)
+        context.collection.objects.link(obj)
+        self.report({"INFO"}, f"imported {len(pts)} scan points as '{obj.name}': select it, then the part, "
+                              "and press Fit Measured Part")
+        return {"FINISHED"}
+
+
+class PSE_FH_cae(bpy.types.FileHandler):
+    bl_idname = "PSE_FH_cae"
+    bl_label = "CAE shell deck"
+    bl_import_operator = "pse.import_cae"
+    bl_file_extensions = ".inp;.bdf;.nas"
+
+    @classmethod
+    def poll_drop(cls, context):
+        return context.area is not None and context.area.type == "VIEW_3D"
+
+
+class PSE_FH_scan(bpy.types.FileHandler):
+    bl_idname = "PSE_FH_scan"
+    bl_label = "Scan points"
+    bl_import_operator = "pse.import_scan"
+    bl_file_extensions = ".xyz;.csv;.npy"
+
+    @classmethod
+    def poll_drop(cls, context):
+        return context.area is not None and context.area.type == "VIEW_3D"
+
+
+class PSE_FH_preset(bpy.types.FileHandler):
+    bl_idname = "PSE_FH_preset"
+    bl_label = "PSE study preset"
+    bl_import_operator = "pse.preset_apply"
+    bl_file_extensions = ".toml"
+
+    @classmethod
+    def poll_drop(cls, context):
+        return context.area is not None and context.area.type == "VIEW_3D" and _mesh_poll(context)
+
+
 def menu_import(self, context):
     self.layout.operator(PSE_OT_import_cae.bl_idname, text="CAE Shell Mesh (.inp, .bdf, .nas)")
+    self.layout.operator(PSE_OT_import_scan.bl_idname, text="Scan Points (.xyz, .csv, .npy)")
 
 
 class PSE_OT_results_clear(_PSEOperator, bpy.types.Operator):
@@ -313,4 +379,5 @@ class PSE_OT_results_clear(_PSEOperator, bpy.types.Operator):
 
 CLASSES = (PSE_OT_envelope_create, PSE_OT_zones_compute, PSE_OT_variants_generate,
            PSE_OT_points_freeze, PSE_OT_points_unfreeze, PSE_OT_preset_apply, PSE_OT_preset_save,
-           PSE_OT_measured_fit, PSE_OT_operation_variants, PSE_OT_import_cae, PSE_OT_results_clear)
+           PSE_OT_measured_fit, PSE_OT_operation_variants, PSE_OT_import_cae, PSE_OT_import_scan,
+           PSE_OT_results_clear, PSE_FH_cae, PSE_FH_scan, PSE_FH_preset)

@@ -120,3 +120,12 @@ def test_the_recording_layout_catches_typos(part, body, message):
 
     with pytest.raises(DrawError, match=message):
         draw(Broken, bpy.context)
+
+
+def test_the_file_import_menu_entries_draw():
+    from recording_layout import _Holder
+
+    holder = _Holder(bpy.types.TOPBAR_MT_file_import)
+    ext("pse_addon.operators").menu_import(holder, bpy.context)
+    assert [c for c in holder.layout.calls if c[0] == "operator"] == [("operator", "pse.import_cae"),
+                                                                       ("operator", "pse.import_scan")]
