@@ -66,7 +66,7 @@ def read_part(obj, depsgraph, scene) -> PartGeometry:
                                  "shape keys of the base mesh")
             co = np.empty(n * 3, dtype=np.float32)
             me.vertices.foreach_get("co", co)
-            faces = _faces(me)
+            faces = faces_of(me)
             groups = {}
             for i, name in enumerate(group_names):
                 attr = me.attributes.get(_group_attribute(i))
@@ -88,14 +88,14 @@ def read_mesh_arrays(obj, mm_per_unit: float):
     me = obj.data
     co = np.empty(len(me.vertices) * 3, dtype=np.float32)
     me.vertices.foreach_get("co", co)
-    return co.reshape(-1, 3).astype(float) * mm_per_unit, _faces(me)
+    return co.reshape(-1, 3).astype(float) * mm_per_unit, faces_of(me)
 
 
 # Modifiers that keep vertex positions (the shape keys stay exact under them).
 _TOPOLOGY_ONLY = {"TRIANGULATE", "WEIGHTED_NORMAL", "EDGE_SPLIT", "NODES"}
 
 
-def _faces(me) -> np.ndarray:
+def faces_of(me) -> np.ndarray:
     n_poly = len(me.polygons)
     if n_poly == 0:
         return np.zeros((0, 3), dtype=np.int64)

@@ -45,5 +45,9 @@ def marker_name(part_name: str, kind: str, label: str) -> str:
     return f"{part_name}_PSE_{'locator' if kind == 'LOCATOR' else 'measure'}_{label}"
 
 
+def ghost_name(part_name: str) -> str:
+    return f"{part_name}_PSE_nominal"
+
+
 def heatmap_group_name(part_name: str) -> str:
     return f"{part_name}_PSE_heatmap"

@@ -25,6 +25,13 @@ def _update_exaggeration(self, context):
         heatmap.set_exaggeration(obj, self.exaggeration)
 
 
+def _update_ghost(self, context):
+    from . import bridge_ghost
+    obj = self.id_data
+    if obj is not None and obj.type == "MESH":
+        bridge_ghost.set_visible(obj, self.show_ghost)
+
+
 def _update_timeline_state(self, context):
     from . import bridge_variants
     obj = self.id_data
@@ -472,6 +479,8 @@ class PSE_Settings(bpy.types.PropertyGroup):
                                 update=_update_exaggeration,
                                 description="Display scale of the variation: the part shows nominal + F (variant - "
                                             "nominal); shape keys, results and statistics stay true (F = 1)")
+    show_ghost: BoolProperty(name="Nominal ghost", default=True, update=_update_ghost,
+                             description="Show the nominal part as a wireframe beside the (exaggerated) variant")
     timeline_state: EnumProperty(name="Show", default="RESTRAINED", update=_update_timeline_state,
                                  items=[("RESTRAINED", "Restrained", "The variants as clamped in their fixture"),
                                         ("FREE", "Free", "The variants in their free state")],

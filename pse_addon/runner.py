@@ -17,7 +17,7 @@ import bpy
 import numpy as np
 
 from .. import core
-from . import bridge_lattice, bridge_markers, bridge_mesh, bridge_variants, bridge_zones, config_store, heatmap, names, stash, store
+from . import bridge_ghost, bridge_lattice, bridge_markers, bridge_mesh, bridge_variants, bridge_zones, config_store, heatmap, names, stash, store
 
 
 class Progress:
@@ -129,6 +129,7 @@ def generate_variants(context, part, cfg, progress=None, allow_large=False, mate
         bridge_mesh.write_influence_groups(part, W, env.counts)
     bridge_variants.write_variants(part, lattice, env, W, result.displacements, mm, context.scene, restrained)
     _write_markers(part, cfg, result, mm)
+    bridge_ghost.write_ghost(part, part.pse.show_ghost)
     mc = result.mc
     stats = dict(zip(names.STAT_ATTRIBUTES, (mc.dev_mean, mc.dev_std, mc.dev_min, mc.dev_max, mc.exceed_prob)))
     factor = exaggeration_for(result, d, exaggerate)
@@ -196,6 +197,7 @@ def clear_results(part, scenes=None) -> None:
     scene settings it changed (frame range, colour type, active colour attribute)."""
     bridge_variants.remove_variants(part)
     bridge_markers.remove_markers(part)
+    bridge_ghost.remove_ghost(part)
     heatmap.remove_heatmaps(part)
     bridge_mesh.remove_influence_groups(part)
     bridge_zones.remove_zones(part)

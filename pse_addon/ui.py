@@ -238,7 +238,9 @@ class PSE_PT_analysis(_Panel, bpy.types.Panel):
         s = part.pse
         layout.prop(s, "heatmap", expand=True)
         if s.has_variants:
-            layout.prop(s, "exaggeration", text="Deformation ×")
+            row = layout.row(align=True)
+            row.prop(s, "exaggeration", text="Deformation ×")
+            row.prop(s, "show_ghost", text="", icon="MESH_DATA")
         summary_now = _summary(part) if part.get(names.RESULTS) is not None else None
         if summary_now and summary_now.get("free_state"):
             layout.prop(s, "timeline_state", expand=True)

@@ -63,3 +63,28 @@ print("RESULT" + json.dumps(out))
                                                (5.0, 150.0, 1.0), (0.0, 150.0, 1.0)])
 def test_auto_exaggeration_is_a_1_2_5_step(dev, size, expected):
     assert core.study.auto_exaggeration(dev, size) == expected
+
+
+def test_the_nominal_ghost_is_the_nominal_outline_and_can_be_hidden(part, demo_geometry):
+    assert bpy.ops.pse.variants_generate() == {"FINISHED"}
+    names = ext("pse_addon.names")
+    ghost = bpy.data.objects[names.ghost_name(part.name)]
+    assert ghost.parent == part and not ghost.hide_render
+    co = np.empty(len(ghost.data.vertices) * 3, dtype=np.float32)
+    ghost.data.vertices.foreach_get("co", co)
+    np.testing.assert_allclose(co.reshape(-1, 3), demo_geometry.vertices, atol=1e-4)   # at the nominal
+    bpy.context.scene.frame_set(3)                                                     # whatever the frame
+    e = ghost.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    me = e.to_mesh()
+    outline = np.empty(len(me.vertices) * 3, dtype=np.float32)
+    me.vertices.foreach_get("co", outline)
+    e.to_mesh_clear()
+    outline = outline.reshape(-1, 3)
+    assert 0 < len(outline) < len(demo_geometry.vertices) * 3                          # tubes along the edges
+    lo, hi = demo_geometry.vertices.min(axis=0), demo_geometry.vertices.max(axis=0)
+    assert np.all(outline >= lo - 1.0) and np.all(outline <= hi + 1.0)
+    part.pse.show_ghost = False
+    assert ghost.hide_render and ghost.hide_viewport
+    assert bpy.ops.pse.results_clear() == {"FINISHED"}
+    assert names.ghost_name(part.name) not in bpy.data.objects
+    assert not [t for t in bpy.data.node_groups if t.get(names.MARK)]
