@@ -38,6 +38,73 @@ class _PSEOperator:
             self.report({"WARNING"}, m)
 
 
+class _Background:
+    """A long job with a window: the computation runs in a worker thread while a modal handler shows
+    its progress (status bar and progress cursor) and Esc cancels it; the scene is written only once
+    it is done, so a cancelled job leaves the scene exactly as before. In background mode (scripts,
+    the command line) ``execute`` runs the same steps synchronously."""
+
+    def invoke(self, context, event):
+        if bpy.app.background or context.window is None:
+            return self.execute(context)
+        try:
+            part = runner.part_from_context(context)
+            start, self._apply = self.start(context, part)
+        except ValueError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        import threading
+        self._cancel, self._state, self._outcome = threading.Event(), {"phase": "starting", "fraction": 0.0}, {}
+
+        def progress(phase, fraction, detail=None):
+            if self._cancel.is_set():
+                raise runner.Cancelled()
+            self._state.update(phase=phase, fraction=fraction, detail=detail)
+
+        def work():
+            try:
+                self._outcome["value"] = start(progress)
+            except BaseException as exc:          # handed to the main thread, reported there
+                self._outcome["error"] = exc
+
+        self._part = part
+        self._thread = threading.Thread(target=work, daemon=True)
+        self._thread.start()
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(0.2, window=context.window)
+        wm.progress_begin(0, 100)
+        wm.modal_handler_add(self)
+        return {"RUNNING_MODAL"}
+
+    def modal(self, context, event):
+        if event.type == "ESC":
+            self._cancel.set()
+        if event.type != "TIMER":
+            return {"PASS_THROUGH"}
+        s = self._state
+        context.window_manager.progress_update(int(100 * s.get("fraction", 0.0)))
+        if context.workspace is not None:
+            context.workspace.status_text_set(f"PSE: {s.get('phase')} ({s.get('detail') or ''}) — Esc to cancel")
+        if self._thread.is_alive():
+            return {"RUNNING_MODAL"}
+        context.window_manager.event_timer_remove(self._timer)
+        context.window_manager.progress_end()
+        if context.workspace is not None:
+            context.workspace.status_text_set(None)
+        error = self._outcome.get("error")
+        if isinstance(error, runner.Cancelled):
+            self.report({"WARNING"}, f"{self.bl_label} cancelled: nothing was changed")
+            return {"CANCELLED"}
+        if isinstance(error, ValueError):
+            self.report({"ERROR"}, str(error))
+            return {"CANCELLED"}
+        if error is not None:
+            traceback.print_exception(error)
+            self.report({"ERROR"}, f"internal error ({type(error).__name__}): {error}")
+            return {"CANCELLED"}
+        return self.finish(context, self._apply(self._outcome["value"]))
+
+
 def _mesh_poll(context):
     obj = context.active_object
     return obj is not None and obj.type == "MESH" and obj.mode == "OBJECT"
@@ -62,7 +129,7 @@ class PSE_OT_envelope_create(_PSEOperator, bpy.types.Operator):
         return {"FINISHED"}
 
 
-class PSE_OT_zones_compute(_PSEOperator, bpy.types.Operator):
+class PSE_OT_zones_compute(_Background, _PSEOperator, bpy.types.Operator):
     """Turn the tolerance into an influence radius per control point"""
 
     bl_idname = "pse.zones_compute"
@@ -77,15 +144,24 @@ class PSE_OT_zones_compute(_PSEOperator, bpy.types.Operator):
 
     def run(self, context, progress):
         part = runner.part_from_context(context)
-        zones, notes = runner.compute_zones(context, part, config_store.config_of(part), progress,
-                                            allow_large=self.allow_large)
+        return self.finish(context, runner.compute_zones(context, part, config_store.config_of(part), progress,
+                                                         allow_large=self.allow_large))
+
+    def start(self, context, part):
+        geo = runner.bridge_mesh.read_part(part, context.evaluated_depsgraph_get(), context.scene)
+        cfg = config_store.config_of(part)
+        return (lambda progress: runner.solve_zones(geo, cfg, progress, self.allow_large),
+                lambda computed: runner.apply_zones(part, geo, computed))
+
+    def finish(self, context, done):
+        zones, notes = done
         self.note(notes)
         s = zones.stats()
         self.report({"INFO"}, f"radii {s['min']:.3f} .. {s['max']:.3f} mm (mean {s['mean']:.3f}), {zones.status}")
         return {"FINISHED"}
 
 
-class PSE_OT_variants_generate(_PSEOperator, bpy.types.Operator):
+class PSE_OT_variants_generate(_Background, _PSEOperator, bpy.types.Operator):
     """Analyse Q variants and keep K on the timeline (frame f shows variant f)"""
 
     bl_idname = "pse.variants_generate"
@@ -100,8 +176,16 @@ class PSE_OT_variants_generate(_PSEOperator, bpy.types.Operator):
 
     def run(self, context, progress):
         part = runner.part_from_context(context)
-        result, notes = runner.generate_variants(context, part, config_store.config_of(part), progress,
-                                                 allow_large=self.allow_large)
+        return self.finish(context, runner.generate_variants(context, part, config_store.config_of(part), progress,
+                                                             allow_large=self.allow_large))
+
+    def start(self, context, part):
+        inputs = runner.study_inputs(context, part, config_store.config_of(part), self.allow_large)
+        return (lambda progress: runner.compute_study(inputs, progress),
+                lambda result: runner.apply_study(context, part, inputs, result))
+
+    def finish(self, context, done):
+        result, notes = done
         self.note(notes)
         lo, hi = result.mc.yield_ci()
         self.report({"INFO"}, f"{len(result.displacements)} variants on frames 1-{len(result.displacements)}; "

@@ -12,12 +12,14 @@ from __future__ import annotations
 
 import sys
 import time
+from dataclasses import dataclass
 
 import bpy
 import numpy as np
 
 from .. import core
-from . import bridge_ghost, bridge_lattice, bridge_markers, bridge_mesh, bridge_variants, bridge_zones, config_store, heatmap, names, stash, store
+from . import (bridge_ghost, bridge_lattice, bridge_markers, bridge_mesh, bridge_variants, bridge_zones, config_store,
+               heatmap, names, stash, store)
 
 
 class Progress:
@@ -77,12 +79,23 @@ def create_envelope(context, part, cfg):
 
 def compute_zones(context, part, cfg, progress=None, allow_large=False):
     """Influence radii: lattice, zone spheres, influence vertex groups."""
-    geo, prep = _prepare(context, part, cfg, progress, allow_large)
+    geo = bridge_mesh.read_part(part, context.evaluated_depsgraph_get(), context.scene)
+    computed = solve_zones(geo, cfg, progress, allow_large)
+    return apply_zones(part, geo, computed)
+
+
+def solve_zones(geo, cfg, progress=None, allow_large=False):
+    """The zones of a read part (no bpy: safe in a worker thread). Returns (prep, zones, messages)."""
+    prep = core.study.prepare_study(cfg, geo.vertices, geo.faces, geo.groups, progress, allow_large=allow_large)
     zones, messages = core.study.solve_study_zones(
         cfg, prep, progress=None if progress is None else (lambda text: progress("zones", 0.0, text)))
-    messages = prep.messages + messages
+    return prep, zones, prep.messages + messages
+
+
+def apply_zones(part, geo, computed):
+    """Write computed zones into the scene (main thread). Returns (zones, notes)."""
+    prep, zones, messages = computed
     env = prep.envelope
-    # Scene writes from here on.
     bridge_lattice.ensure_lattice(part, env, geo.mm_per_unit)
     bridge_zones.write_zones(part, env.control_points(), zones.radii, zones.frozen, geo.mm_per_unit)
     if part.pse.influence_groups:
@@ -95,19 +108,53 @@ def compute_zones(context, part, cfg, progress=None, allow_large=False):
     return zones, geo.notes + messages
 
 
+class Cancelled(Exception):
+    """The user cancelled a long job (Esc): raised from its progress callback, nothing is written."""
+
+
+@dataclass
+class StudyInputs:
+    """What a study reads from the scene (main thread); the computation needs nothing else."""
+
+    geo: object
+    cfg: object
+    mates: dict
+    compliant: dict | None
+    allow_large: bool
+
+
+def study_inputs(context, part, cfg, allow_large=False, mates=None, compliant=None) -> StudyInputs:
+    """Read the part, its mating objects and the CalculiX preference (touches bpy: main thread)."""
+    geo = bridge_mesh.read_part(part, context.evaluated_depsgraph_get(), context.scene)
+    bridge_variants.check_shape_keys(part)
+    mates = scene_mates(part, cfg, geo.mm_per_unit) if mates is None else mates
+    if compliant is None and cfg.reference.mode == "restrained":
+        compliant = {"ccx": preferences_ccx()}
+    return StudyInputs(geo, cfg, mates, compliant, allow_large)
+
+
+def compute_study(inputs: StudyInputs, progress=None):
+    """The study itself: numpy, scipy and CalculiX only, no bpy (safe in a worker thread). A progress
+    callback that raises :class:`Cancelled` stops it; the scene is untouched either way."""
+    g = inputs.geo
+    return core.run_study(inputs.cfg, g.vertices, g.faces, g.groups, progress=progress,
+                          allow_large=inputs.allow_large, mates=inputs.mates, compliant=inputs.compliant)
+
+
 def generate_variants(context, part, cfg, progress=None, allow_large=False, mates=None, compliant=None,
                       exaggerate="auto"):
     """The whole study: zones, Q analysed variants, K kept on the timeline, heat maps.
 
     Returns (core.StudyResult, notes). The part's stored configuration
     becomes ``cfg`` (what ran is what the panel then shows)."""
-    geo = bridge_mesh.read_part(part, context.evaluated_depsgraph_get(), context.scene)
-    bridge_variants.check_shape_keys(part)
-    mates = scene_mates(part, cfg, geo.mm_per_unit) if mates is None else mates
-    if compliant is None and cfg.reference.mode == "restrained":
-        compliant = {"ccx": preferences_ccx()}
-    result = core.run_study(cfg, geo.vertices, geo.faces, geo.groups, progress=progress, allow_large=allow_large,
-                            mates=mates, compliant=compliant)
+    inputs = study_inputs(context, part, cfg, allow_large, mates, compliant)
+    result = compute_study(inputs, progress)
+    return apply_study(context, part, inputs, result, exaggerate)
+
+
+def apply_study(context, part, inputs: StudyInputs, result, exaggerate="auto"):
+    """Write a computed study into the scene (main thread). Returns (result, notes)."""
+    geo, cfg = inputs.geo, inputs.cfg
     W = result.weights
     # The heat map follows the study's reference (nominal, best fit, the locators or the restrained state).
     d = result.reference.deviations(W, result.normals, result.vertices, result.displacements)   # (V, K)
