@@ -130,9 +130,9 @@ class staging_folder:
     The target is checked with :func:`check_output` on entry and again before
     it is replaced. On success the tool's marker is written (listing what is
     in the folder) and the folder moved into place: a new target appears whole;
-    an empty one is replaced by the new folder; an earlier result of the tool
-    is swapped out and then deleted. On any exception (Ctrl-C and signals too)
-    the staging folder is removed and the target is left as it was.
+    an empty folder of the user's is filled (it stays their folder); an earlier
+    result of the tool is swapped out and then deleted. On any exception (Ctrl-C
+    and signals too) the staging folder is removed and the target is left as it was.
     """
 
     def __init__(self, target, kind: str = "study", overwrite: bool = False, option: str = "--out"):
@@ -173,9 +173,17 @@ class staging_folder:
             os.replace(self.tmp, target)
             return
         if not any(target.iterdir()):
-            mode = target.stat().st_mode & 0o7777
-            os.replace(self.tmp, target)      # an empty folder is replaced atomically (POSIX rename)
-            os.chmod(target, mode)
+            # The user's own empty folder is kept (its owner, mode, attributes): the results move
+            # into it, the marker last, and on any failure what was moved in is taken out again.
+            moved = []
+            try:
+                for p in sorted(self.tmp.iterdir(), key=lambda p: p.name == MARKER):
+                    os.replace(p, target / p.name)
+                    moved.append(target / p.name)
+            except BaseException:
+                for p in moved:
+                    shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink(missing_ok=True)
+                raise
             return
         # An earlier result of the tool (checked above): swap, then delete the old one.
         old = Path(tempfile.mkdtemp(prefix=f"{_OLD_PREFIX}{target.name}.", dir=target.parent))

@@ -33,8 +33,7 @@ def write_variants(part, lattice, env, W, displacements_mm, mm_per_unit, scene, 
     K = len(displacements_mm)
     me = part.data
     n = len(me.vertices)
-    if part.data.shape_keys is None:
-        part.shape_key_add(name=names.BASIS, from_mix=False)
+    ensure_basis(part)
     key = me.shape_keys
     basis = key.reference_key
     rest = np.empty(n * 3, dtype=np.float32)
@@ -148,9 +147,17 @@ def remove_variants(part) -> None:
         for kb in [kb for kb in key.key_blocks if kb.name.startswith(names.PREFIX)]:
             part.shape_key_remove(kb)
         key = part.data.shape_keys
-        if key is not None and len(key.key_blocks) == 1 and key.key_blocks[0].name == names.BASIS \
-                and not _animated(key):
+        # The Basis goes only if this extension added it and nothing else uses the keys now.
+        if key is not None and len(key.key_blocks) == 1 and part.get(names.MADE_BASIS) and not _animated(key):
             part.shape_key_remove(key.key_blocks[0])
+            del part[names.MADE_BASIS]
+
+
+def ensure_basis(part) -> None:
+    """A Basis shape key for the part (remembered as ours if the part had no shape keys)."""
+    if part.data.shape_keys is None:
+        part.shape_key_add(name=names.BASIS, from_mix=False)
+        part[names.MADE_BASIS] = True
 
 
 def _animated(key) -> bool:

@@ -23,6 +23,7 @@ RESULTS = "pse_results"                  # ID property holding the stored study
 CONFIG = "pse_config"                    # ID property: the whole study configuration (JSON)
 STASH = "pse_stash"                      # ID property: scene settings a study changed, restored by Clear
 MARK = "pse_variation"                   # ID property on every datablock the extension creates
+MADE_BASIS = "pse_made_basis"            # ID property: the extension added the part's Basis shape key
 
 
 def lattice_name(part_name: str) -> str:

@@ -310,8 +310,7 @@ def measured_fit(context, part, measured_obj, noise_mm=0.01):
                             variants=results.get("displacements"), noise_mm=noise_mm)
     # Scene writes from here on.
     mm = geo.mm_per_unit
-    if part.data.shape_keys is None:
-        part.shape_key_add(name=names.BASIS, from_mix=False)
+    bridge_variants.ensure_basis(part)
     key = part.data.shape_keys
     old = key.key_blocks.get(names.FIT_KEY)
     if old is not None:

@@ -46,3 +46,18 @@ def test_verbose_shows_blenders_log_and_quiet_keeps_the_result_and_warnings(tmp_
     assert not any("monte carlo" in ln or ln.startswith("  ") for ln in lines)
     bad = cli("--out", "x", "--quiet", "--verbose", cwd=tmp_path)
     assert bad.returncode == 2 and "not allowed with argument" in bad.stderr
+
+
+def test_reference_and_exaggeration_options(tmp_path):
+    import json
+    out = cli("--out", "bf", "--no-render", "--reference", "best_fit", "--exaggerate", "12", cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    s = json.loads((tmp_path / "bf" / "summary.json").read_text())
+    assert s["reference"]["mode"] == "best_fit" and s["settings"]["config"]["reference"]["mode"] == "best_fit"
+    assert s["display"] == {"exaggeration": 12.0, "auto": False}
+    for bad in ("zero", "0", "-3", "inf"):
+        res = cli("--out", "x", "--no-render", "--exaggerate", bad, cwd=tmp_path)
+        assert res.returncode == 2 and "--exaggerate must be a number > 0 or 'auto'" in res.stderr, bad
+    res = cli("--out", "x", "--no-render", "--reference", "cmm", cwd=tmp_path)
+    assert res.returncode == 2 and "invalid choice: 'cmm'" in res.stderr
+    assert not (tmp_path / "x").exists()

@@ -135,3 +135,16 @@ def test_a_users_track_named_like_ours_is_not_touched(part):
     bpy.ops.pse.results_clear()
     tracks = key.animation_data.nla_tracks
     assert len(tracks) == 1 and tracks[0].strips[0].action == action
+
+
+def test_a_users_lone_basis_key_survives_clear(part):
+    part.shape_key_add(name="Basis", from_mix=False)            # the user's, with no other key
+    part.pse.variants = 2
+    bpy.ops.pse.variants_generate()
+    bpy.ops.pse.results_clear()
+    assert part.data.shape_keys is not None and [k.name for k in part.data.shape_keys.key_blocks] == ["Basis"]
+    # and a Basis the study added itself goes again
+    part.shape_key_clear()
+    bpy.ops.pse.variants_generate()
+    bpy.ops.pse.results_clear()
+    assert part.data.shape_keys is None

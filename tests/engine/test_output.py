@@ -30,9 +30,11 @@ def test_new_and_empty_folders_are_written_whole_with_a_marker(result, tmp_path)
     assert marker["entries"] == ["radii.csv", "study.npz", "summary.json"]
     (tmp_path / "empty").mkdir()
     os.chmod(tmp_path / "empty", 0o750)
+    inode = (tmp_path / "empty").stat().st_ino
     result.save(tmp_path / "empty")
     assert "study.npz" in listing(tmp_path / "empty")
     assert stat.S_IMODE((tmp_path / "empty").stat().st_mode) == 0o750    # the folder keeps its mode
+    assert (tmp_path / "empty").stat().st_ino == inode                     # it is the user's folder, filled
     assert listing(tmp_path) == ["empty", "new"]                          # no staging left behind
 
 
@@ -133,3 +135,33 @@ def test_zone_solver_reports_its_rounds_and_the_budget_flags_large_studies():
     # sample_points bound the constraints, statistical mode needs W o W as well
     assert estimate_study(10**6, (4, 4, 4), constraints=5000).constraints == 5000
     assert estimate_study(10**5, (8, 8, 8), "statistical").bytes > estimate_study(10**5, (8, 8, 8)).bytes
+
+
+def test_the_engine_command_line_keeps_the_same_rules(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[2]
+    preset = root / "presets" / "hinge_plate_six_sigma.toml"
+
+    def run(*args, **kw):
+        return subprocess.run([sys.executable, "-m", "core", "run", str(preset), *args], cwd=root,
+                              capture_output=True, text=True, timeout=300, **kw)
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "keep.txt").write_text("x")
+    out = run("--out", str(mine), "--samples", "50", "--variants", "1")
+    assert out.returncode == 2 and "folder of other files" in out.stderr and listing(mine) == ["keep.txt"]
+    out = run("--out", str(tmp_path / "bf"), "--samples", "50", "--variants", "1", "--reference", "best_fit")
+    assert out.returncode == 0, out.stderr
+    assert json.loads((tmp_path / "bf" / "summary.json").read_text())["reference"]["mode"] == "best_fit"
+    proc = subprocess.Popen([sys.executable, "-m", "core", "run", str(preset), "--out", str(tmp_path / "long"),
+                             "--samples", "2000000"], cwd=root, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    time.sleep(4)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143 and "interrupted (SIGTERM)" in err and "Traceback" not in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bf", "mine"]      # no output, no staging
