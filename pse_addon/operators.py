@@ -406,29 +406,31 @@ class PSE_OT_import_scan(_PSEOperator, ImportHelper, bpy.types.Operator):
         return {"FINISHED"}
 
 
-class PSE_FH_cae(bpy.types.FileHandler):
+class _DropOnViewport:
+    """Files dropped on a 3D viewport."""
+
+    @classmethod
+    def poll_drop(cls, context):
+        return context.area is not None and context.area.type == "VIEW_3D"
+
+
+class PSE_FH_cae(_DropOnViewport, bpy.types.FileHandler):
     bl_idname = "PSE_FH_cae"
     bl_label = "CAE shell deck"
     bl_import_operator = "pse.import_cae"
     bl_file_extensions = ".inp;.bdf;.nas"
 
-    @classmethod
-    def poll_drop(cls, context):
-        return context.area is not None and context.area.type == "VIEW_3D"
 
-
-class PSE_FH_scan(bpy.types.FileHandler):
+class PSE_FH_scan(_DropOnViewport, bpy.types.FileHandler):
     bl_idname = "PSE_FH_scan"
     bl_label = "Scan points"
     bl_import_operator = "pse.import_scan"
     bl_file_extensions = ".xyz;.csv;.npy"
 
-    @classmethod
-    def poll_drop(cls, context):
-        return context.area is not None and context.area.type == "VIEW_3D"
 
+class PSE_FH_preset(_DropOnViewport, bpy.types.FileHandler):
+    """A preset applies to the active part."""
 
-class PSE_FH_preset(bpy.types.FileHandler):
     bl_idname = "PSE_FH_preset"
     bl_label = "PSE study preset"
     bl_import_operator = "pse.preset_apply"
@@ -436,7 +438,7 @@ class PSE_FH_preset(bpy.types.FileHandler):
 
     @classmethod
     def poll_drop(cls, context):
-        return context.area is not None and context.area.type == "VIEW_3D" and _mesh_poll(context)
+        return super().poll_drop(context) and _mesh_poll(context)
 
 
 def menu_import(self, context):

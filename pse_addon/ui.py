@@ -5,6 +5,7 @@ from __future__ import annotations
 import bpy
 
 from . import config_store, names, presets
+from .units import mm_per_unit
 
 
 def _part(context):
@@ -298,11 +299,10 @@ def _summary(part):
     return _cache[key]
 
 
-class PSE_OT_region_add(bpy.types.Operator):
-    """Add a tolerance region from a vertex group"""
+class _ConfigEdit:
+    """An operator that edits the active part's stored configuration: ``edit(context, part, data)``
+    changes the nested dict (returning False when there is nothing to do), which is then stored."""
 
-    bl_idname = "pse.region_add"
-    bl_label = "Add Region"
     bl_options = {"REGISTER", "UNDO"}
 
     def execute(self, context):
@@ -310,8 +310,28 @@ class PSE_OT_region_add(bpy.types.Operator):
         if part is None:
             self.report({"ERROR"}, "select the part first")
             return {"CANCELLED"}
-        groups = [g.name for g in part.vertex_groups if not g.name.startswith(names.PREFIX)]
         data = config_store.raw(part)
+        if self.edit(context, part, data) is False:
+            return {"CANCELLED"}
+        config_store.write(part, data)
+        return {"FINISHED"}
+
+
+_LISTS = [("LOCATOR", "Locator", ""), ("MEASURE", "Measure", "")]
+
+
+def _list(data, which):
+    return config_store.list_of(data, "locators" if which == "LOCATOR" else "measures")
+
+
+class PSE_OT_region_add(_ConfigEdit, bpy.types.Operator):
+    """Add a tolerance region from a vertex group"""
+
+    bl_idname = "pse.region_add"
+    bl_label = "Add Region"
+
+    def edit(self, context, part, data):
+        groups = [g.name for g in part.vertex_groups if not g.name.startswith(names.PREFIX)]
         entries = config_store.region_entries(data)
         half = min(part.pse.upper, -part.pse.lower) if part.pse.tolerance_kind == "LOWER_UPPER" else \
             0.5 * part.pse.profile if part.pse.tolerance_kind == "PROFILE" else part.pse.limit
@@ -320,81 +340,57 @@ class PSE_OT_region_add(bpy.types.Operator):
         regions.append({"group": groups[0] if groups else "", "limit": config_store.float_from_widget(half),
                         "kind": "LIMIT"})
         config_store.set_region_entries(data, regions + excluded)
-        config_store.write(part, data)
-        return {"FINISHED"}
 
 
-class PSE_OT_region_remove(bpy.types.Operator):
+class PSE_OT_region_remove(_ConfigEdit, bpy.types.Operator):
     """Remove this tolerance region"""
 
     bl_idname = "pse.region_remove"
     bl_label = "Remove Region"
-    bl_options = {"REGISTER", "UNDO"}
 
     index: bpy.props.IntProperty()
 
-    def execute(self, context):
-        part = _part(context)
-        if part is None:
-            return {"CANCELLED"}
-        data = config_store.raw(part)
+    def edit(self, context, part, data):
         entries = config_store.region_entries(data)
         if not 0 <= self.index < len(entries):
-            return {"CANCELLED"}
+            return False
         del entries[self.index]
         config_store.set_region_entries(data, entries)
-        config_store.write(part, data)
-        return {"FINISHED"}
 
 
-class PSE_OT_list_item_add(bpy.types.Operator):
+class PSE_OT_list_item_add(_ConfigEdit, bpy.types.Operator):
     """Add a locator or a measure at the centre of the part"""
 
     bl_idname = "pse.list_item_add"
     bl_label = "Add"
-    bl_options = {"REGISTER", "UNDO"}
 
-    which: bpy.props.EnumProperty(items=[("LOCATOR", "Locator", ""), ("MEASURE", "Measure", "")])
+    which: bpy.props.EnumProperty(items=_LISTS)
 
-    def execute(self, context):
-        part = _part(context)
-        if part is None:
-            self.report({"ERROR"}, "select the part first")
-            return {"CANCELLED"}
-        mm = 1000.0 * float(context.scene.unit_settings.scale_length)
+    def edit(self, context, part, data):
+        mm = mm_per_unit(context.scene)
         centre = [round(sum(c[a] for c in part.bound_box) / 8 * mm, 3) for a in range(3)]
-        data = config_store.raw(part)
-        items = config_store.list_of(data, "locators" if self.which == "LOCATOR" else "measures")
+        items = _list(data, self.which)
         if self.which == "LOCATOR":
             items.append({"name": f"L{len(items) + 1}", "point": centre, "direction": "z"})
         else:
             items.append({"name": f"M{len(items) + 1}", "point": centre, "direction": "normal",
                           "lsl": -0.5, "usl": 0.5})
-        config_store.write(part, data)
-        return {"FINISHED"}
 
 
-class PSE_OT_list_item_remove(bpy.types.Operator):
+class PSE_OT_list_item_remove(_ConfigEdit, bpy.types.Operator):
     """Remove this locator or measure"""
 
     bl_idname = "pse.list_item_remove"
     bl_label = "Remove"
-    bl_options = {"REGISTER", "UNDO"}
 
-    which: bpy.props.EnumProperty(items=[("LOCATOR", "Locator", ""), ("MEASURE", "Measure", "")])
+    which: bpy.props.EnumProperty(items=_LISTS)
     index: bpy.props.IntProperty()
 
-    def execute(self, context):
-        part = _part(context)
-        if part is None:
-            return {"CANCELLED"}
-        data = config_store.raw(part)
-        items = config_store.list_of(data, "locators" if self.which == "LOCATOR" else "measures")
+    def edit(self, context, part, data):
+        items = _list(data, self.which)
         if not 0 <= self.index < len(items):
-            return {"CANCELLED"}
+            return False
         del items[self.index]
-        config_store.write(part, data)
-        return {"FINISHED"}
 
 
 class PSE_OT_config_key_reset(bpy.types.Operator):
