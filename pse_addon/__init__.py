@@ -6,20 +6,22 @@ Everything that touches ``bpy`` lives here and reaches the engine with
 
 import bpy
 
-from . import operators, preferences, props, ui
+from . import edit_net, operators, operators_edit, preferences, props, ui
 
-_CLASSES = preferences.CLASSES + props.CLASSES + operators.CLASSES + ui.CLASSES
+_CLASSES = preferences.CLASSES + props.CLASSES + operators.CLASSES + operators_edit.CLASSES + ui.CLASSES
 
 
 def register():
     for cls in _CLASSES:
         bpy.utils.register_class(cls)
     props.register()
+    edit_net.register()
     bpy.types.TOPBAR_MT_file_import.append(operators.menu_import)
 
 
 def unregister():
     bpy.types.TOPBAR_MT_file_import.remove(operators.menu_import)
+    edit_net.unregister()
     props.unregister()
     for cls in reversed(_CLASSES):
         bpy.utils.unregister_class(cls)

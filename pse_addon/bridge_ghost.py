@@ -1,5 +1,6 @@
-"""The nominal ghost: a wireframe copy of the part's nominal shape (its basis), parented to it, so
-an exaggerated variant is seen against the nominal. Shown in the turntable; a panel toggle."""
+"""The nominal ghost: the outline of the part's nominal shape (its basis: the boundary edges, i.e. the
+part's edge and its holes), parented to it, so an exaggerated variant is seen against the nominal.
+Shown in the turntable; a panel toggle."""
 
 from __future__ import annotations
 
@@ -8,27 +9,39 @@ import numpy as np
 from mathutils import Matrix
 
 from . import names
-from .bridge_mesh import collection_of, faces_of, new_mesh
+from .bridge_mesh import collection_of
+
+
+def boundary_edges(me) -> np.ndarray:
+    """Edges (E, 2) of ``me`` used by exactly one face: the part's outline and its holes."""
+    edge_of_loop = np.empty(len(me.loops), dtype=np.int64)
+    me.loops.foreach_get("edge_index", edge_of_loop)
+    faces_per_edge = np.bincount(edge_of_loop, minlength=len(me.edges))
+    ends = np.empty(len(me.edges) * 2, dtype=np.int64)
+    me.edges.foreach_get("vertices", ends)
+    return ends.reshape(-1, 2)[faces_per_edge == 1]
 
 
 def write_ghost(part, show: bool = True):
-    """Create (or refresh) the ghost of ``part``: its basis shape, no modifiers, drawn as wire."""
+    """Create (or refresh) the ghost of ``part``: the outline of its basis shape, no modifiers."""
     remove_ghost(part)
     me = part.data
     co = np.empty(len(me.vertices) * 3, dtype=np.float32)
     key = me.shape_keys
     (key.reference_key.data if key is not None else me.vertices).foreach_get("co", co)
-    # A new mesh from the arrays (a copy of the part's mesh would bring its keys and their animation).
-    ghost_mesh = new_mesh(names.ghost_name(part.name), co.reshape(-1, 3), faces_of(me))
+    co = co.reshape(-1, 3)
+    # Only the outline (boundary edges and their vertices) is kept: renders ignore display_type, so
+    # Geometry Nodes turns the edges into thin tubes, which a plain Blender renders too.
+    edges = boundary_edges(me)
+    used, local = np.unique(edges, return_inverse=True)
+    ghost_mesh = bpy.data.meshes.new(names.ghost_name(part.name))
+    ghost_mesh.from_pydata(co[used].tolist(), local.reshape(-1, 2).tolist(), [])
     obj = bpy.data.objects.new(names.ghost_name(part.name), ghost_mesh)
     collection_of(part).objects.link(obj)
     obj.parent = part
     obj.matrix_parent_inverse = Matrix.Identity(4)
-    obj.display_type = "WIRE"
     obj.hide_select = True
-    # Renders ignore display_type: the ghost is the nominal's outline (boundary edges: the part's edge
-    # and its holes) as thin tubes, made by Geometry Nodes so that a plain Blender renders it too.
-    size = float(np.ptp(co.reshape(-1, 3), axis=0).max()) if len(co) else 1.0
+    size = float(np.ptp(co, axis=0).max()) if len(co) else 1.0
     mod = obj.modifiers.new("PSE ghost outline", "NODES")
     mod.node_group = _outline_tree(0.002 * size)
     obj[names.MARK] = True
@@ -45,18 +58,12 @@ def _outline_tree(radius):
     new_socket(tree, "Geometry", "OUTPUT", "NodeSocketGeometry")
     n, link = tree.nodes, tree.links.new
     gin, gout = n.new("NodeGroupInput"), n.new("NodeGroupOutput")
-    faces = n.new("GeometryNodeInputMeshEdgeNeighbors")
-    boundary = n.new("FunctionNodeCompare")
-    boundary.data_type, boundary.operation = "INT", "EQUAL"
-    boundary.inputs[3].default_value = 1                     # B (int): edges of one face
     to_curve = n.new("GeometryNodeMeshToCurve")
     profile = n.new("GeometryNodeCurvePrimitiveCircle")
     profile.inputs["Resolution"].default_value = 6
     profile.inputs["Radius"].default_value = radius
     tube = n.new("GeometryNodeCurveToMesh")
-    link(faces.outputs["Face Count"], boundary.inputs[2])    # A (int)
     link(gin.outputs[0], to_curve.inputs["Mesh"])
-    link(boundary.outputs["Result"], to_curve.inputs["Selection"])
     link(to_curve.outputs["Curve"], tube.inputs["Curve"])
     link(profile.outputs["Curve"], tube.inputs["Profile Curve"])
     link(tube.outputs["Mesh"], gout.inputs[0])

@@ -30,6 +30,9 @@ def _sphere(n_lat=8, n_lon=12):
     return verts, np.array(quads)
 
 
+POINT = "PSE_point"           # int attribute: the control point (engine index J) a vertex belongs to
+COLOR = "PSE_zone_color"
+OUTSIDE = (0.95, 0.05, 0.05, 1.0)   # a point moved outside its zone (Edit Control Net)
 _SPHERE = _sphere()
 _OCTA = (np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1.0]]),
          np.array([[0, 2, 4, 4], [2, 1, 4, 4], [1, 3, 4, 4], [3, 0, 4, 4],
@@ -43,7 +46,7 @@ def write_zones(part, centres_mm, radii_mm, frozen, mm_per_unit, collection=None
     free_r = radii_mm[~frozen]
     rmin, rmax = (float(free_r.min()), float(free_r.max())) if len(free_r) else (0.0, 1.0)
     marker = 0.15 * (float(free_r.mean()) if len(free_r) else 1.0)
-    verts, faces, colors, radius_attr = [], [], [], []
+    verts, faces, colors, radius_attr, point_attr = [], [], [], [], []
     offset = 0
     for J in range(g):
         if frozen[J]:
@@ -59,14 +62,17 @@ def write_zones(part, centres_mm, radii_mm, frozen, mm_per_unit, collection=None
         faces.append(f + offset)
         colors.append(np.tile(col, (len(v), 1)))
         radius_attr.append(np.full(len(v), radii_mm[J]))
+        point_attr.append(np.full(len(v), J))
         offset += len(v)
     V = np.vstack(verts)
     F = np.vstack(faces)
     name = names.zones_name(part.name)
     tri = F[:, 2] == F[:, 3]            # triangles are quads with a repeated last vertex
     me = new_mesh(name, V, [F[~tri], F[tri][:, :3]])
-    set_color_attribute(me, "PSE_zone_color", np.vstack(colors))
+    set_color_attribute(me, COLOR, np.vstack(colors))
+    me.color_attributes.active_color_name = COLOR
     set_float_attribute(me, "PSE_radius_mm", np.concatenate(radius_attr))
+    me.attributes.new(POINT, "INT", "POINT").data.foreach_set("value", np.concatenate(point_attr).astype(np.int32))
     obj = bpy.data.objects.new(name, me)
     (collection or collection_of(part)).objects.link(obj)
     obj.parent = part
@@ -76,6 +82,28 @@ def write_zones(part, centres_mm, radii_mm, frozen, mm_per_unit, collection=None
     obj.color = (1.0, 1.0, 1.0, 0.35)
     obj["pse_part"] = part.name
     return obj
+
+
+def mark_outside(part, outside) -> None:
+    """Colour the spheres of the control points ``outside`` (bool (g,)) red, the others by radius."""
+    obj = find_zones(part)
+    if obj is None:
+        return
+    me = obj.data
+    n = len(me.vertices)
+    J = np.empty(n, dtype=np.int32)
+    me.attributes[POINT].data.foreach_get("value", J)
+    if "pse_colors" not in obj:                 # the colours by radius, kept to put back
+        col = np.empty(n * 4, dtype=np.float32)
+        me.color_attributes[COLOR].data.foreach_get("color", col)
+        obj["pse_colors"] = col.tolist()
+    col = np.asarray(obj["pse_colors"], dtype=np.float32).reshape(n, 4)
+    hit = np.asarray(outside, dtype=bool)[J]
+    col[hit] = OUTSIDE
+    me.color_attributes[COLOR].data.foreach_set("color", col.ravel())
+    if not hit.any():
+        del obj["pse_colors"]                   # back to the colours by radius: nothing left over
+    me.update()
 
 
 def find_zones(part):

@@ -66,3 +66,9 @@ def strips(sequence_editor):
     if hasattr(sequence_editor, "strips"):
         return sequence_editor.strips
     return sequence_editor.sequences  # pragma: no cover - Blender < 4.4
+
+
+def enable_nodes(datablock) -> None:
+    """Node-based shading of a material or world (always on in 5.0, where ``use_nodes`` is deprecated)."""
+    if VERSION < (5, 0, 0) or datablock.node_tree is None:
+        datablock.use_nodes = True

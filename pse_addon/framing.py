@@ -31,12 +31,22 @@ def projected_box(points, distance, angle, elevation, lens_mm=50.0, sensor_mm=36
 
 
 def frame_views(points, angles, elevation, lens_mm=50.0, sensor_mm=36.0, aspect=4 / 3, width_share=0.66,
-                fill=0.92):
+                fill=0.92, bands=(0.0, 0.0)):
     """Per angle: the camera distance at which the part spans ``width_share`` of the image width
-    (moved back where it would not fit in ``fill`` of the width or height), and the lens shift
-    (x, y, in image widths, as Blender's camera shift) that centres it.
+    (moved back where it would not fit in ``fill`` of the width or of the height left between the
+    legend ``bands``), and the lens shift (x, y, in image widths, as Blender's camera shift) that
+    centres it there.
+
+    Parameters
+    ----------
+    bands : (top, right)
+        Bands kept free for the legend along the top and the right edge of the image, in image widths.
 
     Returns (distances (n,), shifts (n, 2))."""
+    top, right = bands[0] * aspect, bands[1]            # in image heights, in image widths
+    free = max(1.0 - top, 0.2)
+    free_x = max(1.0 - right, 0.2)
+    centre_x, centre_y = -0.5 * right, -0.5 * top
     P = np.asarray(points, dtype=float)
     size = float(np.linalg.norm(np.ptp(P, axis=0))) or 1.0
     dists, shifts = [], []
@@ -44,7 +54,7 @@ def frame_views(points, angles, elevation, lens_mm=50.0, sensor_mm=36.0, aspect=
         d = 2.0 * size
         for _ in range(60):
             x0, x1, y0, y1 = projected_box(P, d, a, elevation, lens_mm, sensor_mm, aspect)
-            scale = max((x1 - x0) / width_share, (x1 - x0) / fill, (y1 - y0) / fill)
+            scale = max((x1 - x0) / width_share, (x1 - x0) / (fill * free_x), (y1 - y0) / (fill * free))
             if not np.isfinite(scale):
                 d *= 2.0
                 continue
@@ -53,5 +63,5 @@ def frame_views(points, angles, elevation, lens_mm=50.0, sensor_mm=36.0, aspect=
             d *= scale
         x0, x1, y0, y1 = projected_box(P, d, a, elevation, lens_mm, sensor_mm, aspect)
         dists.append(d)
-        shifts.append((0.5 * (x0 + x1), 0.5 * (y0 + y1) / aspect))
+        shifts.append((0.5 * (x0 + x1) - centre_x, (0.5 * (y0 + y1) - centre_y) / aspect))
     return np.array(dists), np.array(shifts)

@@ -1,11 +1,16 @@
 """Heat maps: static colour attributes (risk, std) and the deviation of the
 variant on screen, which follows the playhead with no Python handler.
 
-Per-variant float attributes ``PSE_dev_<f>`` hold deviation / limit. A Geometry
-Nodes modifier picks the one of the current frame — Scene Time -> Value to
-String -> Join Strings -> Named Attribute -> Color Ramp -> Store Named Attribute —
-into the ``PSE_deviation`` colour attribute, so the saved file plays and
-renders its heat map in a Blender without the extension (a render farm).
+With the nominal reference, a Geometry Nodes modifier computes the deviation of
+the shape on screen from the stored nominal positions and normals —
+(position - nominal) . normal, over the upper or lower limit — and colours it
+(Color Ramp -> Store Named Attribute into ``PSE_deviation``): three attributes
+whatever the number of variants. With another reference (best fit, locators,
+the restrained state) the deviation of a variant is not a function of its shape
+alone, so per-variant float attributes ``PSE_dev_<f>`` hold deviation / limit
+and the modifier picks the frame's — Scene Time -> Value to String -> Join
+Strings -> Named Attribute. Either way the saved file plays and renders its
+heat map in a Blender without the extension (a render farm).
 """
 
 from __future__ import annotations
@@ -33,7 +38,7 @@ def deviation_ratio(d, lower, upper, required) -> np.ndarray:
 
 
 def write_heatmaps(part, ratios, exceed_prob, dev_std, t, stats, free_ratios=None, free_exceed=None,
-                   exaggerate: float = 1.0) -> None:
+                   exaggerate: float = 1.0, computed=None) -> None:
     """Write all heat-map data of a study onto the part's mesh.
 
     Parameters
@@ -45,14 +50,22 @@ def write_heatmaps(part, ratios, exceed_prob, dev_std, t, stats, free_ratios=Non
         Per-vertex statistics stored as float attributes.
     free_ratios, free_exceed : ndarray (V, K), (V,), optional
         The free state beside a restrained study (``PSE_devfree_<f>``, ``PSE_risk_free``).
+    computed : dict, optional
+        With the nominal reference: ``normals`` (V, 3), ``lower``, ``upper`` (V,) mm, ``required``
+        (V,) and ``mm_per_unit``; the modifier then computes the deviation from the shape on screen
+        and no per-variant attribute is stored.
     """
     me = part.data
     remove_heatmaps(part)
     K = ratios.shape[1]
-    for q in range(K):
-        set_float_attribute(me, names.DEV_ATTRIBUTE.format(q + 1), ratios[:, q])
-        if free_ratios is not None:
-            set_float_attribute(me, names.DEV_FREE_ATTRIBUTE.format(q + 1), free_ratios[:, q])
+    if computed is not None and free_ratios is None:
+        _store_reference_frame(me, computed)
+    else:
+        computed = None
+        for q in range(K):
+            set_float_attribute(me, names.DEV_ATTRIBUTE.format(q + 1), ratios[:, q])
+            if free_ratios is not None:
+                set_float_attribute(me, names.DEV_FREE_ATTRIBUTE.format(q + 1), free_ratios[:, q])
     if free_exceed is not None:
         f = np.nan_to_num(free_exceed, nan=0.0)
         set_color_attribute(me, names.RISK + "_free", colormaps.apply(colormaps.SEQUENTIAL, f / max(float(f.max()), 1e-12)))
@@ -66,7 +79,7 @@ def write_heatmaps(part, ratios, exceed_prob, dev_std, t, stats, free_ratios=Non
     # Placeholder the modifier overwrites on evaluation; its stored value is variant 1.
     set_color_attribute(me, names.DEVIATION, colormaps.deviation_colors(ratios[:, 0] if K else np.zeros(len(t))))
     _store_nominal(me)
-    _add_modifier(part)
+    _add_modifier(part, computed is not None)
     set_exaggeration(part, exaggerate)
     show(part, "DEVIATION")
 
@@ -80,6 +93,21 @@ def _store_nominal(me) -> None:
     if attr is not None:
         me.attributes.remove(attr)
     me.attributes.new(names.NOMINAL, "FLOAT_VECTOR", "POINT").data.foreach_set("vector", co)
+
+
+def _store_reference_frame(me, computed) -> None:
+    """Nominal normals and the reciprocal limits in scene units (0 where not required)."""
+    mm = float(computed["mm_per_unit"])
+    req = np.asarray(computed["required"], dtype=bool)
+    inv_up = np.where(req, mm / np.where(req, computed["upper"], 1.0), 0.0)
+    inv_lo = np.where(req, mm / np.where(req, -np.asarray(computed["lower"]), 1.0), 0.0)
+    attr = me.attributes.get(names.NORMAL)
+    if attr is not None:
+        me.attributes.remove(attr)
+    me.attributes.new(names.NORMAL, "FLOAT_VECTOR", "POINT").data.foreach_set(
+        "vector", np.ascontiguousarray(computed["normals"], dtype=np.float32).ravel())
+    set_float_attribute(me, names.INV_UPPER, inv_up)
+    set_float_attribute(me, names.INV_LOWER, inv_lo)
 
 
 def show(part, which: str) -> None:
@@ -114,16 +142,53 @@ def remove_heatmaps(part) -> None:
     remove_pse_attributes(part.data)
 
 
-def _add_modifier(part) -> None:
+def _add_modifier(part, computed: bool) -> None:
     tree = bpy.data.node_groups.get(names.heatmap_group_name(part.name))
     if tree is not None and tree.get(names.MARK) and tree.users == 0:
         bpy.data.node_groups.remove(tree)
-    tree = _build_tree(names.heatmap_group_name(part.name))
+    tree = _build_tree(names.heatmap_group_name(part.name), computed)
     mod = part.modifiers.new(names.HEATMAP_MODIFIER, "NODES")
     mod.node_group = tree
 
 
-def _build_tree(name):
+def _computed_ratio(tree):
+    """Deviation / limit of the shape on screen: (position - nominal) . normal times the reciprocal
+    upper limit where it is positive, the reciprocal lower limit where it is negative."""
+    nodes, links = tree.nodes, tree.links
+
+    def named(attr, kind):
+        node = nodes.new("GeometryNodeInputNamedAttribute")
+        node.data_type = kind
+        node.inputs["Name"].default_value = attr
+        return node.outputs["Attribute"]
+
+    position = nodes.new("GeometryNodeInputPosition")
+    delta = nodes.new("ShaderNodeVectorMath")
+    delta.operation = "SUBTRACT"
+    links.new(position.outputs["Position"], delta.inputs[0])
+    links.new(named(names.NOMINAL, "FLOAT_VECTOR"), delta.inputs[1])
+    dot = nodes.new("ShaderNodeVectorMath")
+    dot.operation = "DOT_PRODUCT"
+    links.new(delta.outputs["Vector"], dot.inputs[0])
+    links.new(named(names.NORMAL, "FLOAT_VECTOR"), dot.inputs[1])
+    d = dot.outputs["Value"]
+    positive = nodes.new("ShaderNodeMath")
+    positive.operation = "GREATER_THAN"
+    positive.inputs[1].default_value = 0.0
+    links.new(d, positive.inputs[0])
+    inv = nodes.new("ShaderNodeMix")                  # factor 1 (d > 0): 1 / upper, else 1 / |lower|
+    inv.data_type = "FLOAT"
+    links.new(positive.outputs["Value"], inv.inputs["Factor"])
+    links.new(named(names.INV_LOWER, "FLOAT"), next(s for s in inv.inputs if s.name == "A" and s.enabled))
+    links.new(named(names.INV_UPPER, "FLOAT"), next(s for s in inv.inputs if s.name == "B" and s.enabled))
+    ratio = nodes.new("ShaderNodeMath")
+    ratio.operation = "MULTIPLY"
+    links.new(d, ratio.inputs[0])
+    links.new(next(s for s in inv.outputs if s.name == "Result" and s.enabled), ratio.inputs[1])
+    return ratio.outputs["Value"]
+
+
+def _build_tree(name, computed: bool = False):
     tree = bpy.data.node_groups.new(name, "GeometryNodeTree")
     tree[names.MARK] = True
     new_socket(tree, "Geometry", "INPUT", "NodeSocketGeometry")
@@ -153,12 +218,17 @@ def _build_tree(name):
     store.data_type = "FLOAT_COLOR"
     store.domain = "POINT"
     store.inputs["Name"].default_value = names.DEVIATION
-    links.new(time.outputs["Frame"], to_str.inputs["Value"])
-    # Join Strings takes its linked strings in reverse link order: link the number first.
-    links.new(to_str.outputs["String"], join.inputs["Strings"])
-    links.new(prefix.outputs["String"], join.inputs["Strings"])
-    links.new(join.outputs["String"], read.inputs["Name"])
-    links.new(read.outputs["Attribute"], to_unit.inputs[0])
+    if computed:
+        for node in (time, to_str, prefix, join, read):
+            nodes.remove(node)
+        links.new(_computed_ratio(tree), to_unit.inputs[0])
+    else:
+        links.new(time.outputs["Frame"], to_str.inputs["Value"])
+        # Join Strings takes its linked strings in reverse link order: link the number first.
+        links.new(to_str.outputs["String"], join.inputs["Strings"])
+        links.new(prefix.outputs["String"], join.inputs["Strings"])
+        links.new(join.outputs["String"], read.inputs["Name"])
+        links.new(read.outputs["Attribute"], to_unit.inputs[0])
     links.new(to_unit.outputs["Value"], ramp.inputs["Fac"])
     # Display exaggeration: position + (F - 1) (position - nominal), so the shown shape is
     # nominal + F (variant - nominal); the shape keys, and everything computed, stay true.

@@ -72,6 +72,8 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--no-render", action="store_true", help="skip the turntable and images")
     run.add_argument("--engine", choices=["workbench", "cycles"], default="workbench", help="render engine")
     run.add_argument("--frames", type=int, default=36, help="turntable frames (default 36)")
+    run.add_argument("--show-envelope", action="store_true",
+                     help="the control nets and the zone spheres also in the turntable (always in envelope.png)")
     run.add_argument("--resolution", default="640x480", help="image size WIDTHxHEIGHT (default 640x480)")
     run.add_argument("--sweep", action="store_true", help="add the resolution sweep to the report")
 
@@ -286,7 +288,8 @@ def _load_part(args, scene):
 
 def _render(args, scene, part, result, tmp: Path) -> dict:
     frames = args.frames
-    render.setup_turntable(scene, part, frames=frames, engine=args.engine, resolution=args.resolution)
+    render.setup_turntable(scene, part, frames=frames, engine=args.engine, resolution=args.resolution,
+                           show_envelope=args.show_envelope)
     scene.frame_start, scene.frame_end = 1, max(frames, len(result.displacements))
     bar = _Bar("turntable", frames)
     bar(0)                                      # the phase starts (a line, or the empty bar on a terminal)
@@ -302,8 +305,13 @@ def _render(args, scene, part, result, tmp: Path) -> dict:
     which = "RISK" if result.mc.exceed_prob[result.limits.required].max() > 0 else "STD"
     risk = render.render_risk_map(scene, part, tmp / "risk_map.png", which)
     images = {"turntable": paths[0], "contact_sheet": sheet, "risk_map": risk, "risk_kind": which}
+    say("  envelope views")
+    K = len(result.displacements)
+    images.update(render.render_envelope(scene, part, tmp, result.display.get("exaggeration", 1.0),
+                                         result.mc.rho[:K]))
     if result.free_mc is not None:          # a restrained study: the free state's risk beside it
         images["risk_map_free"] = render.render_risk_map(scene, part, tmp / "risk_map_free.png", "RISK_FREE")
+    render.setup_turntable_visibility(part, args.show_envelope)   # the saved file renders as the run did
     scene.frame_end = len(result.displacements)
     return images
 

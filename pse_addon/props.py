@@ -20,10 +20,16 @@ DEFAULTS = core.StudyConfig()
 
 
 def _update_exaggeration(self, context):
-    from . import heatmap
+    from . import bridge_net, heatmap, legend
     obj = self.id_data
     if obj is not None and obj.type == "MESH":
         heatmap.set_exaggeration(obj, self.exaggeration)
+        bridge_net.set_exaggeration(obj, self.exaggeration)
+        info = legend.load_info(obj)
+        if info is not None:
+            info["exaggeration"] = float(self.exaggeration)
+            legend.store_info(obj, info)
+            legend.refresh(obj)
 
 
 def _update_ghost(self, context):
@@ -41,10 +47,11 @@ def _update_timeline_state(self, context):
 
 
 def _update_heatmap(self, context):
-    from . import heatmap
+    from . import heatmap, legend
     obj = self.id_data
     if obj is not None and obj.type == "MESH":
         heatmap.show(obj, self.heatmap)
+        legend.refresh(obj, self.heatmap)
 
 
 # ------------------------------------------------------------ bound properties
@@ -359,6 +366,11 @@ class PSE_Settings(bpy.types.PropertyGroup):
                                                   "(rho = 1) instead of the largest amplitude inside every zone")
     # ------------------------------------------------------------ results (display)
     has_zones: BoolProperty(default=False)
+    editing: BoolProperty(default=False, description="The control net is being edited (Edit Control Net)")
+    edit_rho: FloatProperty(name="Edit rho", default=0.0, precision=3,
+                            description="Largest deviation / limit of the edited shape")
+    edit_inside: BoolProperty(name="Inside zones", default=True,
+                              description="Every moved control point is inside its influence zone")
     has_variants: BoolProperty(default=False)
     radius_min: FloatProperty(default=0.0)
     radius_mean: FloatProperty(default=0.0)

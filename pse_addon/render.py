@@ -11,10 +11,11 @@ import bpy
 import numpy as np
 from mathutils import Vector
 
-from . import compat, framing, heatmap
+from . import bridge_ghost, bridge_net, bridge_zones, compat, framing, heatmap, legend, store
 
 CAMERA = "PSE_camera"
 PIVOT = "PSE_turntable"
+STILL_ANGLE = math.radians(25)          # the view of the stills (contact sheet cells, risk maps)
 
 
 def _bounds(part):
@@ -36,8 +37,11 @@ def _sample_points(part, centre, count=3000):
     return co @ M[:3, :3].T + M[:3, 3] - centre
 
 
-def setup_turntable(scene, part, frames=36, engine="workbench", resolution=(640, 480)):
-    """Camera orbiting the part once over ``frames`` frames (keyframed), render settings."""
+def setup_turntable(scene, part, frames=36, engine="workbench", resolution=(640, 480), show_envelope=False):
+    """Camera orbiting the part once over ``frames`` frames (keyframed), render settings, and the
+    legend in front of the camera (when the part holds a study). ``show_envelope``: the control
+    nets and the zone spheres render too (hidden by default)."""
+    legend.remove_legend()
     for name in (CAMERA, PIVOT):
         old = bpy.data.objects.get(name)
         if old is not None:
@@ -55,10 +59,19 @@ def setup_turntable(scene, part, frames=36, engine="workbench", resolution=(640,
     cam_data.sensor_fit = "HORIZONTAL"
     # Framing: per frame, the distance at which the part spans about two thirds of the image width
     # (at least 60 %) and stays inside it; keyed with constant interpolation (a plain Blender plays it).
-    angles = 2 * math.pi * np.arange(frames) / frames
+    angles = np.append(2 * math.pi * np.arange(frames) / frames, STILL_ANGLE)
     sample = _sample_points(part, centre)
+    envelope = _envelope_points(part, centre)
+    if show_envelope and envelope is not None:
+        sample = np.vstack([sample, envelope])       # the net and its spheres are in the picture too
     dists, shifts = framing.frame_views(sample, angles, elev, cam_data.lens, cam_data.sensor_width,
-                                        resolution[0] / resolution[1])
+                                        resolution[0] / resolution[1], bands=(legend.BAND_TOP, legend.BAND_RIGHT))
+    cam["pse_still_view"] = [float(dists[-1]), float(shifts[-1, 0]), float(shifts[-1, 1])]
+    dists, shifts = dists[:-1], shifts[:-1]
+    if envelope is not None:        # the envelope images frame the whole control net and its spheres
+        d, sh = framing.frame_views(envelope, [STILL_ANGLE], elev, cam_data.lens, cam_data.sensor_width,
+                                    resolution[0] / resolution[1], bands=(legend.BAND_TOP, legend.BAND_RIGHT))
+        cam["pse_envelope_view"] = [float(d[0]), float(sh[0, 0]), float(sh[0, 1])]
     dist = float(dists[0])
     cam.location = (0.0, -dist * math.cos(elev), dist * math.sin(elev))
     direction = -Vector(cam.location)
@@ -114,7 +127,32 @@ def setup_turntable(scene, part, frames=36, engine="workbench", resolution=(640,
         sh.light = "STUDIO"
         sh.color_type = "VERTEX"
         sh.show_cavity = False
+        # No specular highlight: the heat map's colours and the legend's ink as they are defined.
+        sh.show_specular_highlight = False
+    legend.write_legend(scene, cam, part, "DEVIATION")
+    setup_turntable_visibility(part, show_envelope)
     return cam
+
+
+def setup_turntable_visibility(part, show_envelope: bool) -> None:
+    """The control nets and zone spheres in renders only when asked for."""
+    bridge_net.set_visible(part, show_envelope)
+    zones = bridge_zones.find_zones(part)
+    if zones is not None:
+        zones.hide_render = not show_envelope
+
+
+def _envelope_points(part, centre):
+    """Control points and the extremes of their spheres (world, relative to ``centre``), or None."""
+    res = store.load_results(part)
+    if res is None or "envelope" not in res:
+        return None
+    P = res["envelope"].control_points() / res["mm_per_unit"]
+    r = np.where(res["frozen"], 0.0, res["radii"]) / res["mm_per_unit"]
+    offsets = np.vstack([np.eye(3), -np.eye(3), np.zeros((1, 3))])
+    pts = (P[:, None, :] + r[:, None, None] * offsets[None]).reshape(-1, 3)
+    M = np.array(part.matrix_world)
+    return pts @ M[:3, :3].T + M[:3, 3] - centre
 
 
 def _cycles_lights(scene, pivot, diag):
@@ -127,7 +165,7 @@ def _cycles_lights(scene, pivot, diag):
     sun.data.energy = 1.2
     sun.rotation_euler = (math.radians(35), 0.0, math.radians(30))
     world = scene.world
-    world.use_nodes = True
+    compat.enable_nodes(world)
     bg = next(n for n in world.node_tree.nodes if n.type == "BACKGROUND")
     bg.inputs["Color"].default_value = (0.8, 0.8, 0.82, 1.0)
     bg.inputs["Strength"].default_value = 0.35
@@ -136,7 +174,7 @@ def _cycles_lights(scene, pivot, diag):
 def _cycles_material(part):
     """A material showing the active heat map (colour attribute) for Cycles."""
     mat = bpy.data.materials.get("PSE heat map") or bpy.data.materials.new("PSE heat map")
-    mat.use_nodes = True
+    compat.enable_nodes(mat)
     nt = mat.node_tree
     bsdf = next(n for n in nt.nodes if n.type == "BSDF_PRINCIPLED")
     attr = nt.nodes.get("PSE attribute") or nt.nodes.new("ShaderNodeAttribute")
@@ -207,42 +245,132 @@ def render_still(scene, path: Path, frame=None, resolution=None) -> Path:
     return path
 
 
+class _StillView:
+    """The stills' fixed view: the turntable stopped at ``STILL_ANGLE``, with the camera distance and
+    lens shift framed for that angle (the turntable keys them per frame; ``view`` names the framing:
+    the part's, or the envelope's); put back on exit."""
+
+    def __init__(self, scene, view="pse_still_view"):
+        self.pivot = bpy.data.objects.get(PIVOT)
+        self.cam = scene.camera if scene.camera is not None and scene.camera.name == CAMERA else None
+        self.view = view
+
+    def __enter__(self):
+        self.saved = []
+        for datablock in (self.pivot, self.cam, self.cam.data if self.cam else None):
+            ad = datablock.animation_data if datablock is not None else None
+            if ad is not None and ad.action is not None:
+                self.saved.append((ad, ad.action))
+                ad.action = None
+        if self.pivot is not None:
+            self.pivot.rotation_euler[2] = STILL_ANGLE
+        view = self.cam.get(self.view) or self.cam.get("pse_still_view") if self.cam is not None else None
+        if view is not None:
+            dist, sx, sy = view
+            elev = math.atan2(self.cam.location[2], -self.cam.location[1])
+            self.cam.location = (0.0, -dist * math.cos(elev), dist * math.sin(elev))
+            self.cam.data.shift_x, self.cam.data.shift_y = sx, sy
+        return self
+
+    def __exit__(self, *exc):
+        for ad, action in self.saved:
+            ad.action = action
+        return False
+
+
 def render_contact_sheet(scene, part, folder: Path, rho, count=12) -> list:
-    """Stills of the first ``count`` variants from a fixed angle (the camera at frame 1)."""
-    pivot = bpy.data.objects.get(PIVOT)
-    saved_action = pivot.animation_data.action if pivot and pivot.animation_data else None
-    if pivot is not None and pivot.animation_data:
-        pivot.animation_data.action = None
-        pivot.rotation_euler[2] = math.radians(25)
+    """Stills of the first ``count`` variants from one fixed view, each with its legend."""
+    r = scene.render
+    size = (400, max(16, round(400 * r.resolution_y / r.resolution_x)))    # the turntable's aspect
     paths = []
-    try:
+    with _StillView(scene):
         for q in range(min(count, len(rho))):
-            paths.append(render_still(scene, folder / f"variant_{q + 1:04d}.png", frame=q + 1,
-                                      resolution=(400, 300)))
-    finally:
-        if pivot is not None and saved_action is not None:
-            pivot.animation_data.action = saved_action
+            paths.append(render_still(scene, folder / f"variant_{q + 1:04d}.png", frame=q + 1, resolution=size))
     return paths
 
 
 def render_risk_map(scene, part, path: Path, which="RISK") -> Path:
-    """A static heat map (``RISK``: exceedance probability, ``STD``: std / limit) on the nominal part."""
+    """A static heat map (``RISK``: exceedance probability, ``STD``: std / limit) on the nominal part,
+    with its legend."""
     key = part.data.shape_keys
     saved = part.show_only_shape_key, part.active_shape_key_index
-    pivot = bpy.data.objects.get(PIVOT)
-    saved_action = pivot.animation_data.action if pivot and pivot.animation_data else None
     try:
         if key is not None:
             part.active_shape_key_index = 0
             part.show_only_shape_key = True
-        if pivot is not None and pivot.animation_data:
-            pivot.animation_data.action = None
-            pivot.rotation_euler[2] = math.radians(25)
         heatmap.show(part, which)
-        render_still(scene, path, frame=1)
+        legend.refresh(part, which)
+        with _StillView(scene):
+            render_still(scene, path, frame=1)
     finally:
         heatmap.show(part, "DEVIATION")
+        legend.refresh(part, "DEVIATION")
         part.show_only_shape_key, part.active_shape_key_index = saved
-        if pivot is not None and saved_action is not None:
-            pivot.animation_data.action = saved_action
     return path
+
+
+def render_envelope(scene, part, folder: Path, exaggeration: float, rho) -> dict:
+    """The envelope images (paper Figs. 6 and 8), each with its legend.
+
+    ``envelope.png``: the nominal part inside its control net, a sphere per control point sized and
+    coloured by its influence radius (frozen points grey). ``envelope_variant.png``: the kept variant
+    with the largest rho, its control net displaced (exaggerated like the part) beside the nominal net.
+
+    Returns {"envelope": path, "envelope_variant": path, "variant": frame}.
+    """
+    zones = bridge_zones.find_zones(part)
+    nets = bridge_net.find_nets(part)
+    ghost = bridge_ghost.find_ghost(part)
+    ghost_hidden = [(ghost, ghost.hide_render)] if ghost is not None else []
+    key = part.data.shape_keys
+    saved = part.show_only_shape_key, part.active_shape_key_index
+    me = part.data
+    active = me.color_attributes.active_color_name
+    out = {}
+    try:
+        for obj, _ in ghost_hidden:
+            obj.hide_render = True
+        # 1. The nominal part in plain grey, the nominal net and the spheres.
+        if key is not None:
+            part.active_shape_key_index = 0
+            part.show_only_shape_key = True
+        plain = me.color_attributes.new("PSE_plain", "FLOAT_COLOR", "POINT")
+        plain.data.foreach_set("color", np.tile(np.float32([0.78, 0.78, 0.8, 1.0]), len(me.vertices)))
+        heatmap_show(me, "PSE_plain")
+        if zones is not None:
+            zones.hide_render = False
+        bridge_net.set_visible(part, True, which=(False,))
+        legend.refresh(part, "RADIUS")
+        with _StillView(scene, "pse_envelope_view"):
+            out["envelope"] = render_still(scene, folder / "envelope.png", frame=1)
+        me.color_attributes.remove(me.color_attributes["PSE_plain"])
+        heatmap_show(me, active)
+        part.show_only_shape_key, part.active_shape_key_index = saved
+        # 2. The variant with the largest rho among the kept, its displaced net beside the nominal one.
+        if zones is not None:
+            zones.hide_render = True
+        K = len(rho)
+        f = int(np.argmax(rho)) + 1 if K else 1
+        bridge_net.set_visible(part, True)
+        line = (f"variant {f}   \u03c1 = {float(rho[f - 1]):.3f}   net \u00d7 {exaggeration:g} (orange),"
+                " nominal net (grey)") if K else "nominal net"
+        legend.refresh(part, "DEVIATION", line=line)
+        with _StillView(scene, "pse_envelope_view"):
+            out["envelope_variant"] = render_still(scene, folder / "envelope_variant.png", frame=f)
+        out["variant"] = f
+    finally:
+        if "PSE_plain" in me.color_attributes:
+            me.color_attributes.remove(me.color_attributes["PSE_plain"])
+            heatmap_show(me, active)
+        part.show_only_shape_key, part.active_shape_key_index = saved
+        for obj, hidden in ghost_hidden:
+            obj.hide_render = hidden
+        legend.refresh(part, "DEVIATION")
+    return out
+
+
+def heatmap_show(me, name) -> None:
+    """Make the colour attribute ``name`` the active and rendered one."""
+    if name and name in me.color_attributes:
+        me.color_attributes.active_color_name = name
+        me.color_attributes.render_color_index = [a.name for a in me.color_attributes].index(name)

@@ -21,7 +21,8 @@ except ImportError:  # pragma: no cover - a Blender without matplotlib
 _STYLE = ("body{font-family:sans-serif;max-width:980px;margin:2em auto;color:#222}"
           "table{border-collapse:collapse;margin:0.5em 0}td,th{border:1px solid #ccc;padding:3px 8px;"
           "text-align:right}th{background:#eee}img{max-width:100%}.big{font-size:1.3em}"
-          ".small{color:#777;font-size:0.85em}.hero{border:1px solid #ddd}")
+          ".small{color:#777;font-size:0.85em}.hero{border:1px solid #ddd}"
+          ".row{display:flex;gap:1em}.half{flex:1;margin:0}")
 
 
 def contact_sheet(images, rho, path: Path, columns=4, exaggeration=1.0) -> Path | None:
@@ -267,6 +268,22 @@ def write_sweep_report(path: Path, rows, plot_path) -> Path:
     return path
 
 
+def _envelope_section(images, s) -> str:
+    """The envelope images (paper Figs. 6 and 8), side by side."""
+    cells = []
+    F = (s.get("display") or {}).get("exaggeration", 1)
+    for key, caption in (("envelope", "the part in its control net; each control point's sphere is its "
+                                      "influence zone (size and colour: the radius, grey: frozen)"),
+                         ("envelope_variant", f"variant {images.get('variant', '')} (largest ρ of the kept "
+                                              f"variants): its control net displaced × {F:g} (orange) beside "
+                                              "the nominal net (grey)")):
+        img = _img_file(images.get(key))
+        if img:
+            cells.append(f'<figure class="half"><img src="data:image/png;base64,{img}" alt="{key}">'
+                         f'<figcaption class="small">{html.escape(caption)}</figcaption></figure>')
+    return "<h3>Envelope</h3><div class='row'>" + "".join(cells) + "</div>" if cells else ""
+
+
 def write_report(path: Path, summary: dict, bundle, images: dict, extras=None) -> Path:
     """Write report.html. ``images``: name -> PNG path (turntable, contact_sheet, risk_map);
     ``extras``: ``labels`` (operation shares of the variants), ``sweep`` rows and ``sweep_plot``."""
@@ -313,6 +330,7 @@ def write_report(path: Path, summary: dict, bundle, images: dict, extras=None) -
     parts.append(f"<h2>Influence radii (Table II layout)</h2><p>min {r['min']:.3f}, mean {r['mean']:.3f}, "
                  f"max {r['max']:.3f} mm; {z['capped']} capped at the maximum radius, {z['frozen']} frozen.</p>")
     parts.append(radii_table(tuple(int(c) for c in bundle.counts), bundle.radii, bundle.frozen))
+    parts.append(_envelope_section(images, s))
     parts.append("<h2>η table</h2><p>Per-point rate 2Φ(η) − 1 against the measured part-level yield "
                  "when every control point moves as N(0, (r/η)²).</p>")
     parts.append(_table(["η", "per-point rate", "part-level yield (measured)", "95 % CI", "samples"], [

@@ -18,8 +18,8 @@ import bpy
 import numpy as np
 
 from .. import core
-from . import (bridge_ghost, bridge_lattice, bridge_markers, bridge_mesh, bridge_variants, bridge_zones, config_store,
-               heatmap, names, stash, store)
+from . import (bridge_ghost, bridge_lattice, bridge_markers, bridge_mesh, bridge_net, bridge_variants, bridge_zones,
+               config_store, heatmap, legend, names, stash, store)
 
 
 class Progress:
@@ -181,9 +181,16 @@ def apply_study(context, part, inputs: StudyInputs, result, exaggerate="auto"):
     stats = dict(zip(names.STAT_ATTRIBUTES, (mc.dev_mean, mc.dev_std, mc.dev_min, mc.dev_max, mc.exceed_prob)))
     factor = exaggeration_for(result, d, exaggerate)
     result.display = {"exaggeration": factor, "auto": exaggerate == "auto"}
+    computed = None
+    if result.reference.mode == "nominal":       # the deviation is a function of the shape on screen
+        computed = {"normals": result.normals, "lower": lim.lower, "upper": lim.upper,
+                    "required": lim.required, "mm_per_unit": mm}
     heatmap.write_heatmaps(part, ratios, mc.exceed_prob, mc.dev_std, result.limits.t, stats, free_ratios,
-                           None if result.free_mc is None else result.free_mc.exceed_prob, factor)
+                           None if result.free_mc is None else result.free_mc.exceed_prob, factor, computed)
     part.pse["exaggeration"] = factor          # the panel field, without re-running its update
+    bridge_net.write_nets(part, env, result.displacements, mm, factor)
+    legend.store_info(part, legend.legend_info(result, factor))
+    legend.refresh(part, "DEVIATION")
     if restrained is not None:
         bridge_variants.show_state(part, part.pse.timeline_state)
     store.save_results(part, result, mm)
@@ -245,11 +252,14 @@ def clear_results(part, scenes=None) -> None:
     bridge_variants.remove_variants(part)
     bridge_markers.remove_markers(part)
     bridge_ghost.remove_ghost(part)
+    bridge_net.remove_nets(part)
     heatmap.remove_heatmaps(part)
     bridge_mesh.remove_influence_groups(part)
     bridge_zones.remove_zones(part)
     bridge_lattice.remove_lattice(part)
-    for key in (names.RESULTS,):
+    if (obj := legend.find_legend()) is not None and obj.get("pse_part") == part.name:
+        legend.remove_legend()
+    for key in (names.RESULTS, names.LEGEND):
         if key in part:
             del part[key]
     s = part.pse

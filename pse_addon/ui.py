@@ -200,6 +200,21 @@ class PSE_PT_zones(_Panel, bpy.types.Panel):
             col.label(text=f"Radius min {s.radius_min:.3f} mm")
             col.label(text=f"Radius mean {s.radius_mean:.3f} mm")
             col.label(text=f"Radius max {s.radius_max:.3f} mm")
+            _draw_edit(layout, s)
+
+
+def _draw_edit(layout, s) -> None:
+    """Edit Control Net: start it, or show the edit's rho and keep / discard it."""
+    if not s.editing:
+        layout.operator("pse.edit_begin", icon="LATTICE_DATA")
+        return
+    box = layout.box()
+    box.label(text=f"Edit rho {s.edit_rho:.3f}", icon="CHECKMARK" if s.edit_rho <= 1.0 else "ERROR")
+    box.label(text="Every moved point inside its zone" if s.edit_inside else "A point is outside its zone",
+              icon="CHECKMARK" if s.edit_inside else "ERROR")
+    row = box.row(align=True)
+    row.operator("pse.edit_end", text="Keep", icon="CHECKMARK").keep = True
+    row.operator("pse.edit_end", text="Discard", icon="X").keep = False
 
 
 class PSE_PT_variants(_Panel, bpy.types.Panel):

@@ -72,7 +72,14 @@ def test_the_nominal_ghost_is_the_nominal_outline_and_can_be_hidden(part, demo_g
     assert ghost.parent == part and not ghost.hide_render
     co = np.empty(len(ghost.data.vertices) * 3, dtype=np.float32)
     ghost.data.vertices.foreach_get("co", co)
-    np.testing.assert_allclose(co.reshape(-1, 3), demo_geometry.vertices, atol=1e-4)   # at the nominal
+    co = co.reshape(-1, 3)
+    # The outline's vertices: nominal vertices on the boundary (a few percent of the part's).
+    gap = np.array([np.abs(demo_geometry.vertices - p).max(axis=1).min() for p in co[::5]])
+    assert gap.max() < 1e-4 and 0 < len(co) < 0.2 * len(demo_geometry.vertices)
+    F = np.asarray(demo_geometry.faces)                  # boundary edges counted independently
+    pairs = np.sort(np.vstack([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
+    _, counts = np.unique(pairs, axis=0, return_counts=True)
+    assert len(ghost.data.edges) == int((counts == 1).sum()) and len(ghost.data.polygons) == 0
     bpy.context.scene.frame_set(3)                                                     # whatever the frame
     e = ghost.evaluated_get(bpy.context.evaluated_depsgraph_get())
     me = e.to_mesh()

@@ -61,6 +61,15 @@ def test_panels_draw_in_every_state(part, scene):
     for r in range(3):
         bpy.ops.pse.region_remove(index=0)
     assert bpy.ops.pse.zones_compute() == {"FINISHED"}
+    drawn = draw_all(ctx)
+    assert "pse.edit_begin" in operators(drawn, "PSE_PT_zones")
+    # editing the control net: the panels follow the edit lattice's part, with Keep / Discard
+    assert bpy.ops.pse.edit_begin() == {"FINISHED"}
+    assert bpy.context.active_object.type == "LATTICE"
+    drawn = draw_all(ctx)
+    assert "pse.edit_end" in operators(drawn, "PSE_PT_zones") and "pse.edit_begin" not in operators(drawn, "PSE_PT_zones")
+    assert any(kind == "label" and t.startswith("Edit rho") for kind, t in drawn["PSE_PT_zones"])
+    assert bpy.ops.pse.edit_end(keep=False) == {"FINISHED"}
     draw_all(ctx)
     # a study with a fixture reference and measures, then its results
     assert bpy.ops.pse.preset_apply(filepath=str(ROOT / "presets" / "hinge_plate_gap.toml")) == {"FINISHED"}

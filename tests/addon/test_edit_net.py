@@ -1,0 +1,157 @@
+"""Edit Control Net (issue 12, part 5): moving a point of the edit lattice deforms the part by the
+exact PSE map of its basis, gives the engine's rho, turns the sphere of a point outside its zone red;
+Keep stores the edit as a shape key, Discard leaves the part exactly as before."""
+
+import bpy
+import numpy as np
+import pytest
+
+from addon_helpers import evaluated, ext, snapshot
+
+core = ext("core")
+edit_net = ext("pse_addon.edit_net")
+store = ext("pse_addon.store")
+names = ext("pse_addon.names")
+zones_mod = ext("pse_addon.bridge_zones")
+
+
+def _key(part, name):
+    kb = part.data.shape_keys.key_blocks[name]
+    co = np.empty(len(kb.data) * 3, dtype=np.float32)
+    kb.data.foreach_get("co", co)
+    return co.reshape(-1, 3)
+
+
+def _move(part, moves_mm):
+    """Move edit-lattice points as a script would: co_deform, then a depsgraph update.
+
+    ``moves_mm``: {engine index J: (3,) move in the part's space, mm}."""
+    session = edit_net.session_of(part)
+    lat = bpy.data.objects[session.lattice]
+    co = np.empty(len(lat.data.points) * 3, dtype=np.float32)
+    lat.data.points.foreach_get("co_deform", co)
+    co = co.reshape(-1, 3)
+    for J, move in moves_mm.items():
+        b = int(np.flatnonzero(session.order == J)[0])          # Blender's index of point J
+        local = (session.axes @ np.asarray(move, dtype=float)) / session.size
+        co[b] = session.rest[b] + local
+        lat.data.points[b].co_deform = co[b].tolist()
+    bpy.context.view_layer.update()
+
+
+def _engine_rho(res, V, F, dP, limit=1.0):
+    W = res["envelope"].weights(V, outside="clamp")
+    N = core.vertex_normals(V, F)
+    d = np.einsum("vi,vi->v", N, W @ dP)
+    return float(np.max(np.abs(d)) / limit)
+
+
+@pytest.mark.parametrize("with_variants", [False, True])
+def test_moving_lattice_points_is_the_exact_pse_map(part, demo_geometry, with_variants):
+    op = bpy.ops.pse.variants_generate if with_variants else bpy.ops.pse.zones_compute
+    assert op() == {"FINISHED"}
+    before = snapshot()
+    assert bpy.ops.pse.edit_begin() == {"FINISHED"}
+    assert part.pse.editing and bpy.context.active_object.name == edit_net.edit_lattice_name(part.name)
+    assert bpy.data.objects[names.lattice_name(part.name)].hide_viewport      # the envelope steps aside
+    res = store.load_results(part)
+    g = len(res["radii"])
+    free = np.flatnonzero(~res["frozen"])
+    J1, J2 = int(free[0]), int(free[len(free) // 2])
+    dP = np.zeros((g, 3))
+    dP[J1] = [0.0, 0.0, 0.4 * res["radii"][J1]]
+    dP[J2] = [0.3 * res["radii"][J2], -0.2 * res["radii"][J2], 0.0]
+    _move(part, {J1: dP[J1], J2: dP[J2]})
+    V = demo_geometry.vertices
+    expected = res["envelope"].deform(V, dP)                    # the engine's PSE map
+    np.testing.assert_allclose(_key(part, edit_net.EDIT_KEY), expected, atol=2e-4)
+    co, _ = evaluated(part)                                     # shown as nominal + F (edit - nominal)
+    F = ext("pse_addon.heatmap").exaggeration(part) if with_variants else 1.0
+    np.testing.assert_allclose(co, V + F * (expected - V), atol=2e-3 * max(F, 1.0))
+    assert part.pse.edit_rho == pytest.approx(_engine_rho(res, V, demo_geometry.faces, dP), rel=1e-5)
+    assert part.pse.edit_inside
+    assert part.data.color_attributes.active_color_name == edit_net.EDIT_COLOR
+    # A point beyond its radius: not inside, its sphere red, the others not.
+    dP[J1] = [0.0, 0.0, 1.5 * res["radii"][J1]]
+    _move(part, {J1: dP[J1]})
+    assert not part.pse.edit_inside
+    zones = zones_mod.find_zones(part)
+    col = np.empty(len(zones.data.vertices) * 4, dtype=np.float32)
+    zones.data.color_attributes[zones_mod.COLOR].data.foreach_get("color", col)
+    Jv = np.empty(len(zones.data.vertices), dtype=np.int32)
+    zones.data.attributes[zones_mod.POINT].data.foreach_get("value", Jv)
+    red = np.all(np.isclose(col.reshape(-1, 4), zones_mod.OUTSIDE, atol=1e-6), axis=1)
+    assert set(Jv[red]) == {J1}
+    rho = _engine_rho(res, V, demo_geometry.faces, dP)
+    assert part.pse.edit_rho == pytest.approx(rho, rel=1e-5)
+    # Keep: a shape key with the edit, its rho recorded; the edit lattice gone, the envelope back.
+    assert bpy.ops.pse.edit_end(keep=True) == {"FINISHED"}
+    assert not part.pse.editing and edit_net.session_of(part) is None
+    np.testing.assert_allclose(_key(part, "PSE_edit_001"), res["envelope"].deform(V, dP), atol=2e-4)
+    kept = edit_net.kept_edits(part)["PSE_edit_001"]
+    assert kept["rho"] == pytest.approx(rho, rel=1e-5) and kept["inside"] is False
+    np.testing.assert_allclose(kept["displacements_mm"], dP, atol=1e-5)      # float32 lattice points
+    assert edit_net.edit_lattice_name(part.name) not in bpy.data.objects
+    assert not bpy.data.objects[names.lattice_name(part.name)].hide_viewport
+    zones.data.color_attributes[zones_mod.COLOR].data.foreach_get("color", col)
+    assert not np.all(np.isclose(col.reshape(-1, 4), zones_mod.OUTSIDE, atol=1e-6), axis=1).any()
+    after = snapshot()
+    assert after[part.name]["keys"] == before[part.name]["keys"] + ["PSE_edit_001"] or \
+        (not before[part.name]["keys"] and after[part.name]["keys"] == ["Basis", "PSE_edit_001"])
+
+
+@pytest.mark.parametrize("with_variants", [False, True])
+def test_discard_leaves_the_part_exactly_as_before(part, with_variants):
+    op = bpy.ops.pse.variants_generate if with_variants else bpy.ops.pse.zones_compute
+    assert op() == {"FINISHED"}
+    bpy.context.scene.frame_set(2)
+    before = snapshot()
+    me = part.data
+    state = (me.color_attributes.active_color_name, part.show_only_shape_key, part.active_shape_key_index)
+    keys_before = {k.name: _key(part, k.name) for k in me.shape_keys.key_blocks} if me.shape_keys else {}
+    assert bpy.ops.pse.edit_begin() == {"FINISHED"}
+    res = store.load_results(part)
+    J = int(np.flatnonzero(~res["frozen"])[0])
+    _move(part, {J: [0.0, 0.0, 0.5 * res["radii"][J]]})
+    assert part.pse.edit_rho > 0
+    assert bpy.ops.pse.edit_end(keep=False) == {"FINISHED"}
+    assert snapshot() == before
+    assert (me.color_attributes.active_color_name, part.show_only_shape_key, part.active_shape_key_index) == state
+    for name, co in keys_before.items():
+        np.testing.assert_array_equal(_key(part, name), co)
+    assert bpy.context.active_object == part
+
+
+def test_edit_needs_zones_and_one_session(part):
+    assert not bpy.ops.pse.edit_begin.poll()
+    with pytest.raises(ValueError, match="no zones yet"):
+        edit_net.begin(bpy.context, part)
+    assert bpy.ops.pse.zones_compute() == {"FINISHED"}
+    assert bpy.ops.pse.edit_begin() == {"FINISHED"}
+    with pytest.raises(ValueError, match="already being edited"):
+        edit_net.begin(bpy.context, part)
+    assert not bpy.ops.pse.edit_begin.poll()
+    assert bpy.ops.pse.edit_end(keep=False) == {"FINISHED"}
+    assert not bpy.ops.pse.edit_end.poll()
+
+
+def test_grabbing_a_point_in_edit_mode_moves_the_part(part, demo_geometry):
+    assert bpy.ops.pse.zones_compute() == {"FINISHED"}
+    assert bpy.ops.pse.edit_begin() == {"FINISHED"}
+    session = edit_net.session_of(part)
+    lat = bpy.data.objects[session.lattice]
+    lat_name = lat.name
+    bpy.ops.object.mode_set(mode="EDIT")
+    b = 5
+    for i, p in enumerate(lat.data.points):
+        p.select = i == b
+    bpy.ops.transform.translate(value=(0.0, 0.0, 0.5))        # G Z 0.5 (mm: the part is in mm)
+    bpy.context.view_layer.update()
+    J = int(session.order[b])
+    dP = np.zeros((len(session.radii), 3))
+    dP[J] = [0.0, 0.0, 0.5]
+    res = store.load_results(part)
+    np.testing.assert_allclose(_key(part, edit_net.EDIT_KEY), res["envelope"].deform(demo_geometry.vertices, dP),
+                               atol=2e-4)
+    assert bpy.ops.pse.edit_end(keep=True) == {"FINISHED"}     # leaves Edit Mode, keeps the edit
+    assert lat_name not in bpy.data.objects and "PSE_edit_001" in part.data.shape_keys.key_blocks
