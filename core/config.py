@@ -70,7 +70,7 @@ class ZonesConfig:
 class SamplingConfig:
     """``[sampling]``: stage II Monte Carlo."""
 
-    method: str = "gaussian"          # gaussian | uniform | sobol
+    method: str = "gaussian"          # gaussian | uniform | sobol | learned
     distribution: object = None       # for sobol: gaussian (default) | uniform
     truncate: object = None           # None = auto: truncated in worst_case, not in statistical
     samples: int = 10000              # Q, variants analysed
@@ -79,6 +79,7 @@ class SamplingConfig:
     target_yield: object = None       # e.g. 0.9973: calibrate radii to this part-level yield
     correlation_length: float = 0.0   # mm; 0 = independent control points
     chunk: int = 1024                 # samples per analysis chunk (memory, not results)
+    model: object = None              # method = "learned": learn.npz (relative to the preset)
 
 
 @dataclass
@@ -334,7 +335,18 @@ class StudyConfig:
         if z.sample_points is not None:
             _integer(z.sample_points, "zones.sample_points", minimum=1)
 
-        _choice(s.method, "sampling.method", METHODS)
+        _choice(s.method, "sampling.method", METHODS + ("learned",))
+        if s.method == "learned":
+            if not isinstance(s.model, str) or not s.model:
+                raise ValueError("sampling.method = 'learned' needs sampling.model, the learn.npz of a batch "
+                                 "(cli.py learn)")
+            for key, value, default in (("distribution", s.distribution, None), ("target_yield", s.target_yield, None),
+                                        ("correlation_length", s.correlation_length, 0.0)):
+                if value != default:
+                    raise ValueError(f"sampling.{key} does not apply to learned sampling (the model is the "
+                                     "distribution)")
+        elif s.model is not None:
+            raise ValueError("sampling.model applies to method = 'learned' only")
         if s.distribution is not None:
             _choice(s.distribution, "sampling.distribution", DISTRIBUTIONS)
             if s.method != "sobol" and s.distribution != s.method:

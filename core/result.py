@@ -51,6 +51,7 @@ class StudyResult:
     measure_summary: dict = field(default_factory=dict)    # name -> statistics
     free_mc: MonteCarloResult | None = None                # the free state beside a restrained study
     display: dict = field(default_factory=dict)            # how it is shown (e.g. {"exaggeration": 25.0})
+    learned: dict | None = None                            # learned sampling: the model and its outside share
 
     @property
     def displacements(self) -> np.ndarray:
@@ -126,6 +127,7 @@ class StudyResult:
             "material": None if self.free_mc is None else vars(self.reference.material),
             "measures": self.measure_summary,
             "display": dict(self.display),
+            "learned": self.learned,
             "eta_table": self.eta_rows,
             "timings_s": self.timings,
             "software": _versions(),

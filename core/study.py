@@ -31,6 +31,7 @@ from .calculix import Material, influence_coefficients, resolve_fixture
 from .reference import Reference, best_fit as best_fit_reference, locators as locator_reference
 from .reference import restrained as restrained_reference
 from .reference import nominal as nominal_reference, resolve_points
+from .learning import LearnedSampler, load_model, outside_zones_share
 from .sampling import Sampler, correlation_matrix
 from .tolerance import Limits, Tolerance
 from .zones import PSEWarning, eta_table, solve_radii
@@ -44,6 +45,7 @@ ETA_TABLE = (1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 4.5, 5.0, 6.0)
 #: Seed offsets of the independent sample sets (calibration check, eta table).
 CHECK_SEED_OFFSET = 1_000_003
 ETA_SEED_OFFSET = 2_000_003
+OUTSIDE_SEED_OFFSET = 3_000_017
 
 
 def run_study(config: StudyConfig, vertices, faces, groups=None, progress=None,
@@ -110,9 +112,23 @@ def run_study(config: StudyConfig, vertices, faces, groups=None, progress=None,
         messages.append(f"spatial correlation ({s.correlation_length:g} mm): statistical radii solved for "
                         f"correlated moves, {correlation_factor:.3f} x the independent ones (geometric mean)")
 
+    learned = model = None
+    if s.method == "learned":           # variants from a batch's distribution (core.learning)
+        model = load_model(_beside(config, s.model), env.g)
+
     def sampler(r, seed):
+        if model is not None:
+            return LearnedSampler(model, seed)
         return Sampler(r, eta=z.eta, method=s.method, distribution=s.distribution,
                        truncate=config.truncate, seed=seed, correlation=corr)
+
+    if model is not None:
+        share = outside_zones_share(LearnedSampler(model, s.seed + OUTSIDE_SEED_OFFSET), radii)
+        learned = {"model": str(s.model), "parts": model.parts, "modes": int(len(model.explained)),
+                   "explained": [float(e) for e in model.explained], "outside_zones_share": share}
+        if share > 0:
+            messages.append(f"design warning: {100 * share:.1f} % of the learned distribution's variants move a "
+                            "control point beyond its zone (the measured process varies more than the zones allow)")
 
     ref = prep.reference
     m_rows = np.array([m.signed_rows for m in prep.measures]) if prep.measures else None
@@ -169,7 +185,8 @@ def run_study(config: StudyConfig, vertices, faces, groups=None, progress=None,
     timings["total"] = time.perf_counter() - t_all
     return StudyResult(config, V, prep.faces, prep.normals, limits, env, zones, radii, radii_uncal, factor,
                        correlation_factor, mc, check, eta_rows, contributors, timings, messages,
-                       prep.mesh_problems, W, prep.t_joint_edges, ref, prep.measures, measures, free)
+                       prep.mesh_problems, W, prep.t_joint_edges, ref, prep.measures, measures, free,
+                       learned=learned)
 
 
 @dataclass
@@ -330,6 +347,13 @@ def solve_study_zones(config: StudyConfig, prep: PreparedStudy, correlation: boo
 
 
 # ---------------------------------------------------------------- pieces
+def _beside(config: StudyConfig, name):
+    """A file a preset names, relative to the preset's folder (the working folder without one)."""
+    from pathlib import Path
+    path = Path(name)
+    return path if path.is_absolute() else (Path(config.source).parent if config.source else Path.cwd()) / path
+
+
 def resolve_limits(config: StudyConfig, n: int, groups: dict) -> Limits:
     """The study's deviation limits on ``n`` vertices: the default, the regions, the exclusions."""
     spec = config.tolerance_spec()

@@ -120,7 +120,7 @@ def resolution_sweep(points, normals, tolerance, envelopes=None, mode="worst_cas
             zones = solve_radii(env, X, N, tolerance, mode=mode, eta=eta, max_radius=max_radius, weights=W)
         D = Sampler(zones.radii, eta=eta, truncate=(mode == "worst_case"), seed=seed).draw(samples)
         d = deviations(W, N, D)
-        fit = fit_measured(env, X, N, X + ref, np.full(env.g, 1e9), W)
+        fit = fit_measured(env, X, N, X + ref, np.full(env.g, 1e9), W, correspondence="vertices")
         r = zones.radii[~zones.frozen]
         rows.append({"label": label, "role": spec.get("role", "sweep"), "counts": list(counts), "basis": basis,
                      "degree": list(env.degrees),

@@ -6,9 +6,10 @@ Everything that touches ``bpy`` lives here and reaches the engine with
 
 import bpy
 
-from . import edit_net, operators, operators_edit, preferences, props, ui
+from . import edit_net, operators, operators_edit, operators_export, preferences, props, ui
 
-_CLASSES = preferences.CLASSES + props.CLASSES + operators.CLASSES + operators_edit.CLASSES + ui.CLASSES
+_CLASSES = (preferences.CLASSES + props.CLASSES + operators.CLASSES + operators_edit.CLASSES
+            + operators_export.CLASSES + ui.CLASSES)
 
 
 def register():
@@ -17,9 +18,11 @@ def register():
     props.register()
     edit_net.register()
     bpy.types.TOPBAR_MT_file_import.append(operators.menu_import)
+    bpy.types.TOPBAR_MT_file_export.append(operators_export.menu_export)
 
 
 def unregister():
+    bpy.types.TOPBAR_MT_file_export.remove(operators_export.menu_export)
     bpy.types.TOPBAR_MT_file_import.remove(operators.menu_import)
     edit_net.unregister()
     props.unregister()

@@ -12,8 +12,8 @@ FORMATS = {".inp": "abaqus", ".bdf": "nastran", ".nas": "nastran"}
 _SHELLS = {"triangle": 3, "triangle6": 3, "quad": 4, "quad8": 4, "quad9": 4}
 
 
-def read_deck(path) -> tuple[np.ndarray, list, list]:
-    """Nodes and shell faces of a deck.
+def read_deck(path, with_ids: bool = False) -> tuple:
+    """Nodes and shell faces of a deck (``with_ids``: and the node IDs of the vertices).
 
     Returns
     -------
@@ -22,6 +22,8 @@ def read_deck(path) -> tuple[np.ndarray, list, list]:
     faces : list of ndarray
         One (F, 3) array of triangles and / or one (F, 4) of quads (indices into vertices).
     notes : list of str
+    node_ids : ndarray (V,) int, with ``with_ids``
+        The deck's ID of each vertex (for exporting the deck with new coordinates).
 
     Raises
     ------
@@ -64,7 +66,19 @@ def read_deck(path) -> tuple[np.ndarray, list, list]:
     points = np.asarray(m.points, dtype=float)
     if points.shape[1] == 2:
         points = np.column_stack([points, np.zeros(len(points))])
-    return points[used], [remap[f] for f in faces], notes
+    if not with_ids:
+        return points[used], [remap[f] for f in faces], notes
+    from .. import core
+    ids = core.decks.node_ids(path, points)
+    return points[used], [remap[f] for f in faces], notes, ids[used]
+
+
+def source_info(path, mm_per_unit: float) -> dict:
+    """What a study records of the deck it was made from (``summary["part"]["source"]``)."""
+    import hashlib
+    path = Path(path)
+    return {"kind": "deck", "file": path.name, "suffix": path.suffix.lower(), "format": FORMATS[path.suffix.lower()],
+            "sha256": hashlib.sha256(path.read_bytes()).hexdigest(), "mm_per_unit": float(mm_per_unit)}
 
 
 def deck_material(path) -> dict | None:

@@ -22,7 +22,7 @@ from . import names
 
 #: Keys the panel has no widget for: shown read-only, kept and saved unchanged.
 NO_WIDGET = (("envelope", "knots"), ("envelope", "weights"), ("zones", "sample_points"),
-             ("sampling", "distribution"), ("sampling", "truncate"), ("sampling", "chunk"))
+             ("sampling", "distribution"), ("sampling", "truncate"), ("sampling", "chunk"), ("sampling", "model"))
 
 _cache: dict = {}
 

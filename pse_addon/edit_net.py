@@ -23,7 +23,8 @@ from bpy.app.handlers import persistent
 from mathutils import Matrix
 
 from .. import core
-from . import bridge_lattice, bridge_mesh, bridge_variants, bridge_zones, colormaps, config_store, heatmap, names, store
+from . import (bridge_lattice, bridge_mesh, bridge_variants, bridge_zones, colormaps, config_store, heatmap, names,
+               runner, store)
 
 EDIT_KEY = "PSE_edit"                    # the live edit (temporary)
 KEPT_KEY = "PSE_edit_{:03d}"             # an edit kept by End Edit (Keep)
@@ -90,14 +91,9 @@ def begin(context, part) -> Session:
     env = results["envelope"]
     V = geo.vertices
     W = env.weights(V, outside="clamp")
-    N = core.vertex_normals(V, geo.faces)
-    N = np.where(np.linalg.norm(N, axis=1)[:, None] == 0, [0.0, 0.0, 1.0], N)
+    N = runner.safe_normals(geo)
     limits = core.study.resolve_limits(cfg, len(V), geo.groups or {})
-    if cfg.reference.mode == "restrained":
-        # The restrained state would need CalculiX at every move: the edit shows the free shape.
-        reference = core.reference.nominal()
-    else:
-        reference = core.study.make_reference(cfg, env, W, V, N, limits.required, geo.groups or {}, geo.faces)
+    reference = runner.study_reference(cfg, env, W, geo, N)       # a restrained study: the free shape
     # Scene writes from here on.
     saved = _remember(part)
     bridge_variants.ensure_basis(part)

@@ -13,6 +13,8 @@ from .. import core
 from . import cae
 
 UNITS_MM = {"mm": 1.0, "m": 1000.0, "in": 25.4}
+NODE_ID = "cae_node_id"             # int point attribute: the deck's node ID of each vertex
+SOURCE = "pse_source_deck"          # object property: the deck a part was imported from
 POINT_FORMATS = (".xyz", ".csv", ".txt", ".npy")
 
 
@@ -56,7 +58,7 @@ def import_part(spec: str, scene):
         except (OSError, UnicodeDecodeError, struct.error, KeyError, IndexError, TypeError) as exc:
             raise ValueError(f"could not read {path.name}: {exc}") from None
     if ext in cae.FORMATS:
-        vertices, faces, notes = cae.read_deck(path)
+        vertices, faces, notes, node_ids = cae.read_deck(path, with_ids=True)
         bad = ~np.isfinite(vertices).all(axis=1)
         if bad.any():
             i = int(np.argmax(bad))
@@ -69,6 +71,7 @@ def import_part(spec: str, scene):
         obj = create_part_object(path.stem, vertices, faces, scene)
         scene.unit_settings.scale_length = saved
         obj["pse_import_notes"] = notes
+        mark_deck(obj, path, node_ids, None)
         return obj, None
     before = set(bpy.data.objects)
     try:
@@ -145,3 +148,22 @@ def _from_blend(path: Path, name: str, scene):
     if obj.name not in scene.collection.objects:
         scene.collection.objects.link(obj)
     return obj, mm
+
+
+def mark_deck(obj, path, node_ids, mm_per_deck_unit) -> None:
+    """Remember on a part imported from a deck its file, node IDs and unit (for exporting the deck).
+    ``mm_per_deck_unit`` None: the command line's ``--unit`` decides later."""
+    obj.data.attributes.new(NODE_ID, "INT", "POINT").data.foreach_set("value", np.asarray(node_ids, dtype=np.int32))
+    obj[SOURCE] = str(Path(path).resolve())
+    if mm_per_deck_unit is not None:
+        obj[SOURCE + "_mm"] = float(mm_per_deck_unit)
+
+
+def deck_node_ids(obj):
+    """The deck node IDs of a part imported from a CAE deck (None for other parts)."""
+    attr = obj.data.attributes.get(NODE_ID)
+    if attr is None or attr.data_type != "INT" or attr.domain != "POINT":
+        return None
+    ids = np.empty(len(obj.data.vertices), dtype=np.int32)
+    attr.data.foreach_get("value", ids)
+    return ids.astype(np.int64)

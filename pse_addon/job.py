@@ -20,12 +20,11 @@ import traceback
 from pathlib import Path
 
 import bpy
-import numpy as np
 
 from .. import core
-from . import bridge_mesh, cae, importers, render, report, runner, units
+from . import bridge_mesh, cae, importers, job_tools, render, report, runner, units
 
-EXIT_OK, EXIT_INTERNAL, EXIT_USAGE = 0, 1, 2
+from .job_output import _OUTPUT, EXIT_INTERNAL, EXIT_OK, EXIT_USAGE, _Bar, say
 
 
 class UsageError(ValueError):
@@ -85,6 +84,11 @@ def parser() -> argparse.ArgumentParser:
     fit.add_argument("--out", help="output folder (default STUDY/fit)")
     fit.add_argument("--overwrite", action="store_true", help="replace an earlier fit in --out")
     fit.add_argument("--noise", type=float, default=0.01, help="measurement noise, mm (capture threshold)")
+    fit.add_argument("--register", action="store_true",
+                     help="also find the scan's rigid placement (best fit first, then with the control moves)")
+    fit.add_argument("--correspondence", choices=["auto", "vertices", "scan"], default="auto",
+                     help="vertices: the measured mesh has the part's vertices in order; scan: point to surface; "
+                          "auto (default): vertices only for the part's own mesh (the same faces)")
 
     ops = sub.add_parser("operations", help="variants of a manufacturing operation, inside a study's zones")
     ops.add_argument("study", help="study folder (written by run)")
@@ -97,6 +101,24 @@ def parser() -> argparse.ArgumentParser:
     ops.add_argument("--out", help="output folder (default STUDY/operations_PATTERN)")
     ops.add_argument("--overwrite", action="store_true", help="replace earlier operation variants in --out")
 
+    ln = sub.add_parser("learn", help="learn the variation of a batch of measured parts: mean, covariance, modes")
+    ln.add_argument("study", help="study folder (written by run)")
+    ln.add_argument("--measured", required=True, help="folder of measured parts (meshes or point clouds)")
+    ln.add_argument("--unit", choices=sorted(importers.UNITS_MM), help="unit of the measured files (default mm)")
+    ln.add_argument("--register", action="store_true", help="register each scan (rigid placement) while fitting")
+    ln.add_argument("--noise", type=float, default=0.01, help="measurement noise, mm")
+    ln.add_argument("--out", help="output folder (default STUDY/learn)")
+    ln.add_argument("--overwrite", action="store_true", help="replace an earlier learning in --out")
+
+    ex = sub.add_parser("export", help="write a study's variants for CAE or CAD (one file per variant + the nominal)")
+    ex.add_argument("study", help="study folder (written by run)")
+    ex.add_argument("--format", required=True, choices=list(core.export.FORMATS),
+                    help="inp / bdf: the study's own deck with new node coordinates; stl, ply, obj; csv")
+    ex.add_argument("--variants", help="which variants, e.g. 1-10,25 (default: all)")
+    ex.add_argument("--out", help="output folder (default STUDY_FORMAT beside the study)")
+    ex.add_argument("--overwrite", action="store_true", help="replace an earlier export in --out")
+    ex.add_argument("--deck", help="the study's deck, where it is not in the study folder")
+
     sw = sub.add_parser("sweep", help="resolution sweep: counts 2..6, Bezier and B-spline envelopes")
     sw.add_argument("preset", help="study preset (TOML): tolerance and zone settings")
     sw.add_argument("--mesh", help="part (default: the built-in hinge plate)")
@@ -106,38 +128,6 @@ def parser() -> argparse.ArgumentParser:
     sw.add_argument("--out", default="out/sweep", help="output folder (default out/sweep)")
     sw.add_argument("--overwrite", action="store_true", help="replace an earlier sweep in --out")
     return p
-
-
-#: Command-line output: "quiet" keeps warnings, errors and the result (set by main for this process).
-_OUTPUT = {"quiet": False}
-
-
-def say(text: str, result: bool = False) -> None:
-    """One line of the command line's output (dropped with --quiet unless it is a result or a warning)."""
-    if _OUTPUT["quiet"] and not result and not text.startswith(("warning", "note")):
-        return
-    print(text, flush=True)
-
-
-class _Bar:
-    """A progress line for a long phase: redrawn in place on a terminal, a few lines otherwise."""
-
-    def __init__(self, label, total):
-        self.label, self.total, self.t0, self.next = label, max(1, int(total)), time.perf_counter(), 0.5
-        self.tty = sys.stdout.isatty() and not _OUTPUT["quiet"]
-
-    def __call__(self, done, total=None):
-        frac = done / self.total
-        elapsed = time.perf_counter() - self.t0
-        if self.tty:
-            bar = "#" * int(24 * frac)
-            end = "\n" if done >= self.total else ""
-            sys.stdout.write(f"\r  {self.label} [{bar:<24}] {done}/{self.total} ({elapsed:.1f} s){end}")
-            sys.stdout.flush()
-        elif done == 0 or done >= self.total or frac >= self.next:
-            say(f"  {self.label} {done}/{self.total} ({elapsed:.1f} s)")
-            if done:
-                self.next = 1.01 if frac >= 0.5 else 0.5
 
 
 def main(argv) -> int:
@@ -151,11 +141,15 @@ def main(argv) -> int:
             args.resolution = _resolution_arg(args.resolution)
             return _run(args, t0)
         if args.command == "fit":
-            return _fit(args, t0)
+            return job_tools.fit(args, t0)
         if args.command == "operations":
             if args.count < 1:
                 raise UsageError("--count must be >= 1")
-            return _operations(args, t0)
+            return job_tools.operations(args, t0)
+        if args.command == "export":
+            return job_tools.export(args, t0)
+        if args.command == "learn":
+            return job_tools.learn(args, t0)
         if args.max_count < 2 or args.samples < 1:
             raise UsageError("--max-count must be >= 2 and --samples >= 1")
         return _sweep(args, t0)
@@ -203,6 +197,7 @@ def _run(args, t0) -> int:
         say(f"  display: deformation x {result.display['exaggeration']:g}"
             f"{' (auto)' if exaggerate == 'auto' else ''}")
         bundle = result.bundle()
+        _record_deck(args, part, scene, bundle, tmp)
         bundle.write_files(tmp)
         images = {}
         if not args.no_render:
@@ -229,6 +224,20 @@ def _run(args, t0) -> int:
     files = [f"{p.name}{'/' if p.is_dir() else ''}" for p in sorted(out.iterdir()) if not p.name.startswith(".")]
     say(f"wrote {args.out}/ in {time.perf_counter() - t0:.1f} s: {', '.join(files)}", result=True)
     return EXIT_OK
+
+
+def _record_deck(args, part, scene, bundle, tmp: Path) -> None:
+    """A study made from a CAE deck keeps the deck (a copy, with its SHA-256) and its node IDs, so
+    that ``export --format inp|bdf`` writes that deck with new coordinates."""
+    if not args.mesh or Path(args.mesh).suffix.lower() not in cae.FORMATS:
+        return
+    ids = importers.deck_node_ids(part)
+    if ids is None or len(ids) != len(bundle.vertices):
+        return
+    info = cae.source_info(args.mesh, units.mm_per_unit(scene))
+    bundle.arrays["node_ids"] = ids
+    bundle.summary["part"]["source"] = info
+    shutil.copyfile(args.mesh, tmp / core.export.SOURCE_DECK.format(info["suffix"]))
 
 
 def _resolution_arg(text):
@@ -341,92 +350,6 @@ def _sweep_rows(cfg, vertices, normals, limits, max_count=6, samples=300):
                                        mode=z.mode, eta=z.eta, max_radius=z.max_radius or None,
                                        padding=cfg.envelope.padding, samples=samples, seed=cfg.sampling.seed,
                                        frame=cfg.envelope.frame)
-
-
-def _read_points(spec, unit, scene):
-    """A measured part as points (N, 3) in mm: a mesh (its vertices) or a point cloud file."""
-    ext = Path(spec).suffix.lower()
-    if ext in importers.POINT_FORMATS:
-        return importers.read_points(spec, importers.UNITS_MM[unit or "mm"])
-    obj, file_mm = importers.import_part(spec, scene)
-    co = np.empty(len(obj.data.vertices) * 3, dtype=np.float32)
-    obj.data.vertices.foreach_get("co", co)
-    scale = importers.UNITS_MM[unit] if unit else (file_mm or 1.0)
-    return co.reshape(-1, 3).astype(float) * scale
-
-
-def _fit(args, t0) -> int:
-    study = Path(args.study).resolve()
-    bundle = core.load_study(study)
-    core.output.check_output(Path(args.out).resolve() if args.out else study / "fit", args.overwrite)
-    bpy.ops.wm.read_homefile(use_empty=True)
-    measured = _read_points(args.measured, args.unit, bpy.context.scene)
-    say(f"PSE Variation: fitting {len(measured)} measured points to the study in {args.study}")
-    env = bundle.envelope
-    fit = core.fitting.fit_measured(env, bundle.vertices, bundle.normals, measured, bundle.radii,
-                                    variants=bundle.displacements, noise_mm=args.noise)
-    out = Path(args.out).resolve() if args.out else study / "fit"
-    with core.output.staging_folder(out, kind="fit", overwrite=args.overwrite) as tmp:
-        info = fit.to_json()
-        if fit.nearest_variant is not None:
-            info["nearest_variant_key"] = f"PSE_{fit.nearest_variant + 1:04d}"   # frame = index + 1
-        info["study"] = str(study)
-        (tmp / "fit.json").write_text(json.dumps(info, indent=2) + "\n", encoding="utf-8")
-        np.savez_compressed(tmp / "fit.npz", displacements=fit.displacements, residual=fit.residual,
-                            free_displacements=fit.free_displacements)
-    say(f"{fit.mode} fit: residual RMS {fit.residual_rms_mm:.4f} mm (max {fit.residual_max_mm:.4f}); "
-        f"unconstrained {fit.free_rms_mm:.4f} mm; {'captured' if fit.captured else 'NOT captured'} by the zones")
-    for v in fit.violations[:5]:
-        say(f"  zone of P{''.join(map(str, v['ijk']))} exceeded: {v['displacement_mm']:.3f} mm > "
-            f"{v['radius_mm']:.3f} mm")
-    if fit.nearest_variant is not None:
-        say(f"  nearest simulated variant: {fit.nearest_variant + 1} ({fit.nearest_variant_rms_mm:.4f} mm RMS)")
-    say(f"wrote {out}/fit.json, fit.npz in {time.perf_counter() - t0:.1f} s")
-    return EXIT_OK
-
-
-def _operations(args, t0) -> int:
-    study = Path(args.study).resolve()
-    bundle = core.load_study(study)
-    core.output.check_output(Path(args.out).resolve() if args.out else study / f"operations_{args.pattern}",
-                             args.overwrite)
-    env = bundle.envelope
-    ops = core.operations
-    U = ops.pattern(env, args.pattern, axis=args.axis, direction=args.direction,
-                    frozen=bundle.frozen.astype(bool))
-    W = env.weights(bundle.vertices)
-    ref = bundle.reference(W)                       # deviations as the study measures them
-    lower = np.where(bundle.required, bundle.tol_lower, -np.inf)
-    upper = np.where(bundle.required, bundle.tol_upper, np.inf)
-    d_unit = ref.deviations(W, bundle.normals, bundle.vertices, U[None])[:, 0]
-    a_zone = ops.max_amplitude(U, bundle.radii)
-    a_limit = ops.limit_amplitude(d_unit, lower, upper, bundle.required)
-    amplitude = a_limit if args.to_limit else a_zone
-    D, amps = ops.operation_variants(U, bundle.radii, args.count, amplitude)
-    d = np.outer(d_unit, amps)                      # deviations are linear in the amplitude
-    req = bundle.required
-    ratio = np.where(d >= 0, d / np.where(req, upper, 1.0)[:, None], d / np.where(req, lower, -1.0)[:, None])
-    rho = np.max(np.where(req[:, None], ratio, 0.0), axis=0)
-    outside = ops.outside_zones(U, bundle.radii, a_limit, env)
-    out = Path(args.out).resolve() if args.out else study / f"operations_{args.pattern}"
-    note = (f"at the limit amplitude {len(outside)} control points leave their zones: the operation then is a "
-            "variation the zones would not have generated" if outside else
-            "the limit amplitude stays inside every zone")
-    with core.output.staging_folder(out, kind="operations", overwrite=args.overwrite) as tmp:
-        np.savez_compressed(tmp / "operations.npz", displacements=D, amplitudes=amps, pattern=U, rho=rho)
-        (tmp / "operations.json").write_text(json.dumps({
-            "pattern": args.pattern, "count": args.count, "reference": ref.mode,
-            "scaled_to": "limit" if args.to_limit else "zones",
-            "zone_amplitude_mm": a_zone, "limit_amplitude_mm": a_limit,
-            "max_amplitude_mm": float(amps[-1]), "amplitudes_mm": amps.tolist(), "rho": rho.tolist(),
-            "all_conform": bool(np.all(rho <= 1.0 + 1e-9)),
-            "outside_zones_at_limit": outside, "note": note}, indent=2) + "\n", encoding="utf-8")
-    say(f"{args.count} {args.pattern} variants, amplitude up to {amps[-1]:.3f} mm "
-        f"({'to the tolerance limit' if args.to_limit else 'inside every zone'}; zones allow {a_zone:.3f} mm, "
-        f"the tolerance {a_limit:.3f} mm); largest rho {rho.max():.3f}")
-    say(f"note: {note}")
-    say(f"wrote {out}/operations.json, operations.npz in {time.perf_counter() - t0:.1f} s")
-    return EXIT_OK
 
 
 def _sweep(args, t0) -> int:

@@ -299,6 +299,8 @@ class PSE_OT_measured_fit(_PSEOperator, bpy.types.Operator):
     bl_label = "Fit Measured Part"
 
     noise: FloatProperty(name="Noise (mm)", default=0.01, min=0.0, description="Measurement noise, mm")
+    register: BoolProperty(name="Register", default=False,
+                           description="Also find the measured part's rigid placement (a scan not aligned to the part)")
 
     @classmethod
     def poll(cls, context):
@@ -309,10 +311,9 @@ class PSE_OT_measured_fit(_PSEOperator, bpy.types.Operator):
         others = [o for o in context.selected_objects if o is not part and o.type == "MESH"]
         if len(others) != 1:
             raise ValueError("select exactly one measured mesh, then the part (active)")
-        fit = runner.measured_fit(context, part, others[0], self.noise)
-        verdict = "captured by the zones" if fit.captured else "NOT captured by the zones"
-        self.report({"INFO"}, f"fit residual RMS {fit.residual_rms_mm:.4f} mm (max {fit.residual_max_mm:.4f}); "
-                              f"{verdict}; shape key {names.FIT_KEY}")
+        fit = runner.measured_fit(context, part, others[0], self.noise, self.register)
+        self.report({"INFO"} if fit.captured else {"WARNING"},
+                    f"{fit.verdict}: {fit.reason}; shape key {names.FIT_KEY}")
         for v in fit.violations[:3]:
             self.report({"WARNING"}, f"zone of P{''.join(map(str, v['ijk']))} exceeded: "
                                      f"{v['displacement_mm']:.3f} > {v['radius_mm']:.3f} mm")
@@ -364,11 +365,12 @@ class PSE_OT_import_cae(_PSEOperator, ImportHelper, bpy.types.Operator):
 
     def run(self, context, progress):
         from . import cae, bridge_mesh, importers
-        vertices, faces, notes = cae.read_deck(self.filepath)
+        vertices, faces, notes, node_ids = cae.read_deck(self.filepath, with_ids=True)
         scene = context.scene
         mm = importers.UNITS_MM[self.unit]
         obj = bridge_mesh.create_part_object(Path(self.filepath).stem, vertices * mm, faces, scene,
                                              collection=context.collection)
+        importers.mark_deck(obj, self.filepath, node_ids, mm)
         context.view_layer.objects.active = obj
         obj.select_set(True)
         self.note(notes)

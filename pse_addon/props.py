@@ -337,7 +337,9 @@ class PSE_Settings(bpy.types.PropertyGroup):
                    description="Variants kept as shape keys (frame f shows variant f)")
     sampling: _enum("sampling", "method", [("gaussian", "Gaussian", "sigma = r / eta"),
                                            ("uniform", "Uniform", "Uniform in the ball"),
-                                           ("sobol", "Sobol", "Scrambled Sobol points")], name="Sampling")
+                                           ("sobol", "Sobol", "Scrambled Sobol points"),
+                                           ("learned", "Learned", "From a batch of measured parts: the preset's "
+                                            "sampling.model (cli.py learn)")], name="Sampling")
     seed: _int("sampling", "seed", name="Seed", soft_min=0)
     use_target_yield: BoolProperty(name="Calibrate", get=_use_target_get, set=_use_target_set,
                                    description="Scale the radii to a part-level yield")

@@ -319,7 +319,6 @@ def render_envelope(scene, part, folder: Path, exaggeration: float, rho) -> dict
     Returns {"envelope": path, "envelope_variant": path, "variant": frame}.
     """
     zones = bridge_zones.find_zones(part)
-    nets = bridge_net.find_nets(part)
     ghost = bridge_ghost.find_ghost(part)
     ghost_hidden = [(ghost, ghost.hide_render)] if ghost is not None else []
     key = part.data.shape_keys

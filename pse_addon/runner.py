@@ -218,6 +218,22 @@ def exaggeration_for(result, deviations, exaggerate="auto") -> float:
     return core.study.auto_exaggeration(float(np.max(np.abs(deviations))) if np.size(deviations) else 0.0, size)
 
 
+def safe_normals(geo) -> np.ndarray:
+    """Vertex normals (V, 3) of a read part; +z where a vertex has none (it is then not required)."""
+    N = core.vertex_normals(geo.vertices, geo.faces)
+    return np.where(np.linalg.norm(N, axis=1)[:, None] == 0, [0.0, 0.0, 1.0], N)
+
+
+def study_reference(cfg, env, W, geo, normals):
+    """The deviation reference of the part's study, built from the scene. A restrained study gives
+    the free state's (nominal): its restrained state would need CalculiX at every call."""
+    if cfg.reference.mode == "restrained":
+        return core.reference.nominal()
+    limits = core.study.resolve_limits(cfg, len(geo.vertices), geo.groups or {})
+    return core.study.make_reference(cfg, env, W, geo.vertices, normals, limits.required, geo.groups or {},
+                                     geo.faces)
+
+
 def preferences_ccx():
     """The CalculiX executable set in the add-on's preferences (None: PSE_CCX, then the PATH)."""
     addon = bpy.context.preferences.addons.get(__package__.rsplit(".", 1)[0])
@@ -298,7 +314,7 @@ def _study_inputs(context, part):
     return results, geo, env, W, N
 
 
-def measured_fit(context, part, measured_obj, noise_mm=0.01):
+def measured_fit(context, part, measured_obj, noise_mm=0.01, register=False):
     """Fit the zones to a measured object: a PSE_fit shape key and a residual heat map."""
     if measured_obj is None or measured_obj.type != "MESH":
         raise ValueError("select the measured part (a mesh), then the part (active)")
@@ -308,6 +324,7 @@ def measured_fit(context, part, measured_obj, noise_mm=0.01):
     try:
         co = np.empty(len(me.vertices) * 3, dtype=np.float32)
         me.vertices.foreach_get("co", co)
+        measured_faces = bridge_mesh.faces_of(me) if len(me.polygons) else None
     finally:
         ev.to_mesh_clear()
     if not len(co):
@@ -316,8 +333,15 @@ def measured_fit(context, part, measured_obj, noise_mm=0.01):
     M = np.array(part.matrix_world.inverted() @ measured_obj.matrix_world)
     pts = co.reshape(-1, 3).astype(float) @ M[:3, :3].T + M[:3, 3]
     pts *= geo.mm_per_unit
+    same = (measured_faces is not None and len(pts) == len(geo.vertices)
+            and np.asarray(measured_faces).shape == np.asarray(geo.faces).shape
+            and np.array_equal(measured_faces, geo.faces))          # the part's own mesh: its vertices correspond
+    limits = core.study.resolve_limits(config_store.config_of(part), len(geo.vertices), geo.groups or {})
+    req = limits.required
+    limit = float(np.max(np.maximum(-limits.lower[req], limits.upper[req]))) if req.any() else None
     fit = core.fit_measured(env, geo.vertices, N, pts, results["radii"], weights=W,
-                            variants=results.get("displacements"), noise_mm=noise_mm)
+                            variants=results.get("displacements"), noise_mm=noise_mm, faces=geo.faces,
+                            correspondence="vertices" if same else "scan", register=register, limit_mm=limit)
     # Scene writes from here on.
     mm = geo.mm_per_unit
     bridge_variants.ensure_basis(part)

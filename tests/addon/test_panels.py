@@ -138,3 +138,12 @@ def test_the_file_import_menu_entries_draw():
     ext("pse_addon.operators").menu_import(holder, bpy.context)
     assert [c for c in holder.layout.calls if c[0] == "operator"] == [("operator", "pse.import_cae"),
                                                                        ("operator", "pse.import_scan")]
+
+
+def test_the_file_export_menu_entry_and_its_dialog_draw(part):
+    from recording_layout import _Holder
+
+    holder = _Holder(bpy.types.TOPBAR_MT_file_export)
+    ext("pse_addon.operators_export").menu_export(holder, bpy.context)
+    assert [c for c in holder.layout.calls if c[0] == "operator"] == [("operator", "pse.export_variants")]
+    assert not bpy.ops.pse.export_variants.poll()                # no variants yet

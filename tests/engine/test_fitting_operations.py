@@ -29,7 +29,7 @@ def test_recover_a_known_move_from_corresponding_vertices_within_the_noise(setup
     part, X, N, env, W, zones, dP = setup
     rng = np.random.default_rng(0)
     measured = X + W @ dP + rng.normal(scale=0.01, size=X.shape)
-    fit = fit_measured(env, X, N, measured, zones.radii, W)
+    fit = fit_measured(env, X, N, measured, zones.radii, W, correspondence="vertices")
     assert fit.mode == "vertices" and fit.captured and not fit.violations
     shape_err = np.sqrt(np.mean(np.sum(np.asarray(W @ (fit.displacements - dP)) ** 2, axis=1)))
     assert shape_err < 0.01                                        # below the measurement noise
@@ -41,7 +41,7 @@ def test_a_move_beyond_the_zones_is_not_captured_and_names_the_violated_zones(se
     part, X, N, env, W, zones, dP = setup
     far = dP.copy()
     far[0] = 3.0 * zones.radii[0] * far[0] / np.linalg.norm(far[0])
-    fit = fit_measured(env, X, N, X + W @ far, zones.radii, W)
+    fit = fit_measured(env, X, N, X + W @ far, zones.radii, W, correspondence="vertices")
     assert not fit.captured
     assert fit.residual_rms_mm > 3 * fit.free_rms_mm
     assert fit.violations and fit.violations[0]["J"] == 0
@@ -54,9 +54,11 @@ def test_scan_with_other_sampling_matched_by_closest_points(setup):
     rng = np.random.default_rng(1)
     scan = fine.vertices + env.weights(fine.vertices) @ dP + rng.normal(scale=0.01, size=fine.vertices.shape)
     scan = scan[rng.permutation(len(scan))]                       # unordered
-    fit = fit_measured(env, X, N, scan, zones.radii, W)
+    fit = fit_measured(env, X, N, scan, zones.radii, W, faces=part.faces)
     assert fit.mode == "scan" and fit.captured
-    assert normal_shape_error(W, N, fit.displacements, dP) < 0.01
+    # Point to surface: the fine scan's points between the coarse model's vertices see its chord error
+    # on the bends (a 2 mm chord on a 4 mm radius sags 0.1 mm), which the fit partly follows.
+    assert normal_shape_error(W, N, fit.displacements, dP) < 0.02
     assert fit.residual_rms_mm < 0.02
 
 
@@ -64,7 +66,7 @@ def test_nearest_simulated_variant(setup):
     part, X, N, env, W, zones, dP = setup
     variants = Sampler(zones.radii, seed=4).draw(6)
     variants[4] = dP
-    fit = fit_measured(env, X, N, X + W @ dP, zones.radii, W, variants=variants)
+    fit = fit_measured(env, X, N, X + W @ dP, zones.radii, W, variants=variants, correspondence="vertices")
     assert fit.nearest_variant == 4 and fit.nearest_variant_rms_mm < 0.01
 
 
@@ -79,7 +81,7 @@ def test_bad_measurements_get_a_clear_message(setup, measured, match):
     M = {"far": X + [500.0, 0.0, 0.0], "metres": X / 1000.0, "empty": np.zeros((0, 3)),
          "nan": np.where(np.arange(len(X))[:, None] == 3, np.nan, X)}[measured]
     with pytest.raises(ValueError, match=match):
-        fit_measured(env, X, N, M, zones.radii, W)
+        fit_measured(env, X, N, M, zones.radii, W, faces=part.faces)
 
 
 @pytest.mark.parametrize("kind", PATTERNS)

@@ -1,0 +1,206 @@
+"""CAE decks (Abaqus / CalculiX ``.inp``, Nastran ``.bdf`` / ``.nas``) as text: where their nodes
+are, and the same deck with new node coordinates and every other line kept byte for byte.
+
+The reader of shells (meshio, in the Blender extension) gives the geometry; this module keeps the
+deck itself, so that an exported variant runs in the solver that made the deck. Decks are handled
+as bytes decoded as Latin-1 (one character per byte), so a round trip is exact whatever the
+encoding and line endings.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+FORMATS = {".inp": "abaqus", ".bdf": "nastran", ".nas": "nastran"}
+
+
+@dataclass
+class DeckNode:
+    """A node card: its line numbers (a Nastran large-field card has two), ID and coordinates (deck units)."""
+
+    lines: tuple
+    node_id: int
+    xyz: tuple
+    style: str          # "abaqus", "free", "small", "large"
+
+
+def read_text(path) -> str:
+    return Path(path).read_bytes().decode("latin-1")
+
+
+def _split(text: str) -> list:
+    return text.splitlines(keepends=True)
+
+
+def _ending(line: str) -> str:
+    stripped = line.rstrip("\r\n")
+    return line[len(stripped):]
+
+
+def scan_nodes(text: str, fmt: str) -> list:
+    """Node cards of a deck in file order.
+
+    Raises
+    ------
+    ValueError
+        A node card that cannot be read, or nodes the deck takes from another file.
+    """
+    lines = _split(text)
+    return _scan_abaqus(lines) if fmt == "abaqus" else _scan_nastran(lines)
+
+
+def _scan_abaqus(lines) -> list:
+    nodes, in_nodes = [], False
+    for i, raw in enumerate(lines):
+        line = raw.strip()
+        if not line or line.startswith("**"):
+            continue
+        if line.startswith("*"):
+            key = line.upper().replace(" ", "")
+            in_nodes = key.startswith("*NODE") and not key.startswith("*NODEOUTPUT") \
+                and not key.startswith("*NODEPRINT") and not key.startswith("*NODEFILE")
+            if in_nodes and "INPUT=" in key:
+                raise ValueError("the deck reads its nodes from another file (*NODE, INPUT=): "
+                                 "merge it into the deck to export")
+            continue
+        if in_nodes:
+            fields = [f.strip() for f in line.split(",")]
+            try:
+                coords = tuple(float(f) if f else 0.0 for f in fields[1:4]) + (0.0,) * (4 - len(fields[:4]))
+                nodes.append(DeckNode((i,), int(fields[0]), coords[:3], "abaqus"))
+            except ValueError:
+                raise ValueError(f"line {i + 1}: not a node line: {line[:60]!r}") from None
+    return nodes
+
+
+_NASTRAN_REAL = re.compile(r"^([+-]?(?:\d+\.?\d*|\.\d+))([+-]\d+)$")
+
+
+def nastran_float(field: str) -> float:
+    """A Nastran real: ``1.5``, ``1.5E-3``, ``1.5D-3`` or the short ``1.5-3``; blank is 0."""
+    s = field.strip().upper().replace("D", "E")
+    if not s:
+        return 0.0
+    m = _NASTRAN_REAL.match(s)
+    if m and "E" not in s:
+        s = f"{m.group(1)}E{m.group(2)}"
+    return float(s)
+
+
+def _fixed(line: str, width: int, count: int, start: int = 8) -> list:
+    body = line.rstrip("\r\n")
+    return [body[start + k * width: start + (k + 1) * width] for k in range(count)]
+
+
+def _scan_nastran(lines) -> list:
+    nodes = []
+    i = 0
+    while i < len(lines):
+        line = lines[i]
+        head = line[:8].strip().upper()
+        try:
+            if line.upper().startswith("GRID") and "," in line.split("$")[0]:
+                fields = [f.strip() for f in line.rstrip("\r\n").split("$")[0].split(",")]
+                if fields[0].upper() == "GRID*":
+                    raise ValueError("large-field free-format GRID* cards are not supported")
+                xyz = tuple(nastran_float(fields[k]) if k < len(fields) else 0.0 for k in (3, 4, 5))
+                nodes.append(DeckNode((i,), int(fields[1]), xyz, "free"))
+            elif head == "GRID*":
+                f1 = _fixed(line, 16, 4)
+                nxt = lines[i + 1] if i + 1 < len(lines) else ""
+                if not nxt.startswith("*"):
+                    raise ValueError("GRID* without its continuation line")
+                f2 = _fixed(nxt, 16, 4)
+                xyz = (nastran_float(f1[2]), nastran_float(f1[3]), nastran_float(f2[0]))
+                nodes.append(DeckNode((i, i + 1), int(f1[0]), xyz, "large"))
+                i += 1
+            elif head == "GRID":
+                f = _fixed(line, 8, 5)
+                xyz = (nastran_float(f[2]), nastran_float(f[3]), nastran_float(f[4]))
+                nodes.append(DeckNode((i,), int(f[0]), xyz, "small"))
+        except (ValueError, IndexError) as exc:
+            raise ValueError(f"line {i + 1}: GRID card not read ({exc}): {line.strip()[:60]!r}") from None
+        i += 1
+    return nodes
+
+
+def _number(v: float, width: int | None = None) -> str:
+    """A coordinate to 1e-6 mm or better (12 significant digits; fits ``width`` when given)."""
+    text = f"{v:.12g}"
+    if width is None or len(text) <= width:
+        return text
+    for digits in range(11, 4, -1):
+        text = f"{v:.{digits}g}"
+        if len(text) <= width:
+            return text
+    raise ValueError(f"coordinate {v!r} does not fit a {width}-character field")
+
+
+def replace_nodes(text: str, fmt: str, coordinates: dict) -> str:
+    """The deck with the coordinates of the nodes in ``coordinates`` (node ID -> (3,), deck units)
+    replaced, and every other line (other nodes included) byte for byte.
+
+    Abaqus node lines keep their ID; Nastran free-field cards stay free field, large-field cards
+    large field, and small fixed-field cards become large-field cards (two lines: eight characters
+    cannot hold 1e-6 mm), with their other fields (CP, CD, PS, SEID) kept.
+    """
+    lines = _split(text)
+    nodes = scan_nodes(text, fmt)
+    out = list(lines)
+    for node in nodes:
+        xyz = coordinates.get(node.node_id)
+        if xyz is None:
+            continue
+        i = node.lines[0]
+        line = lines[i]
+        end = _ending(line)
+        x, y, z = (float(c) for c in xyz)
+        if node.style == "abaqus":
+            first = line.rstrip("\r\n").split(",")[0]
+            out[i] = f"{first}, {_number(x)}, {_number(y)}, {_number(z)}{end}"
+        elif node.style == "free":
+            body, comment = (line.rstrip("\r\n").split("$", 1) + [None])[:2]
+            fields = body.split(",")
+            fields += [""] * (6 - len(fields))
+            fields[3], fields[4], fields[5] = _number(x), _number(y), _number(z)
+            out[i] = ",".join(fields) + (f"${comment}" if comment is not None else "") + end
+        elif node.style == "large":
+            f1 = _fixed(line, 16, 4)
+            cont = lines[i + 1]
+            f2 = _fixed(cont, 16, 4)
+            tail1 = line.rstrip("\r\n")[72:]
+            out[i] = (line[:8] + f1[0] + f1[1] + f"{_number(x, 16):>16s}" + f"{_number(y, 16):>16s}"
+                      + tail1 + end)
+            out[i + 1] = (cont[:8] + f"{_number(z, 16):>16s}" + "".join(f2[1:]).rstrip()
+                          + cont.rstrip("\r\n")[72:] + _ending(cont))
+        else:   # small field -> large field
+            f = _fixed(line, 8, 8)
+            cp, cd, ps, seid = f[1].strip(), f[5].strip(), f[6].strip(), f[7].strip()
+            first = f"GRID*   {f[0].strip():<16s}{cp:<16s}{_number(x, 16):>16s}{_number(y, 16):>16s}"
+            second = f"*       {_number(z, 16):>16s}{cd:<16s}{ps:<16s}{seid:<16s}".rstrip()
+            out[i] = first + end + second + (end or "\n")
+    return "".join(out)
+
+
+def node_ids(path, points) -> np.ndarray:
+    """The IDs of the deck's nodes, in file order, checked against ``points`` (N, 3): the nodes a
+    shell reader returned for the same deck, in the same order.
+
+    Raises
+    ------
+    ValueError
+        The deck's node cards do not match the points (count or coordinates).
+    """
+    path = Path(path)
+    nodes = scan_nodes(read_text(path), FORMATS[path.suffix.lower()])
+    xyz = np.array([n.xyz for n in nodes], dtype=float).reshape(-1, 3)
+    P = np.asarray(points, dtype=float)
+    size = max(float(np.ptp(P, axis=0).max()) if len(P) else 1.0, 1.0)
+    if len(xyz) != len(P) or not np.allclose(xyz, P[:, :3], rtol=0.0, atol=1e-9 * size):
+        raise ValueError(f"{path.name}: its node cards do not match the nodes read ({len(xyz)} cards, "
+                         f"{len(P)} nodes)")
+    return np.array([n.node_id for n in nodes], dtype=np.int64)

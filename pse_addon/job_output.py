@@ -1,0 +1,41 @@
+"""What the command line prints: one line per phase, progress bars on long phases, ``--quiet``
+for scripts (warnings, errors and the result stay)."""
+
+from __future__ import annotations
+
+import sys
+import time
+
+EXIT_OK, EXIT_INTERNAL, EXIT_USAGE = 0, 1, 2
+
+
+#: Command-line output: "quiet" keeps warnings, errors and the result (set by main for this process).
+_OUTPUT = {"quiet": False}
+
+
+def say(text: str, result: bool = False) -> None:
+    """One line of the command line's output (dropped with --quiet unless it is a result or a warning)."""
+    if _OUTPUT["quiet"] and not result and not text.startswith(("warning", "note")):
+        return
+    print(text, flush=True)
+
+
+class _Bar:
+    """A progress line for a long phase: redrawn in place on a terminal, a few lines otherwise."""
+
+    def __init__(self, label, total):
+        self.label, self.total, self.t0, self.next = label, max(1, int(total)), time.perf_counter(), 0.5
+        self.tty = sys.stdout.isatty() and not _OUTPUT["quiet"]
+
+    def __call__(self, done, total=None):
+        frac = done / self.total
+        elapsed = time.perf_counter() - self.t0
+        if self.tty:
+            bar = "#" * int(24 * frac)
+            end = "\n" if done >= self.total else ""
+            sys.stdout.write(f"\r  {self.label} [{bar:<24}] {done}/{self.total} ({elapsed:.1f} s){end}")
+            sys.stdout.flush()
+        elif done == 0 or done >= self.total or frac >= self.next:
+            say(f"  {self.label} {done}/{self.total} ({elapsed:.1f} s)")
+            if done:
+                self.next = 1.01 if frac >= 0.5 else 0.5
