@@ -210,10 +210,12 @@ def read_frd(path, n_nodes: int) -> np.ndarray:
     return np.array(steps).reshape(len(steps), n_nodes, 3)
 
 
-def _run(ccx, folder: Path, job: str, progress=None) -> str:
-    """Run ccx in ``folder``; returns its output. Raises CalculixError with ccx's own message."""
+def _run(ccx, folder: Path, job: str, progress=None, threads=None) -> str:
+    """Run ccx in ``folder`` with ``threads`` (default: OMP_NUM_THREADS, else every core); returns its
+    output. Raises CalculixError with ccx's own message."""
+    from .threads import solver_threads
     proc = subprocess.Popen([ccx, "-i", job], cwd=folder, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True, env={**os.environ, "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "2")})
+                            text=True, env={**os.environ, "OMP_NUM_THREADS": solver_threads(threads)})
     lines = []
     try:
         for line in proc.stdout:
@@ -237,11 +239,13 @@ def _run(ccx, folder: Path, job: str, progress=None) -> str:
     return out
 
 
-def influence_coefficients(vertices, faces, material: Material, fixture, ccx=None, keep=None, progress=None):
+def influence_coefficients(vertices, faces, material: Material, fixture, ccx=None, keep=None, progress=None,
+                           threads=None):
     """``S`` (N, V, 3): the part's displacement for a unit move of each fixture DOF, the others held.
 
     One ccx run with N load cases. ``keep``: a folder that receives the deck, ccx's
-    messages and its results (``ccx/`` of a study). Returns (S, info)."""
+    messages and its results (``ccx/`` of a study); ``threads``: ccx's threads (default: the
+    environment's OMP_NUM_THREADS, else every core). Returns (S, info)."""
     ccx = find_ccx(ccx)
     X = np.asarray(vertices, dtype=float)
     N = len(fixture)
@@ -250,7 +254,7 @@ def influence_coefficients(vertices, faces, material: Material, fixture, ccx=Non
         folder = Path(tmp)
         write_deck(folder / "fixture.inp", X, faces, material, fixture, np.eye(N))
         t0 = time.perf_counter()
-        _run(ccx, folder, "fixture", progress)
+        _run(ccx, folder, "fixture", progress, threads)
         seconds = time.perf_counter() - t0
         U = read_frd(folder / "fixture.frd", len(X))
         if keep is not None:

@@ -224,14 +224,15 @@ def make_reference(config: StudyConfig, envelope, W, vertices, normals, required
     """The study's deviation reference (``[reference]``), built once.
 
     ``compliant``: options of the restrained analysis — ``ccx`` (path), ``keep``
-    (folder for the deck and ccx's messages), ``deck_material``, ``progress``."""
+    (folder for the deck and ccx's messages), ``deck_material``, ``progress``, ``threads``."""
     r = config.reference
     if r.mode == "restrained":
         opts = compliant or {}
         fixture = resolve_fixture(config.fixture.points, vertices, normals, groups, faces)
         material = study_material(config, opts.get("deck_material"))
         S, info = influence_coefficients(vertices, faces, material, fixture, ccx=opts.get("ccx"),
-                                         keep=opts.get("keep"), progress=opts.get("progress"))
+                                         keep=opts.get("keep"), progress=opts.get("progress"),
+                                         threads=opts.get("threads"))
         far = [f for f in fixture if f["snap_mm"] > 1.0]
         notes = [f"CalculiX: {info['load_cases']} fixture load cases on {info['nodes']} nodes in "
                  f"{info['seconds']:.1f} s (t = {material.thickness:g} mm, E = {material.E:g} MPa, "

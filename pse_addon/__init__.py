@@ -6,10 +6,10 @@ Everything that touches ``bpy`` lives here and reaches the engine with
 
 import bpy
 
-from . import edit_net, operators, operators_edit, operators_export, preferences, props, ui
+from . import edit_net, operators, operators_config, operators_edit, operators_export, preferences, props, ui
 
-_CLASSES = (preferences.CLASSES + props.CLASSES + operators.CLASSES + operators_edit.CLASSES
-            + operators_export.CLASSES + ui.CLASSES)
+_CLASSES = (preferences.CLASSES + props.CLASSES + operators.CLASSES + operators_config.CLASSES
+            + operators_edit.CLASSES + operators_export.CLASSES + ui.CLASSES)
 
 
 def register():

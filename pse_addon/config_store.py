@@ -109,18 +109,22 @@ def set_region_entries(data: dict, entries: list) -> None:
 
 
 def list_of(data: dict, which: str) -> list:
-    """The configuration's list behind a panel list: ``locators`` or ``measures``."""
+    """The configuration's list behind a panel list: ``locators``, ``measures`` or ``fixture_points``."""
     if which == "locators":
         return data.setdefault("reference", {}).setdefault("locators", [])
+    if which == "fixture_points":
+        return data.setdefault("fixture", {}).setdefault("points", [])
     return data.setdefault("measures", [])
 
 
 def sync_lists(part, data=None) -> None:
-    """Give ``part.pse.regions`` / ``locators`` / ``measures`` one (stateless) item per entry."""
+    """Give ``part.pse.regions`` / ``locators`` / ``measures`` / ``fixture_points`` one (stateless) item
+    per entry."""
     data = raw(part) if data is None else data
     for coll, n in ((part.pse.regions, len(region_entries(data))),
                     (part.pse.locators, len(list_of(data, "locators"))),
-                    (part.pse.measures, len(list_of(data, "measures")))):
+                    (part.pse.measures, len(list_of(data, "measures"))),
+                    (part.pse.fixture_points, len(list_of(data, "fixture_points")))):
         while len(coll) > n:
             coll.remove(len(coll) - 1)
         while len(coll) < n:

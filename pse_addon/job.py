@@ -55,6 +55,8 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--unit", choices=sorted(importers.UNITS_MM), help="unit of the mesh file (default mm)")
     run.add_argument("--out", default="out/study", help="output folder (default out/study)")
     run.add_argument("--overwrite", action="store_true", help="replace an earlier study in --out")
+    run.add_argument("--threads", type=int, default=0,
+                     help="threads of the engine's linear algebra and of CalculiX (default 0: all cores)")
     run.add_argument("--allow-large", action="store_true",
                      help="run a study above the size limits (its time and memory estimate)")
     run.add_argument("--samples", type=int, help="Q, variants analysed")
@@ -138,6 +140,8 @@ def main(argv) -> int:
         if args.command == "run":
             if args.frames < 1:
                 raise UsageError("--frames must be >= 1")
+            if args.threads < 0:
+                raise UsageError("--threads must be >= 0 (0: all cores)")
             args.resolution = _resolution_arg(args.resolution)
             return _run(args, t0)
         if args.command == "fit":
@@ -193,7 +197,8 @@ def _run(args, t0) -> int:
         compliant = {"ccx": args.ccx, "keep": tmp / "ccx",
                      "deck_material": cae.deck_material(args.mesh) if args.mesh else None}
         result, notes = runner.generate_variants(bpy.context, part, cfg, progress, allow_large=args.allow_large,
-                                                 mates=mates, compliant=compliant, exaggerate=exaggerate)
+                                                 mates=mates, compliant=compliant, exaggerate=exaggerate,
+                                                 threads=args.threads)
         say(f"  display: deformation x {result.display['exaggeration']:g}"
             f"{' (auto)' if exaggerate == 'auto' else ''}")
         bundle = result.bundle()

@@ -177,12 +177,13 @@ class PSE_OT_variants_generate(_Background, _PSEOperator, bpy.types.Operator):
     def run(self, context, progress):
         part = runner.part_from_context(context)
         return self.finish(context, runner.generate_variants(context, part, config_store.config_of(part), progress,
-                                                             allow_large=self.allow_large))
+                                                             allow_large=self.allow_large,
+                                                             exaggerate=runner.preferences_exaggeration()))
 
     def start(self, context, part):
         inputs = runner.study_inputs(context, part, config_store.config_of(part), self.allow_large)
         return (lambda progress: runner.compute_study(inputs, progress),
-                lambda result: runner.apply_study(context, part, inputs, result))
+                lambda result: runner.apply_study(context, part, inputs, result, runner.preferences_exaggeration()))
 
     def finish(self, context, done):
         result, notes = done

@@ -6,7 +6,7 @@ from __future__ import annotations
 import bpy
 from bpy.props import BoolProperty, EnumProperty, StringProperty
 
-from . import export_scene
+from . import export_scene, preferences
 from .operators import _PSEOperator
 from .operators_edit import edited_part
 
@@ -42,6 +42,7 @@ class PSE_OT_export_variants(_PSEOperator, bpy.types.Operator):
     def invoke(self, context, event):
         if self.directory:
             return self.execute(context)
+        self.directory = default_directory()
         context.window_manager.fileselect_add(self)
         return {"RUNNING_MODAL"}
 
@@ -61,6 +62,15 @@ class PSE_OT_export_variants(_PSEOperator, bpy.types.Operator):
                                               progress=lambda done, total: progress("export", done / total))
         self.report({"INFO"}, f"exported {len(files)} files ({files[0]}, ...) to {out}")
         return {"FINISHED"}
+
+
+def default_directory() -> str:
+    """Where the export's file browser starts: the preferences' folder, else the .blend's folder."""
+    import os
+    folder = getattr(preferences.get(), "default_folder", "")
+    if folder:
+        return bpy.path.abspath(folder)
+    return os.path.dirname(bpy.data.filepath) if bpy.data.filepath else ""
 
 
 def menu_export(self, context):

@@ -1,9 +1,10 @@
-"""Add-on preferences: where CalculiX is (used by the restrained analysis from the panel)."""
+"""Add-on preferences: the CalculiX executable, the engine's threads, the display exaggeration of new
+studies and the folder exports and saved presets start from — each read where it applies."""
 
 from __future__ import annotations
 
 import bpy
-from bpy.props import StringProperty
+from bpy.props import FloatProperty, IntProperty, StringProperty
 
 
 class PSE_AddonPreferences(bpy.types.AddonPreferences):
@@ -12,9 +13,29 @@ class PSE_AddonPreferences(bpy.types.AddonPreferences):
     ccx_path: StringProperty(name="CalculiX (ccx)", subtype="FILE_PATH", default="",
                              description="The ccx executable for the restrained analysis (empty: the PSE_CCX "
                                          "environment variable, then ccx on the PATH)")
+    threads: IntProperty(name="Threads", default=0, min=0, max=512,
+                         description="Threads of the engine's linear algebra and of CalculiX (0: all cores)")
+    exaggeration: FloatProperty(name="Deformation Scale", default=0.0, min=0.0, soft_max=500.0,
+                                description="Display exaggeration of new studies (0: automatic, the largest "
+                                            "deviation about 2 % of the part's size)")
+    default_folder: StringProperty(name="Default Folder", subtype="DIR_PATH", default="",
+                                   description="Where File > Export > PSE Variants starts (empty: the .blend's "
+                                               "folder)")
 
     def draw(self, context):
-        self.layout.prop(self, "ccx_path")
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        layout.prop(self, "ccx_path")
+        layout.prop(self, "threads")
+        layout.prop(self, "exaggeration")
+        layout.prop(self, "default_folder")
+
+
+def get():
+    """The add-on's preferences, or None (e.g. not installed as an extension)."""
+    addon = bpy.context.preferences.addons.get(__package__.rsplit(".", 1)[0])
+    return getattr(addon, "preferences", None) if addon is not None else None
 
 
 CLASSES = (PSE_AddonPreferences,)

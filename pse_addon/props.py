@@ -14,7 +14,7 @@ from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProp
 
 from .. import core
 from . import config_store as cs
-from .props_located import PSE_Locator, PSE_Measure
+from .props_located import PSE_FixturePoint, PSE_Locator, PSE_Measure
 
 DEFAULTS = core.StudyConfig()
 
@@ -296,10 +296,15 @@ class PSE_Settings(bpy.types.PropertyGroup):
     reference_mode: _enum("reference", "mode", [
         ("nominal", "Nominal", "Deviations along the normal in the CAD frame (the paper)"),
         ("best_fit", "Best fit", "After removing the least-squares rigid motion (form, ISO 1101 without datums)"),
-        ("locators", "Locators", "After the rigid motion that puts the part back on its locators (N-2-1)")],
+        ("locators", "Locators", "After the rigid motion that puts the part back on its locators (N-2-1)"),
+        ("restrained", "Restrained", "The compliant part clamped in its fixture (CalculiX)")],
         name="Reference")
     locators: CollectionProperty(type=PSE_Locator)
+    locator_index: IntProperty()
     measures: CollectionProperty(type=PSE_Measure)
+    measure_index: IntProperty()
+    fixture_points: CollectionProperty(type=PSE_FixturePoint)
+    fixture_index: IntProperty()
     # ------------------------------------------------------------ envelope
     counts: IntVectorProperty(name="Control points", size=3, soft_min=2, soft_max=12,
                               description="Control points along u, v, w", get=_counts_get, set=_counts_set)
@@ -384,7 +389,7 @@ class PSE_Settings(bpy.types.PropertyGroup):
     last_message: StringProperty(default="")
 
 
-CLASSES = (PSE_Region, PSE_Locator, PSE_Measure, PSE_Settings)
+CLASSES = (PSE_Region, PSE_Locator, PSE_Measure, PSE_FixturePoint, PSE_Settings)
 
 
 def register():

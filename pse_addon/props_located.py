@@ -1,5 +1,6 @@
-"""Locators and measures in the panel: stateless property groups, each item a view (get / set)
-of one entry of ``reference.locators`` or ``[[measures]]`` in the part's stored configuration."""
+"""Locators, measures and fixture points in the panel: stateless property groups, each item a view
+(get / set) of one entry of ``reference.locators``, ``[[measures]]`` or ``fixture.points`` in the
+part's stored configuration."""
 
 from __future__ import annotations
 
@@ -137,3 +138,19 @@ class PSE_Measure(_Located, bpy.types.PropertyGroup):
     mate: _entry_string("mate", drop_empty=True, name="Mate",
                         description="Mating surface for a gap: an object of the file, a file (command line) "
                                     "or builtin:hinge_mate")
+
+
+def _fixture_kind_get(self):
+    return 1 if _entry(self)[3].get("kind") == "clamp" else 0
+
+
+def _fixture_kind_set(self, value):
+    _entry_update(self, lambda e: {**e, "kind": ("locator", "clamp")[value]})
+
+
+class PSE_FixturePoint(_Located, bpy.types.PropertyGroup):
+    """A point of the assembly fixture (restrained state): a view of one entry of fixture.points."""
+
+    kind: EnumProperty(name="Kind", items=[("locator", "Locator", "Holds the part along its direction"),
+                                           ("clamp", "Clamp", "Clamps the part along its direction")],
+                       get=_fixture_kind_get, set=_fixture_kind_set)

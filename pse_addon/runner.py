@@ -19,7 +19,7 @@ import numpy as np
 
 from .. import core
 from . import (bridge_ghost, bridge_lattice, bridge_markers, bridge_mesh, bridge_net, bridge_variants, bridge_zones,
-               config_store, heatmap, legend, names, stash, store)
+               config_store, heatmap, legend, names, preferences, stash, store)
 
 
 class Progress:
@@ -121,33 +121,38 @@ class StudyInputs:
     mates: dict
     compliant: dict | None
     allow_large: bool
+    threads: int | None = None      # the engine's BLAS threads (None: as configured)
 
 
-def study_inputs(context, part, cfg, allow_large=False, mates=None, compliant=None) -> StudyInputs:
+def study_inputs(context, part, cfg, allow_large=False, mates=None, compliant=None, threads=None) -> StudyInputs:
     """Read the part, its mating objects and the CalculiX preference (touches bpy: main thread)."""
     geo = bridge_mesh.read_part(part, context.evaluated_depsgraph_get(), context.scene)
     bridge_variants.check_shape_keys(part)
     mates = scene_mates(part, cfg, geo.mm_per_unit) if mates is None else mates
+    threads = preferences_threads() if threads is None else (threads or None)
     if compliant is None and cfg.reference.mode == "restrained":
         compliant = {"ccx": preferences_ccx()}
-    return StudyInputs(geo, cfg, mates, compliant, allow_large)
+    if compliant is not None:
+        compliant = dict(compliant, threads=compliant.get("threads") or threads)
+    return StudyInputs(geo, cfg, mates, compliant, allow_large, threads)
 
 
 def compute_study(inputs: StudyInputs, progress=None):
     """The study itself: numpy, scipy and CalculiX only, no bpy (safe in a worker thread). A progress
     callback that raises :class:`Cancelled` stops it; the scene is untouched either way."""
     g = inputs.geo
-    return core.run_study(inputs.cfg, g.vertices, g.faces, g.groups, progress=progress,
-                          allow_large=inputs.allow_large, mates=inputs.mates, compliant=inputs.compliant)
+    with core.threads.limited(inputs.threads):
+        return core.run_study(inputs.cfg, g.vertices, g.faces, g.groups, progress=progress,
+                              allow_large=inputs.allow_large, mates=inputs.mates, compliant=inputs.compliant)
 
 
 def generate_variants(context, part, cfg, progress=None, allow_large=False, mates=None, compliant=None,
-                      exaggerate="auto"):
+                      exaggerate="auto", threads=None):
     """The whole study: zones, Q analysed variants, K kept on the timeline, heat maps.
 
     Returns (core.StudyResult, notes). The part's stored configuration
     becomes ``cfg`` (what ran is what the panel then shows)."""
-    inputs = study_inputs(context, part, cfg, allow_large, mates, compliant)
+    inputs = study_inputs(context, part, cfg, allow_large, mates, compliant, threads)
     result = compute_study(inputs, progress)
     return apply_study(context, part, inputs, result, exaggerate)
 
@@ -236,9 +241,17 @@ def study_reference(cfg, env, W, geo, normals):
 
 def preferences_ccx():
     """The CalculiX executable set in the add-on's preferences (None: PSE_CCX, then the PATH)."""
-    addon = bpy.context.preferences.addons.get(__package__.rsplit(".", 1)[0])
-    prefs = getattr(addon, "preferences", None) if addon is not None else None
-    return getattr(prefs, "ccx_path", "") or None
+    return getattr(preferences.get(), "ccx_path", "") or None
+
+
+def preferences_threads():
+    """The engine's threads set in the add-on's preferences (None: all cores)."""
+    return getattr(preferences.get(), "threads", 0) or None
+
+
+def preferences_exaggeration():
+    """The display exaggeration of new studies from the preferences: a number, or ``"auto"``."""
+    return getattr(preferences.get(), "exaggeration", 0.0) or "auto"
 
 
 def scene_mates(part, cfg, mm_per_unit) -> dict:

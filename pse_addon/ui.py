@@ -1,18 +1,30 @@
-"""The sidebar tab "PSE" in the 3D viewport: panels in the order of the workflow."""
+"""The sidebar tab "PSE" in the 3D viewport: panels in the order of the workflow, each with
+split property layouts (label left, field right, nothing truncated at the default sidebar width),
+lists (UIList) for regions, locators, measures and fixture points, and sub-panels where a panel
+would grow long."""
 
 from __future__ import annotations
+
+import json
 
 import bpy
 
 from . import config_store, names, presets
-from .units import mm_per_unit
 
 
 def _part(context):
+    """The part the panels show: the active mesh, or the part of an active lattice (the envelope or
+    the edit net)."""
     obj = context.active_object
     if obj is not None and obj.type == "LATTICE" and obj.parent is not None:
         return obj.parent
     return obj if obj is not None and obj.type == "MESH" else None
+
+
+def _split(layout):
+    layout.use_property_split = True
+    layout.use_property_decorate = False
+    return layout
 
 
 class PSE_MT_presets(bpy.types.Menu):
@@ -38,6 +50,50 @@ class _Panel:
         return _part(context) is not None
 
 
+# ------------------------------------------------------------------------------- lists
+class PSE_UL_regions(bpy.types.UIList):
+    """Tolerance regions: vertex group and kind per row (the active row's limits below the list)."""
+
+    bl_idname = "PSE_UL_regions"
+
+    def draw_item(self, context, layout, data, item, icon, active_data, active_propname, index=0):
+        row = layout.row(align=True)
+        row.label(text=item.group or "(no group)", icon="GROUP_VERTEX")
+        row.label(text=item.bl_rna.properties["kind"].enum_items[item.kind].name)
+
+
+class PSE_UL_located(bpy.types.UIList):
+    """Locators, measures and fixture points: name and where (the active row's details below)."""
+
+    bl_idname = "PSE_UL_located"
+
+    def draw_item(self, context, layout, data, item, icon, active_data, active_propname, index=0):
+        row = layout.row(align=True)
+        row.label(text=item.label or f"#{index + 1}", icon="EMPTY_SINGLE_ARROW")
+        where = item.group if item.source == "GROUP" else ", ".join(f"{c:g}" for c in item.point)
+        row.label(text=where)
+
+
+def _list(layout, data, collection, index, which):
+    """A list with add / remove buttons beside it; returns the active item (or None)."""
+    row = layout.row()
+    row.template_list("PSE_UL_regions" if which == "REGION" else "PSE_UL_located", which.lower(),
+                      data, collection, data, index, rows=3)
+    col = row.column(align=True)
+    items = getattr(data, collection)
+    active = getattr(data, index)
+    if which == "REGION":
+        col.operator("pse.region_add", text="", icon="ADD")
+        op = col.operator("pse.region_remove", text="", icon="REMOVE")
+        op.index = active
+    else:
+        col.operator("pse.list_item_add", text="", icon="ADD").which = which
+        op = col.operator("pse.list_item_remove", text="", icon="REMOVE")
+        op.which, op.index = which, active
+    return items[active] if 0 <= active < len(items) else None
+
+
+# ------------------------------------------------------------------------------- panels
 class PSE_PT_part(_Panel, bpy.types.Panel):
     bl_idname = "PSE_PT_part"
     bl_label = "Part & Tolerance"
@@ -47,45 +103,55 @@ class PSE_PT_part(_Panel, bpy.types.Panel):
         return True
 
     def draw_header_preset(self, context):
-        self.layout.menu("PSE_MT_presets", text="Presets", icon="PRESET")
+        self.layout.menu("PSE_MT_presets", text="", icon="PRESET")
 
     def draw(self, context):
-        layout = self.layout
+        layout = _split(self.layout)
         part = _part(context)
         if part is None:
             layout.label(text="Select the part (a mesh object)", icon="INFO")
             return
         s = part.pse
-        layout.label(text=f"{part.name}: {len(part.data.vertices)} vertices", icon="MESH_DATA")
+        col = layout.column(align=True)
+        col.label(text=f"{part.name}: {len(part.data.vertices)} vertices", icon="MESH_DATA")
         mm = context.scene.unit_settings.scale_length * 1000.0
-        layout.label(text=f"1 unit = {mm:g} mm (scene unit scale)")
-        layout.prop(s, "tolerance_kind")
+        col.label(text=f"1 unit = {mm:g} mm")
+        layout.prop(s, "tolerance_kind", text="Tolerance")
         if s.tolerance_kind == "LIMIT":
-            layout.prop(s, "limit")
+            layout.prop(s, "limit", text="Limit")
         elif s.tolerance_kind == "PROFILE":
-            layout.prop(s, "profile")
+            layout.prop(s, "profile", text="Zone width")
         else:
-            row = layout.row(align=True)
-            row.prop(s, "lower")
-            row.prop(s, "upper")
-        box = layout.box()
-        box.label(text="Regions (vertex groups)")
-        for i, r in enumerate(s.regions):
-            row = box.row(align=True)
-            row.prop_search(r, "group", part, "vertex_groups", text="")
-            row.prop(r, "kind", text="")
-            sub = row.row(align=True)
-            if r.kind == "LIMIT":
-                sub.prop(r, "limit", text="mm")
-            elif r.kind == "PROFILE":
-                sub.prop(r, "profile", text="zone")
-            elif r.kind == "LOWER_UPPER":
-                sub.prop(r, "lower", text="")
-                sub.prop(r, "upper", text="")
-            op = row.operator("pse.region_remove", text="", icon="X")
-            op.index = i
-        box.operator("pse.region_add", text="Add Region", icon="ADD")
+            col = layout.column(align=True)
+            col.prop(s, "lower", text="Lower")
+            col.prop(s, "upper", text="Upper")
         _draw_no_widget(layout, part)
+
+
+class PSE_PT_regions(_Panel, bpy.types.Panel):
+    bl_idname = "PSE_PT_regions"
+    bl_label = "Regions"
+    bl_parent_id = "PSE_PT_part"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        layout = _split(self.layout)
+        part = _part(context)
+        s = part.pse
+        r = _list(layout, s, "regions", "region_index", "REGION")
+        if r is None:
+            layout.label(text="Vertex groups with their own limits, or excluded")
+            return
+        layout.prop_search(r, "group", part, "vertex_groups", text="Group")
+        layout.prop(r, "kind", text="Kind")
+        if r.kind == "LIMIT":
+            layout.prop(r, "limit", text="Limit")
+        elif r.kind == "PROFILE":
+            layout.prop(r, "profile", text="Zone width")
+        elif r.kind == "LOWER_UPPER":
+            col = layout.column(align=True)
+            col.prop(r, "lower", text="Lower")
+            col.prop(r, "upper", text="Upper")
 
 
 def _draw_no_widget(layout, part):
@@ -108,47 +174,83 @@ class PSE_PT_reference(_Panel, bpy.types.Panel):
     bl_options = {"DEFAULT_CLOSED"}
 
     def draw(self, context):
-        layout = self.layout
+        layout = _split(self.layout)
         part = _part(context)
-        s = part.pse
-        layout.prop(s, "reference_mode")
-        if s.reference_mode == "locators" or len(s.locators):
-            box = layout.box()
-            box.label(text=f"Locators ({len(s.locators)}; at least 6: 3-2-1)")
-            for i, loc in enumerate(s.locators):
-                _draw_located(box, part, loc, i, "LOCATOR")
-            box.operator("pse.list_item_add", text="Add Locator", icon="ADD").which = "LOCATOR"
-        box = layout.box()
-        box.label(text=f"Measures ({len(s.measures)})")
-        for i, m in enumerate(s.measures):
-            col = _draw_located(box, part, m, i, "MEASURE")
-            row = col.row(align=True)
-            row.prop(m, "lsl")
-            row.prop(m, "usl")
-            col.prop_search(m, "mate", bpy.data, "objects", text="Gap to")
-        box.operator("pse.list_item_add", text="Add Measure", icon="ADD").which = "MEASURE"
+        layout.prop(part.pse, "reference_mode", text="Reference")
         summary = _summary(part)
         for name, m in ((summary or {}).get("measures") or {}).items():
-            layout.label(text=f"{name}: mean {m['mean']:.3f}, std {m['std']:.3f} mm, Cpk {m['cpk']:.2f}, "
-                              f"{m['ppm']:.0f} ppm out")
+            col = layout.column(align=True)
+            col.label(text=f"{name}: mean {m['mean']:.3f}, std {m['std']:.3f} mm")
+            col.label(text=f"   Cpk {m['cpk']:.2f}, {m['ppm']:.0f} ppm out")
 
 
-def _draw_located(layout, part, item, index, which):
-    col = layout.column(align=True)
-    row = col.row(align=True)
-    row.prop(item, "label", text="")
-    row.prop(item, "source", text="")
-    op = row.operator("pse.list_item_remove", text="", icon="X")
-    op.which, op.index = which, index
+def _draw_located(layout, part, item):
+    """The active locator, measure or fixture point: name, where, direction."""
+    layout.prop(item, "label", text="Name")
+    layout.prop(item, "source", text="At")
     if item.source == "GROUP":
-        col.prop_search(item, "group", part, "vertex_groups", text="")
+        layout.prop_search(item, "group", part, "vertex_groups", text="Group")
     else:
-        col.prop(item, "point", text="")
-    row = col.row(align=True)
-    row.prop(item, "direction_kind", text="")
+        layout.prop(item, "point", text="Point")
+    layout.prop(item, "direction_kind", text="Direction")
     if item.direction_kind == "VECTOR":
-        row.prop(item, "direction", text="")
-    return col
+        layout.prop(item, "direction", text="Vector")
+
+
+class PSE_PT_locators(_Panel, bpy.types.Panel):
+    bl_idname = "PSE_PT_locators"
+    bl_label = "Locators"
+    bl_parent_id = "PSE_PT_reference"
+
+    @classmethod
+    def poll(cls, context):
+        part = _part(context)
+        return part is not None and (part.pse.reference_mode == "locators" or len(part.pse.locators) > 0)
+
+    def draw(self, context):
+        layout = _split(self.layout)
+        part = _part(context)
+        item = _list(layout, part.pse, "locators", "locator_index", "LOCATOR")
+        layout.label(text=f"{len(part.pse.locators)} locators (at least 6: 3-2-1)")
+        if item is not None:
+            _draw_located(layout, part, item)
+
+
+class PSE_PT_fixture(_Panel, bpy.types.Panel):
+    bl_idname = "PSE_PT_fixture"
+    bl_label = "Fixture"
+    bl_parent_id = "PSE_PT_reference"
+
+    @classmethod
+    def poll(cls, context):
+        part = _part(context)
+        return part is not None and (part.pse.reference_mode == "restrained" or len(part.pse.fixture_points) > 0)
+
+    def draw(self, context):
+        layout = _split(self.layout)
+        part = _part(context)
+        item = _list(layout, part.pse, "fixture_points", "fixture_index", "FIXTURE")
+        if item is not None:
+            layout.prop(item, "kind", text="Kind")
+            _draw_located(layout, part, item)
+
+
+class PSE_PT_measures(_Panel, bpy.types.Panel):
+    bl_idname = "PSE_PT_measures"
+    bl_label = "Measures"
+    bl_parent_id = "PSE_PT_reference"
+
+    def draw(self, context):
+        layout = _split(self.layout)
+        part = _part(context)
+        item = _list(layout, part.pse, "measures", "measure_index", "MEASURE")
+        if item is None:
+            return
+        _draw_located(layout, part, item)
+        col = layout.column(align=True)
+        col.prop(item, "lsl", text="LSL")
+        col.prop(item, "usl", text="USL")
+        layout.prop_search(item, "mate", bpy.data, "objects", text="Gap to")
 
 
 class PSE_PT_envelope(_Panel, bpy.types.Panel):
@@ -156,22 +258,21 @@ class PSE_PT_envelope(_Panel, bpy.types.Panel):
     bl_label = "Envelope"
 
     def draw(self, context):
-        layout = self.layout
+        layout = _split(self.layout)
         s = _part(context).pse
-        layout.prop(s, "counts")
-        layout.prop(s, "basis")
+        layout.prop(s, "counts", text="Points")
+        layout.prop(s, "basis", text="Basis")
         if s.basis != "bezier":
-            row = layout.row(align=True)
-            row.prop(s, "degree_custom")
-            sub = row.row(align=True)
+            layout.prop(s, "degree_custom", text="Set Degree")
+            sub = layout.column()
             sub.enabled = s.degree_custom
-            sub.prop(s, "degree", text="")
-        layout.prop(s, "frame")
-        layout.prop(s, "padding")
+            sub.prop(s, "degree", text="Degree")
+        layout.prop(s, "frame", text="Frame")
+        layout.prop(s, "padding", text="Padding")
         layout.operator("pse.envelope_create", icon="LATTICE_DATA")
         row = layout.row(align=True)
-        row.operator("pse.points_freeze", icon="FREEZE")
-        row.operator("pse.points_unfreeze")
+        row.operator("pse.points_freeze", text="Freeze", icon="FREEZE")
+        row.operator("pse.points_unfreeze", text="Unfreeze")
         part = _part(context)
         try:
             frozen = int(config_store.frozen_mask(part).sum())
@@ -187,32 +288,46 @@ class PSE_PT_zones(_Panel, bpy.types.Panel):
     bl_label = "Zones"
 
     def draw(self, context):
-        layout = self.layout
+        layout = _split(self.layout)
         s = _part(context).pse
-        layout.prop(s, "mode")
-        layout.prop(s, "eta")
-        layout.prop(s, "objective")
-        layout.prop(s, "max_radius")
-        layout.prop(s, "influence_groups")
+        layout.prop(s, "mode", text="Mode")
+        layout.prop(s, "eta", text="Eta")
+        layout.prop(s, "objective", text="Objective")
+        layout.prop(s, "max_radius", text="Max Radius")
+        layout.prop(s, "influence_groups", text="Influence Groups")
         layout.operator("pse.zones_compute", icon="SPHERE")
         if s.has_zones:
             col = layout.column(align=True)
             col.label(text=f"Radius min {s.radius_min:.3f} mm")
             col.label(text=f"Radius mean {s.radius_mean:.3f} mm")
             col.label(text=f"Radius max {s.radius_max:.3f} mm")
-            _draw_edit(layout, s)
+
+
+class PSE_PT_edit(_Panel, bpy.types.Panel):
+    bl_idname = "PSE_PT_edit"
+    bl_label = "Edit Control Net"
+    bl_parent_id = "PSE_PT_zones"
+
+    @classmethod
+    def poll(cls, context):
+        part = _part(context)
+        return part is not None and part.pse.has_zones
+
+    def draw(self, context):
+        _draw_edit(self.layout, _part(context).pse)
 
 
 def _draw_edit(layout, s) -> None:
     """Edit Control Net: start it, or show the edit's rho and keep / discard it."""
     if not s.editing:
+        layout.label(text="Move lattice points, the part follows")
         layout.operator("pse.edit_begin", icon="LATTICE_DATA")
         return
-    box = layout.box()
-    box.label(text=f"Edit rho {s.edit_rho:.3f}", icon="CHECKMARK" if s.edit_rho <= 1.0 else "ERROR")
-    box.label(text="Every moved point inside its zone" if s.edit_inside else "A point is outside its zone",
+    col = layout.column(align=True)
+    col.label(text=f"Edit rho {s.edit_rho:.3f}", icon="CHECKMARK" if s.edit_rho <= 1.0 else "ERROR")
+    col.label(text="Moved points inside their zones" if s.edit_inside else "A point is outside its zone",
               icon="CHECKMARK" if s.edit_inside else "ERROR")
-    row = box.row(align=True)
+    row = layout.row(align=True)
     row.operator("pse.edit_end", text="Keep", icon="CHECKMARK").keep = True
     row.operator("pse.edit_end", text="Discard", icon="X").keep = False
 
@@ -222,22 +337,22 @@ class PSE_PT_variants(_Panel, bpy.types.Panel):
     bl_label = "Variants"
 
     def draw(self, context):
-        layout = self.layout
+        layout = _split(self.layout)
         s = _part(context).pse
-        layout.prop(s, "samples")
-        layout.prop(s, "variants")
-        layout.prop(s, "sampling")
-        layout.prop(s, "seed")
-        row = layout.row(align=True)
-        row.prop(s, "use_target_yield")
-        sub = row.row(align=True)
+        col = layout.column(align=True)
+        col.prop(s, "samples", text="Samples")
+        col.prop(s, "variants", text="Kept")
+        layout.prop(s, "sampling", text="Sampling")
+        layout.prop(s, "seed", text="Seed")
+        layout.prop(s, "use_target_yield", text="Calibrate")
+        sub = layout.column()
         sub.enabled = s.use_target_yield
-        sub.prop(s, "target_yield", text="")
-        layout.prop(s, "correlation_length")
+        sub.prop(s, "target_yield", text="Target Yield")
+        layout.prop(s, "correlation_length", text="Correlation")
         layout.operator("pse.variants_generate", icon="SHAPEKEY_DATA")
         if s.has_variants:
             col = layout.column(align=True)
-            col.label(text=f"Part-level yield {100 * s.yield_value:.2f}%", icon="CHECKMARK")
+            col.label(text=f"Yield {100 * s.yield_value:.2f}%", icon="CHECKMARK")
             col.label(text=f"95% CI {100 * s.yield_lo:.2f} - {100 * s.yield_hi:.2f}%")
             if abs(s.calibration_factor - 1.0) > 1e-9:
                 col.label(text=f"Calibration factor {s.calibration_factor:.4f}")
@@ -249,30 +364,41 @@ class PSE_PT_analysis(_Panel, bpy.types.Panel):
     bl_label = "Analysis"
 
     def draw(self, context):
-        layout = self.layout
+        layout = _split(self.layout)
         part = _part(context)
         s = part.pse
-        layout.prop(s, "heatmap", expand=True)
+        layout.prop(s, "heatmap", text="Heat Map")
         if s.has_variants:
-            row = layout.row(align=True)
-            row.prop(s, "exaggeration", text="Deformation ×")
-            row.prop(s, "show_ghost", text="", icon="MESH_DATA")
-        summary_now = _summary(part) if part.get(names.RESULTS) is not None else None
-        if summary_now and summary_now.get("free_state"):
-            layout.prop(s, "timeline_state", expand=True)
-            fr, rs = summary_now["free_state"], summary_now["restrained_state"]
+            layout.prop(s, "exaggeration", text="Deformation ×")
+            layout.prop(s, "show_ghost", text="Nominal Ghost")
+        summary = _summary(part)
+        if summary and summary.get("free_state"):
+            layout.prop(s, "timeline_state", text="Timeline")
+            fr, rs = summary["free_state"], summary["restrained_state"]
             col = layout.column(align=True)
-            col.label(text=f"Free: yield {100 * fr['yield']:.2f}%, rho max {fr['rho_max']:.2f}")
-            col.label(text=f"Restrained: yield {100 * rs['yield']:.2f}%, rho max {rs['rho_max']:.2f}")
-        row = layout.row(align=True)
-        row.operator_menu_enum("pse.operation_variants", "pattern", text="Operation Variants", icon="MOD_SIMPLEDEFORM")
-        row.prop(s, "operations_to_limit", text="", icon="FULLSCREEN_ENTER")
-        row.operator("pse.measured_fit", icon="SNAP_ON")
-        results = part.get(names.RESULTS)
-        summary = _summary(part) if results is not None else None
+            col.label(text=f"Free: yield {100 * fr['yield']:.2f}%, rho {fr['rho_max']:.2f}")
+            col.label(text=f"Restrained: yield {100 * rs['yield']:.2f}%, rho {rs['rho_max']:.2f}")
+        layout.prop(s, "operations_to_limit", text="To the Limit")
+        layout.operator_menu_enum("pse.operation_variants", "pattern", text="Operation Variants",
+                                  icon="MOD_SIMPLEDEFORM")
+        layout.operator("pse.measured_fit", icon="SNAP_ON")
         if not summary:
             layout.label(text="Generate variants to see the analysis")
-            return
+
+
+class PSE_PT_risk(_Panel, bpy.types.Panel):
+    bl_idname = "PSE_PT_risk"
+    bl_label = "Risk & Contributors"
+    bl_parent_id = "PSE_PT_analysis"
+
+    @classmethod
+    def poll(cls, context):
+        part = _part(context)
+        return part is not None and _summary(part) is not None
+
+    def draw(self, context):
+        layout = self.layout
+        summary = _summary(_part(context))
         risk = summary.get("risk", {})
         col = layout.column(align=True)
         col.label(text=f"Max exceedance {100 * (risk.get('max_exceed_prob') or 0):.3f}%")
@@ -280,22 +406,25 @@ class PSE_PT_analysis(_Panel, bpy.types.Panel):
         col.label(text=f"Min Cpk {risk.get('min_cpk') or 0:.2f}")
         ranking = summary.get("contributors", {}).get("ranking", [])
         if ranking:
-            box = layout.box()
-            box.label(text="Top contributors (riskiest region)")
+            col = layout.column(align=True)
+            col.label(text="Top contributors (riskiest region)")
             for c in ranking:
                 i, j, k = c["ijk"]
-                box.label(text=f"P{i}{j}{k}: {100 * c['share']:.1f}% of variance")
+                col.label(text=f"P{i}{j}{k}: {100 * c['share']:.1f}% of variance")
 
 
 class PSE_PT_render(_Panel, bpy.types.Panel):
     bl_idname = "PSE_PT_render"
-    bl_label = "Render"
+    bl_label = "Render & Export"
     bl_options = {"DEFAULT_CLOSED"}
 
     def draw(self, context):
         layout = self.layout
-        layout.label(text="Scrub the timeline: frame f shows variant f.")
-        layout.label(text="Turntable renders: command line (pse_addon/cli.py).")
+        col = layout.column(align=True)
+        col.label(text="Scrub the timeline: frame f")
+        col.label(text="shows variant f.")
+        col.label(text="Turntables: the command line")
+        layout.operator("pse.export_variants", text="Export Variants...", icon="EXPORT")
 
 
 _cache = {}
@@ -308,126 +437,11 @@ def _summary(part):
         return None
     key = (part.name, len(text), hash(text[:200]))
     if key not in _cache:
-        import json
         _cache.clear()
         _cache[key] = json.loads(text)
     return _cache[key]
 
 
-class _ConfigEdit:
-    """An operator that edits the active part's stored configuration: ``edit(context, part, data)``
-    changes the nested dict (returning False when there is nothing to do), which is then stored."""
-
-    bl_options = {"REGISTER", "UNDO"}
-
-    def execute(self, context):
-        part = _part(context)
-        if part is None:
-            self.report({"ERROR"}, "select the part first")
-            return {"CANCELLED"}
-        data = config_store.raw(part)
-        if self.edit(context, part, data) is False:
-            return {"CANCELLED"}
-        config_store.write(part, data)
-        return {"FINISHED"}
-
-
-_LISTS = [("LOCATOR", "Locator", ""), ("MEASURE", "Measure", "")]
-
-
-def _list(data, which):
-    return config_store.list_of(data, "locators" if which == "LOCATOR" else "measures")
-
-
-class PSE_OT_region_add(_ConfigEdit, bpy.types.Operator):
-    """Add a tolerance region from a vertex group"""
-
-    bl_idname = "pse.region_add"
-    bl_label = "Add Region"
-
-    def edit(self, context, part, data):
-        groups = [g.name for g in part.vertex_groups if not g.name.startswith(names.PREFIX)]
-        entries = config_store.region_entries(data)
-        half = min(part.pse.upper, -part.pse.lower) if part.pse.tolerance_kind == "LOWER_UPPER" else \
-            0.5 * part.pse.profile if part.pse.tolerance_kind == "PROFILE" else part.pse.limit
-        regions = [e for e in entries if e["kind"] != "EXCLUDE"]
-        excluded = [e for e in entries if e["kind"] == "EXCLUDE"]
-        regions.append({"group": groups[0] if groups else "", "limit": config_store.float_from_widget(half),
-                        "kind": "LIMIT"})
-        config_store.set_region_entries(data, regions + excluded)
-
-
-class PSE_OT_region_remove(_ConfigEdit, bpy.types.Operator):
-    """Remove this tolerance region"""
-
-    bl_idname = "pse.region_remove"
-    bl_label = "Remove Region"
-
-    index: bpy.props.IntProperty()
-
-    def edit(self, context, part, data):
-        entries = config_store.region_entries(data)
-        if not 0 <= self.index < len(entries):
-            return False
-        del entries[self.index]
-        config_store.set_region_entries(data, entries)
-
-
-class PSE_OT_list_item_add(_ConfigEdit, bpy.types.Operator):
-    """Add a locator or a measure at the centre of the part"""
-
-    bl_idname = "pse.list_item_add"
-    bl_label = "Add"
-
-    which: bpy.props.EnumProperty(items=_LISTS)
-
-    def edit(self, context, part, data):
-        mm = mm_per_unit(context.scene)
-        centre = [round(sum(c[a] for c in part.bound_box) / 8 * mm, 3) for a in range(3)]
-        items = _list(data, self.which)
-        if self.which == "LOCATOR":
-            items.append({"name": f"L{len(items) + 1}", "point": centre, "direction": "z"})
-        else:
-            items.append({"name": f"M{len(items) + 1}", "point": centre, "direction": "normal",
-                          "lsl": -0.5, "usl": 0.5})
-
-
-class PSE_OT_list_item_remove(_ConfigEdit, bpy.types.Operator):
-    """Remove this locator or measure"""
-
-    bl_idname = "pse.list_item_remove"
-    bl_label = "Remove"
-
-    which: bpy.props.EnumProperty(items=_LISTS)
-    index: bpy.props.IntProperty()
-
-    def edit(self, context, part, data):
-        items = _list(data, self.which)
-        if not 0 <= self.index < len(items):
-            return False
-        del items[self.index]
-
-
-class PSE_OT_config_key_reset(bpy.types.Operator):
-    """Remove this setting from the study (its default applies)"""
-
-    bl_idname = "pse.config_key_reset"
-    bl_label = "Reset Setting"
-    bl_options = {"REGISTER", "UNDO"}
-
-    section: bpy.props.StringProperty()
-    key: bpy.props.StringProperty()
-
-    def execute(self, context):
-        part = _part(context)
-        if part is None or (self.section, self.key) not in config_store.NO_WIDGET:
-            self.report({"ERROR"}, f"not a setting that can be reset here: {self.section}.{self.key}")
-            return {"CANCELLED"}
-        default = getattr(getattr(config_store.core.StudyConfig(), self.section), self.key)
-        config_store.put(part, self.section, self.key, default)
-        return {"FINISHED"}
-
-
-CLASSES = (PSE_MT_presets, PSE_OT_region_add, PSE_OT_region_remove, PSE_OT_config_key_reset, PSE_OT_list_item_add,
-           PSE_OT_list_item_remove, PSE_PT_part, PSE_PT_reference, PSE_PT_envelope,
-           PSE_PT_zones, PSE_PT_variants, PSE_PT_analysis, PSE_PT_render)
+CLASSES = (PSE_MT_presets, PSE_UL_regions, PSE_UL_located, PSE_PT_part, PSE_PT_regions, PSE_PT_reference,
+           PSE_PT_locators, PSE_PT_fixture, PSE_PT_measures, PSE_PT_envelope, PSE_PT_zones, PSE_PT_edit,
+           PSE_PT_variants, PSE_PT_analysis, PSE_PT_risk, PSE_PT_render)

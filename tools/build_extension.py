@@ -29,8 +29,9 @@ PLATFORMS = {             # Blender platform -> pip platform tag of the wheel
     "macos-arm64": "macosx_12_0_arm64",
     "macos-x64": "macosx_10_9_x86_64",
 }
-#: Pure-Python wheels every platform gets: meshio (CAE decks) and what it needs.
-COMMON = ["meshio==5.3.5", "rich==15.0.0", "markdown-it-py==4.3.0", "mdurl==0.1.2", "pygments==2.21.0"]
+#: Pure-Python wheels every platform gets: meshio (CAE decks) and what it needs, threadpoolctl (the
+#: engine's thread count, an add-on preference).
+COMMON = ["threadpoolctl==3.5.0", "meshio==5.3.5", "rich==15.0.0", "markdown-it-py==4.3.0", "mdurl==0.1.2", "pygments==2.21.0"]
 PAYLOAD = ["__init__.py", "core", "pse_addon", "presets", "README.md"]
 
 

@@ -126,6 +126,25 @@ class RecordingLayout:
             raise DrawError(f"operator {operator} has no property '{property}'")
         self.calls.append(("operator_menu_enum", operator))
 
+    def template_list(self, listtype_name, list_id, dataptr, propname, active_dataptr, active_propname,
+                      item_dyntip_propname="", rows=5, maxrows=5, type="DEFAULT", columns=9, sort_reverse=False,
+                      sort_lock=False):
+        """A UIList: the class must be registered, the collection and the active index must exist; every
+        row is drawn (as Blender does) with its draw_item into the same recording."""
+        cls = getattr(bpy.types, listtype_name, None)
+        if cls is None or not issubclass(cls, bpy.types.UIList):
+            raise DrawError(f"unknown UIList '{listtype_name}'")
+        props = dataptr.bl_rna.properties
+        if propname not in props.keys() or props[propname].type != "COLLECTION":
+            raise DrawError(f"{dataptr.__class__.__name__} has no collection '{propname}'")
+        active = active_dataptr.bl_rna.properties
+        if active_propname not in active.keys() or active[active_propname].type != "INT":
+            raise DrawError(f"{active_dataptr.__class__.__name__} has no int property '{active_propname}'")
+        self.calls.append(("template_list", listtype_name))
+        for index, item in enumerate(getattr(dataptr, propname)):
+            cls.draw_item(None, bpy.context, self._child(), dataptr, item, 0, active_dataptr, active_propname,
+                          index)
+
     def menu(self, menu, text="", text_ctxt="", translate=True, icon="NONE", icon_value=0):
         self._icon(icon)
         if not hasattr(bpy.types, menu):
