@@ -51,8 +51,8 @@ ccx:
 
 test: $(STAMP) $(STAMP42) $(STAMP45) extension ccx
 	$(PY) -m pytest
-	$(PY42) -m pytest tests/addon
-	$(PY45) -m pytest tests/addon
+	$(PY42) -m pytest tests/addon -m "not main_blender_only"
+	$(PY45) -m pytest tests/addon -m "not main_blender_only"
 
 demo: $(STAMP) ccx
 	$(PY) pse_addon/cli.py run presets/hinge_plate_six_sigma.toml --out out/demo --overwrite

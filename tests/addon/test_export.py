@@ -108,6 +108,7 @@ def expected_shapes(study):
     return b, {q: b.vertices + W @ b.displacements[q - 1] for q in range(1, len(b.displacements) + 1)}
 
 
+@pytest.mark.main_blender_only        # the command line and the engine only
 @pytest.mark.parametrize("kind", ["inp", "bdf-small", "bdf-free", "bdf-large"])
 def test_a_deck_exports_as_itself_with_new_coordinates(tmp_path, kind):
     import meshio
@@ -149,6 +150,7 @@ def _read_binary_stl(path):
     return rec["v"].astype(float)
 
 
+@pytest.mark.main_blender_only
 def test_meshes_and_csv_keep_the_study_order(tmp_path):
     run = cli("run", str(PRESET), "--out", "res", "--no-render", "--samples", "200", "--variants", "3",
               cwd=tmp_path)
@@ -176,6 +178,7 @@ def test_meshes_and_csv_keep_the_study_order(tmp_path):
     np.testing.assert_allclose(table[:, 7], d, atol=1e-8)
 
 
+@pytest.mark.main_blender_only
 def test_bad_exports_are_refused_and_write_nothing(tmp_path):
     run = cli("run", str(PRESET), "--out", "res", "--no-render", "--samples", "100", "--variants", "3",
               cwd=tmp_path)

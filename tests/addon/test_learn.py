@@ -5,9 +5,13 @@ learned distribution, with the share outside the zones as a design warning; bad 
 import json
 
 import numpy as np
+import pytest
 
 from addon_helpers import ext
 from test_export import cli, PRESET
+
+# The command line and the engine only: run on the main Blender (make test skips it on the LTS runs).
+pytestmark = pytest.mark.main_blender_only
 
 core = ext("core")
 

@@ -64,6 +64,7 @@ def test_the_timeline_plays_the_restrained_or_the_free_shapes(part, demo_geometr
     assert part.data.shape_keys is None
 
 
+@pytest.mark.main_blender_only        # CalculiX and the command line (the Blender side is tested on every version)
 def test_the_command_line_keeps_the_deck_and_reports_both_states(tmp_path, ccx):
     env = {k: v for k, v in os.environ.items() if k != "BLENDER_USER_RESOURCES"}
     out = subprocess.run([sys.executable, str(CLI), "run", str(PRESET), "--out", "res", "--samples", "300",
