@@ -183,7 +183,7 @@ def monte_carlo(W, normals, limits, sampler, samples: int, keep: int = 0, chunk:
     with ThreadPoolExecutor(max_workers=1) as pool:
         while done < Q:
             q = min(chunk, Q - done)
-            X = sampler.draw(q)
+            X = sampler.view(q) if hasattr(sampler, "view") else sampler.draw(q)     # read only
             if done < keep:
                 n_keep = min(keep - done, q)
                 kept[done:done + n_keep] = X[:n_keep]

@@ -4,17 +4,24 @@ Every method draws a standard normal 3-vector per control point and maps it
 through the same chain, so that plain Monte Carlo and Sobol points differ only
 in where the normals come from:
 
-1. standard normals ``Z`` (Q, g, 3): from a seeded PCG64 stream
-   (``gaussian``, ``uniform``), or ``Phi^-1`` of scrambled Sobol points
-   (``sobol``, scipy.stats.qmc, 3 dimensions per control point);
+1. standard normals ``Z`` (Q, g, 3): from seeded PCG64 streams, one per block of
+   ``BLOCK`` samples, each derived from the seed (``SeedSequence(seed,
+   spawn_key=(b,))``), so sample i is the same whatever the chunking, the order
+   of the chunks or the worker that draws them (``gaussian``, ``uniform``); or
+   ``Phi^-1`` of scrambled Sobol points (``sobol``, scipy.stats.qmc, 3 dimensions
+   per control point);
 2. optionally correlated between control points (``Z_c <- L Z_c`` per coordinate, ``C = L L^T``, a squared-exponential
    kernel of the rest distance with ``correlation_length`` in mm);
 3. per control point, the direction ``Z_J / |Z_J|`` (uniform on the sphere)
    and a radius from the quantile ``u = F_chi3(|Z_J|)``:
 
-   * ``gaussian``: ``sigma_J F_chi3^-1(u)`` with ``sigma_J = r_J / eta`` —
-     exactly ``N(0, sigma_J^2 I_3)``; when truncated (worst-case zones),
-     ``sigma_J F_chi3^-1(u F_chi3(eta))``, the Gaussian conditioned on the ball;
+   * ``gaussian``: ``sigma_J Z_J`` with ``sigma_J = r_J / eta`` — exactly
+     ``N(0, sigma_J^2 I_3)``; when truncated (worst-case zones), the Gaussian
+     conditioned on the ball: without correlation by rejection (a point's
+     ``Z_J`` with ``|Z_J| > eta`` is drawn again from its block's stream; at
+     eta = 3, 2.9 % are), exact and at the cost of a plain normal draw; with
+     correlation and for Sobol points by the quantile ``sigma_J
+     F_chi3^-1(u F_chi3(eta))``, which keeps the copula;
    * ``uniform``: ``r_J u^(1/3)``, uniform in the ball.
 
 Without correlation the control points are independent; with it, the
@@ -31,9 +38,17 @@ import numpy as np
 from scipy import special, stats
 from scipy.stats import qmc
 
-__all__ = ["Sampler", "correlation_matrix", "chi3_cdf", "chi3_ppf", "METHODS", "DISTRIBUTIONS"]
+__all__ = ["Sampler", "correlation_matrix", "chi3_cdf", "chi3_ppf", "METHODS", "DISTRIBUTIONS", "BLOCK", "block_size"]
 
 METHODS = ("gaussian", "uniform", "sobol")
+#: Samples per random stream (at most; fewer for large nets, so that a block stays a few MB):
+#: sample i comes from stream i // block_size(g) of the seed.
+BLOCK = 1024
+
+
+def block_size(g: int) -> int:
+    """Samples per stream for ``g`` control points: BLOCK, or a smaller power of two above 250k numbers."""
+    return int(max(64, min(BLOCK, 2 ** int(np.log2(max(1, 262144 // max(int(g), 1)))))))
 DISTRIBUTIONS = ("gaussian", "uniform")
 _EPS = 1e-12
 _SQRT_2_PI = np.sqrt(2.0 / np.pi)
@@ -118,7 +133,8 @@ class Sampler:
     Notes
     -----
     :meth:`draw` continues the stream: ``draw(a)`` then ``draw(b)`` gives the
-    same displacements as ``draw(a + b)``, so chunking never changes results.
+    same displacements as ``draw(a + b)``, so chunking never changes results;
+    :meth:`block` gives block b alone (a worker can draw its chunk).
     """
 
     def __init__(self, radii, eta=3.0, method="gaussian", distribution=None, truncate=True,
@@ -156,8 +172,11 @@ class Sampler:
             self._L = L
         if method == "sobol":
             self._engine = qmc.Sobol(d=3 * g, scramble=True, seed=self.seed)
-        else:
-            self._rng = np.random.Generator(np.random.PCG64(self.seed))
+        self._cache = (-1, None)        # (block index, its displacements)
+        self.block_size = block_size(g)
+        # Rejection for the truncated Gaussian while it accepts often (chi3 CDF at eta; 0.97 at 3).
+        self._reject = self._L is None and self.distribution == "gaussian" and self.truncate and \
+            float(chi3_cdf(self.eta)) > 0.2
         self.drawn = 0
 
     @property
@@ -171,29 +190,79 @@ class Sampler:
         return self.radii / self.eta
 
     def uniforms(self, q: int) -> np.ndarray:
-        """Next ``q`` uniform triples, shape (q, g, 3)."""
-        if self.method == "sobol":
-            with warnings.catch_warnings():
-                # Sobol balance is best at powers of two; any q keeps the stream valid.
-                warnings.simplefilter("ignore", UserWarning)
-                U = self._engine.random(q)
-        else:
-            U = self._rng.random((q, 3 * self.g))
+        """Next ``q`` uniform triples of the Sobol sequence, shape (q, g, 3)."""
+        with warnings.catch_warnings():
+            # Sobol balance is best at powers of two; any q keeps the stream valid.
+            warnings.simplefilter("ignore", UserWarning)
+            U = self._engine.random(q)
         return U.reshape(q, self.g, 3)
 
+    def stream(self, b: int) -> np.random.Generator:
+        """The random stream of block ``b`` (samples ``b * block_size`` .. ``(b + 1) * block_size - 1``)."""
+        return np.random.Generator(np.random.PCG64(np.random.SeedSequence(self.seed, spawn_key=(int(b),))))
+
+    def block(self, b: int) -> np.ndarray:
+        """Displacements (block_size, g, 3) of block ``b``, mm (pseudo-random methods)."""
+        if self.method == "sobol":
+            raise ValueError("Sobol points are one sequence: draw them in order")
+        rng = self.stream(b)
+        Z = rng.standard_normal((self.block_size, self.g, 3))
+        if self._reject:
+            # Exact truncation by rejection: redraw each point whose |Z_J| leaves the ball, from
+            # the block's own stream (deterministic for the block, about 3 % of draws at eta = 3).
+            limit = self.eta ** 2
+            q, j = np.nonzero(np.einsum("qjc,qjc->qj", Z, Z) > limit)
+            while len(q):
+                new = rng.standard_normal((len(q), 3))
+                Z[q, j] = new
+                keep = np.einsum("nc,nc->n", new, new) > limit
+                q, j = q[keep], j[keep]
+            Z *= self.sigma[None, :, None]
+            return Z
+        if self._L is not None:
+            Z = np.einsum("jk,qkc->qjc", self._L, Z)
+        return self._shape(Z)
+
     def draw(self, q: int) -> np.ndarray:
-        """Next ``q`` displacement sets, shape (q, g, 3), mm."""
+        """Next ``q`` displacement sets, shape (q, g, 3), mm (an array of your own)."""
+        X = self.view(q)
+        return X.copy() if not X.flags.writeable else X
+
+    def view(self, q: int) -> np.ndarray:
+        """As :meth:`draw`, but read-only where the samples lie in one block (no copy: the Monte Carlo's
+        chunks)."""
         q = int(q)
         if q < 0:
             raise ValueError("number of samples must be >= 0")
         if self.method == "sobol":
             Z = stats.norm.ppf(np.clip(self.uniforms(q), _EPS, 1 - _EPS))
-        else:
-            # Same law as Phi^-1 of uniforms, several times faster (ziggurat).
-            Z = self._rng.standard_normal((q, self.g, 3))
-        if self._L is not None:
-            Z = np.einsum("jk,qkc->qjc", self._L, Z)
+            if self._L is not None:
+                Z = np.einsum("jk,qkc->qjc", self._L, Z)
+            self.drawn += q
+            return self._shape(Z)
+        b, start = divmod(self.drawn, self.block_size)
+        if start + q <= self.block_size:            # inside one block: a read-only view of it
+            if self._cache[0] != b:
+                self._cache = (b, self.block(b))
+                self._cache[1].flags.writeable = False
+            self.drawn += q
+            return self._cache[1][start:start + q]
+        out = np.empty((q, self.g, 3))
+        done = 0
+        while done < q:
+            i = self.drawn + done
+            b, start = divmod(i, self.block_size)
+            if self._cache[0] != b:
+                self._cache = (b, self.block(b))
+                self._cache[1].flags.writeable = False
+            take = min(q - done, self.block_size - start)
+            out[done:done + take] = self._cache[1][start:start + take]
+            done += take
         self.drawn += q
+        return out
+
+    def _shape(self, Z) -> np.ndarray:
+        """Displacements from (possibly correlated) standard normals Z (q, g, 3)."""
         r = self.radii[None, :, None]
         if self.distribution == "gaussian" and not self.truncate:
             return Z * (self.sigma[None, :, None])
@@ -212,6 +281,7 @@ class Sampler:
         base = {"gaussian": f"Gaussian sigma = r/{self.eta:g}", "uniform": "uniform in the ball"}[self.distribution]
         if self.distribution == "gaussian":
             base += ", truncated to the ball" if self.truncate else ", not truncated"
-        src = "scrambled Sobol points" if self.method == "sobol" else "pseudo-random (PCG64)"
+        src = "scrambled Sobol points" if self.method == "sobol" else \
+            f"pseudo-random (PCG64, one stream per {self.block_size} samples)"
         corr = ", spatially correlated" if self._L is not None else ""
         return f"{base}; {src}, seed {self.seed}{corr}"

@@ -95,3 +95,30 @@ def test_bad_sampler_input(kwargs, match):
         Sampler(radii, **kwargs)
     with pytest.raises(ValueError, match="correlation_length"):
         correlation_matrix(np.zeros((2, 3)), -1.0)
+
+
+def test_any_chunk_order_or_worker_gives_the_same_samples():
+    from core.sampling import block_size
+    s = Sampler(RADII, seed=9)
+    B = block_size(len(RADII))
+    Q = 2 * B + 123
+    whole = s.draw(Q)
+    # blocks drawn alone, in reverse order (as independent workers would)
+    parts = {b: Sampler(RADII, seed=9).block(b) for b in (2, 0, 1)}
+    again = np.concatenate([parts[b] for b in range(3)])[:Q]
+    np.testing.assert_array_equal(whole, again)
+    # and chunked draws crossing block boundaries
+    s2 = Sampler(RADII, seed=9)
+    chunks = np.concatenate([s2.draw(n) for n in (B - 5, 10, B, 118)])
+    np.testing.assert_array_equal(whole, chunks)
+    assert block_size(24) == 1024 and block_size(1000) == 256 and block_size(10 ** 6) == 64
+
+
+def test_a_small_eta_keeps_the_exact_truncated_law_by_quantiles():
+    eta = 0.4                                              # rejection would accept 1 %: quantiles instead
+    X = Sampler(RADII, eta=eta, truncate=True, seed=3).draw(20_000)
+    sigma = RADII[2] / eta
+    length = np.linalg.norm(X[:, 2], axis=1)
+    assert length.max() <= RADII[2] * (1 + 1e-12)
+    ks = stats.kstest(length / sigma, lambda x: chi3_cdf(np.minimum(x, eta)) / chi3_cdf(eta))
+    assert ks.pvalue > 1e-3

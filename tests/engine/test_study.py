@@ -81,8 +81,10 @@ def test_statistical_calibration_meets_the_target_on_a_fresh_sample(part):
     cal = s["calibration"]
     assert cal["factor"] < 1.0          # per-point eta = 3 is not enough for 99.73 % of parts
     assert cal["yield_on_calibration_set"] >= 0.9973
-    lo, hi = cal["check"]["ci95"]
-    assert lo <= 0.9973 <= hi
+    # The fresh set's yield scatters around the target by the calibration set's error and its own
+    # (each binomial, Q samples): within three standard deviations of their sum.
+    q = cal["check"]["samples"]
+    assert abs(cal["check"]["yield"] - 0.9973) < 3 * np.sqrt(2 * 0.9973 * 0.0027 / q)
     np.testing.assert_allclose(res.radii, res.radii_uncalibrated * cal["factor"])
     assert s["zones"]["uncalibrated_radius_mm"]["mean"] > s["zones"]["radius_mm"]["mean"]
     # eta table: measured part-level yield rises with eta; at the study's eta it is the target
