@@ -283,8 +283,9 @@ def _fit_scan(env, X, N, M, radii, W, faces, noise_mm, regularization, max_icp, 
                                        max_icp, True, register)
     if max(rounds_f, rounds_c) >= max_icp:
         notes.append(f"closest-point matching still changing after {max_icp} rounds")
-    res_f, share_f = _scan_residual(surface, X, W, free, rigid_f.apply(M), noise_mm)
-    res_c, _ = _scan_residual(surface, X, W, cons, rigid_c.apply(M), noise_mm, inl_f)
+    res_f, on_f = _scan_residual(surface, X, W, free, rigid_f.apply(M), noise_mm, spacing)
+    res_c, _ = _scan_residual(surface, X, W, cons, rigid_c.apply(M), noise_mm, spacing, on_f)
+    share_f = float(np.mean(on_f))
     Sc = rigid_c.apply(M)
     Yc = X + np.asarray(W @ cons)
     cov = sf.coverage(Yc, faces, Sc, reach_mm=2.0 * max(spacing, edge))
@@ -293,20 +294,21 @@ def _fit_scan(env, X, N, M, radii, W, faces, noise_mm, regularization, max_icp, 
     per_vertex = np.where(cov.covered, np.einsum("vc,vc->v", Sc[nn] - Yc, N), 0.0)
     fit = FitResult(cons, free, per_vertex, _rms(res_c), float(np.max(np.abs(res_c))) if len(res_c) else 0.0,
                     _rms(res_f), float(np.max(np.abs(res_f))) if len(res_f) else 0.0, False, [], mode="scan",
-                    iterations=it_f + it_c, notes=notes, coverage=cov.share, matched_points=int(inl_f.sum()),
+                    iterations=it_f + it_c, notes=notes, coverage=cov.share, matched_points=int(on_f.sum()),
                     registration=rigid_c.describe() if register else None)
     fit._matched_share = share_f
     return fit
 
 
-def _scan_residual(surface, X, W, dP, S, noise_mm, keep=None):
-    """Signed point-to-plane residuals of the scan points on the fitted surface (the free fit's inliers,
-    or ``keep``), and the share of scan points within the trim of the surface."""
+def _scan_residual(surface, X, W, dP, S, noise_mm, spacing_mm, keep=None):
+    """Signed point-to-plane residuals of the scan points on the fitted surface (those on it, or
+    ``keep``), and which points lie on it: within three noise levels or robust sigmas, or half the
+    scan's spacing (a noisy point at the part's edge lies beside it, not above it)."""
     tri, bary, Q, n = surface.match(X + np.asarray(W @ dP), S)
     dist = np.linalg.norm(S - Q, axis=1)
-    on = dist <= max(3.0 * noise_mm, 3.0 * 1.4826 * float(np.median(dist)) + 1e-12)
+    on = dist <= max(3.0 * noise_mm, 3.0 * 1.4826 * float(np.median(dist)), 0.5 * spacing_mm) + 1e-12
     mask = on if keep is None else keep
-    return np.einsum("sd,sd->s", S - Q, n)[mask], float(np.mean(on))
+    return np.einsum("sd,sd->s", S - Q, n)[mask], on
 
 
 def _judge(fit, envelope, radii, noise_mm, capture_ratio, limit_mm, min_coverage, min_matched, n_points) -> None:
