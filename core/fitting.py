@@ -187,6 +187,22 @@ def fit_measured(envelope, points, normals, measured, radii, weights=None, varia
     return fit
 
 
+def same_faces(faces_a, faces_b) -> bool:
+    """The measured mesh is the part's own mesh (the same faces): its vertices correspond."""
+    if faces_a is None or faces_b is None:
+        return False
+    a, b = np.asarray(faces_a), np.asarray(faces_b)
+    return a.shape == b.shape and bool(np.array_equal(a, b))
+
+
+def tolerance_scale(lower, upper, required) -> float | None:
+    """The largest limit (mm) over the required vertices: the ``limit_mm`` of :func:`fit_measured`."""
+    req = np.asarray(required, dtype=bool)
+    if not req.any():
+        return None
+    return float(np.max(np.maximum(-np.asarray(lower)[req], np.asarray(upper)[req])))
+
+
 def _rms(r) -> float:
     return float(np.sqrt(np.mean(np.square(r)))) if len(r) else 0.0
 

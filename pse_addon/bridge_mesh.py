@@ -230,6 +230,16 @@ def collection_of(obj):
     return obj.users_collection[0] if obj.users_collection else bpy.context.scene.collection
 
 
+def show_color_attribute(mesh, name) -> bool:
+    """Make the colour attribute ``name`` the active and the rendered one (False if it is missing)."""
+    names_list = [a.name for a in mesh.color_attributes]
+    if name not in names_list:
+        return False
+    mesh.color_attributes.active_color_name = name
+    mesh.color_attributes.render_color_index = names_list.index(name)
+    return True
+
+
 def set_float_attribute(mesh, name, values, domain="POINT"):
     """Create or replace a float attribute with ``values`` (V,)."""
     attr = mesh.attributes.get(name)

@@ -59,6 +59,7 @@ class Session:
     basis_co: np.ndarray        # (V, 3) float32, the Basis key, scene units
     saved: dict = field(default_factory=dict)
     displacements: np.ndarray | None = None     # (g, 3) of the last update
+    outside: np.ndarray | None = None           # (g,) bool: the points shown outside their zones
     rho: float = 0.0
     inside: bool = True
     seconds: float = 0.0        # the last update's time
@@ -106,7 +107,7 @@ def begin(context, part) -> Session:
     part.active_shape_key_index = list(key.key_blocks).index(kb)
     part.show_only_shape_key = True          # the edit alone, whatever the frame's variant
     bridge_mesh.set_color_attribute(part.data, EDIT_COLOR, colormaps.deviation_colors(np.zeros(len(V))))
-    _show_color(part.data, EDIT_COLOR)
+    bridge_mesh.show_color_attribute(part.data, EDIT_COLOR)
     lattice = _edit_lattice(part, env, geo.mm_per_unit)
     envelope = bridge_lattice.find_lattice(part)
     if envelope is not None:
@@ -131,11 +132,6 @@ def _remember(part) -> dict:
             "active_color": active.name if active is not None else None,
             "render_color": me.color_attributes.render_color_index,
             "had_keys": me.shape_keys is not None}
-
-
-def _show_color(me, name) -> None:
-    me.color_attributes.active_color_name = name
-    me.color_attributes.render_color_index = [a.name for a in me.color_attributes].index(name)
 
 
 def _edit_lattice(part, env, mm_per_unit):
@@ -205,7 +201,9 @@ def update(part, force: bool = False) -> Session | None:
     moved = np.linalg.norm(dP, axis=1)
     outside = moved > np.where(session.frozen, 0.0, session.radii) * (1 + 1e-9) + 1e-9
     session.inside = not bool(outside.any())
-    bridge_zones.mark_outside(part, outside)
+    if session.outside is None or not np.array_equal(outside, session.outside):   # only when it changes
+        bridge_zones.mark_outside(part, outside)
+        session.outside = outside
     session.displacements = dP
     s = part.pse
     s["edit_rho"], s["edit_inside"] = session.rho, session.inside

@@ -19,7 +19,7 @@ import bpy
 import numpy as np
 
 from . import colormaps, names
-from .bridge_mesh import remove_pse_attributes, set_color_attribute, set_float_attribute
+from .bridge_mesh import remove_pse_attributes, set_color_attribute, set_float_attribute, show_color_attribute
 from .compat import new_socket
 
 HEATMAPS = ("DEVIATION", "RISK", "STD", "NONE")
@@ -112,13 +112,8 @@ def _store_reference_frame(me, computed) -> None:
 
 def show(part, which: str) -> None:
     """Make one heat map the active (and rendered) colour attribute."""
-    me = part.data
-    if which == "NONE" or _ATTRIBUTE.get(which) not in me.color_attributes:
-        return
-    name = _ATTRIBUTE[which]
-    me.color_attributes.active_color_name = name
-    names_list = [a.name for a in me.color_attributes]
-    me.color_attributes.render_color_index = names_list.index(name)
+    if which != "NONE" and which in _ATTRIBUTE:
+        show_color_attribute(part.data, _ATTRIBUTE[which])
 
 
 def set_state(part, state: str) -> None:

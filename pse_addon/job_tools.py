@@ -28,14 +28,6 @@ def read_points(spec, unit, scene):
     return co.reshape(-1, 3).astype(float) * scale, bridge_mesh.faces_of(obj.data)
 
 
-def same_mesh(faces_a, faces_b) -> bool:
-    """The measured mesh is the part's own mesh (the same faces): its vertices correspond."""
-    if faces_a is None or faces_b is None:
-        return False
-    a, b = np.asarray(faces_a), np.asarray(faces_b)
-    return a.shape == b.shape and bool(np.array_equal(a, b))
-
-
 def fit(args, t0) -> int:
     study = Path(args.study).resolve()
     bundle = core.load_study(study)
@@ -45,13 +37,12 @@ def fit(args, t0) -> int:
     measured, faces = read_points(args.measured, args.unit, bpy.context.scene)
     correspondence = args.correspondence
     if correspondence == "auto":
-        correspondence = "vertices" if len(measured) == len(bundle.vertices) and same_mesh(faces, bundle.faces) \
+        correspondence = "vertices" if len(measured) == len(bundle.vertices) and core.fitting.same_faces(faces, bundle.faces) \
             else "scan"
     say(f"PSE Variation: fitting {len(measured)} measured points to the study in {args.study} "
         f"({'corresponding vertices' if correspondence == 'vertices' else 'point to surface'}"
         f"{', registered' if args.register else ''})")
-    req = bundle.required.astype(bool)
-    limit = float(np.max(np.maximum(-bundle.tol_lower[req], bundle.tol_upper[req]))) if req.any() else None
+    limit = core.fitting.tolerance_scale(bundle.tol_lower, bundle.tol_upper, bundle.required)
     result = core.fitting.fit_measured(bundle.envelope, bundle.vertices, bundle.normals, measured, bundle.radii,
                                        variants=bundle.displacements, noise_mm=args.noise, faces=bundle.faces,
                                        correspondence=correspondence, register=args.register, limit_mm=limit)
@@ -128,10 +119,14 @@ def operations(args, t0) -> int:
 def export(args, t0) -> int:
     """``export STUDY --format F``: the nominal and the chosen variants, one file each."""
     study = Path(args.study).resolve()
-    bundle_K = len(core.load_study(study).displacements)
-    chosen = core.export.parse_variants(args.variants, bundle_K)
-    say(f"PSE Variation: exporting {len(chosen)} variants and the nominal of {args.study} as {args.format}")
-    bar = _Bar("export", len(chosen) + 1)
+    say(f"PSE Variation: exporting variants {args.variants or 'all'} and the nominal of {args.study} as "
+        f"{args.format}")
+    bars = []
+
+    def bar(done, total):                   # the export knows how many files it writes
+        if not bars:
+            bars.append(_Bar("export", total))
+        bars[0](done)
     out, files = core.export.export_variants(study, args.format, args.variants,
                                              Path(args.out).resolve() if args.out else None,
                                              deck=args.deck, overwrite=args.overwrite, progress=bar)
@@ -164,8 +159,7 @@ def learn(args, t0) -> int:
     say(f"PSE Variation: learning from {len(files)} measured parts in {args.measured}")
     if skipped:
         say(f"note: not measured parts, left out: {', '.join(skipped[:5])}{' ...' if len(skipped) > 5 else ''}")
-    req = bundle.required.astype(bool)
-    limit = float(np.max(np.maximum(-bundle.tol_lower[req], bundle.tol_upper[req]))) if req.any() else None
+    limit = core.fitting.tolerance_scale(bundle.tol_lower, bundle.tol_upper, bundle.required)
     W = bundle.envelope.weights(bundle.vertices)
     bar = _Bar("fits", len(files))
     bar(0)
@@ -179,7 +173,7 @@ def learn(args, t0) -> int:
         finally:
             for obj in [o for o in bpy.data.objects if o not in before]:
                 bpy.data.objects.remove(obj)
-        corr = "vertices" if len(measured) == len(bundle.vertices) and same_mesh(faces, bundle.faces) else "scan"
+        corr = "vertices" if len(measured) == len(bundle.vertices) and core.fitting.same_faces(faces, bundle.faces) else "scan"
         try:
             # Corresponding vertices determine every control move: (almost) no regularization, which
             # would shrink the weakly felt points and bend the learned covariance. Scans need it (their

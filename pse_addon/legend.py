@@ -23,7 +23,7 @@ import numpy as np
 from mathutils import Matrix
 
 from . import colormaps, names
-from .bridge_mesh import new_mesh, set_color_attribute, set_float_attribute
+from .bridge_mesh import new_mesh, set_color_attribute, set_float_attribute, show_color_attribute
 from .compat import enable_nodes, new_socket
 
 OBJECT = "PSE_legend"
@@ -187,8 +187,7 @@ def _bar_mesh(name, c: dict, aspect: float, n_rho: int):
     me = new_mesh(name, np.array(verts, dtype=float).reshape(-1, 3),
                   np.array(faces, dtype=np.int64).reshape(-1, 4))
     set_color_attribute(me, COLOR, np.array(cols, dtype=float).reshape(-1, 4))
-    me.color_attributes.active_color_name = COLOR
-    me.color_attributes.render_color_index = [a.name for a in me.color_attributes].index(COLOR)
+    show_color_attribute(me, COLOR)
     return me, base
 
 

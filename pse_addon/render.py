@@ -11,7 +11,7 @@ import bpy
 import numpy as np
 from mathutils import Vector
 
-from . import bridge_ghost, bridge_net, bridge_zones, compat, framing, heatmap, legend, store
+from . import bridge_ghost, bridge_mesh, bridge_net, bridge_zones, compat, framing, heatmap, legend, names, store
 
 CAMERA = "PSE_camera"
 PIVOT = "PSE_turntable"
@@ -41,6 +41,11 @@ def setup_turntable(scene, part, frames=36, engine="workbench", resolution=(640,
     """Camera orbiting the part once over ``frames`` frames (keyframed), render settings, and the
     legend in front of the camera (when the part holds a study). ``show_envelope``: the control
     nets and the zone spheres render too (hidden by default)."""
+    for name in (CAMERA, PIVOT):               # an object of the user's by that name is never removed
+        old = bpy.data.objects.get(name)
+        if old is not None and not old.get(names.MARK):
+            raise ValueError(f"the file has an object named '{name}' that this tool did not make: rename it "
+                             "(the turntable's camera and pivot use that name)")
     legend.remove_legend()
     for name in (CAMERA, PIVOT):
         old = bpy.data.objects.get(name)
@@ -48,10 +53,12 @@ def setup_turntable(scene, part, frames=36, engine="workbench", resolution=(640,
             bpy.data.objects.remove(old)
     centre, diag = _bounds(part)
     pivot = bpy.data.objects.new(PIVOT, None)
+    pivot[names.MARK] = True
     scene.collection.objects.link(pivot)
     pivot.location = Vector(centre.tolist())
     cam_data = bpy.data.cameras.new(CAMERA)
     cam = bpy.data.objects.new(CAMERA, cam_data)
+    cam[names.MARK] = True
     scene.collection.objects.link(cam)
     cam.parent = pivot
     elev = math.radians(32)
@@ -335,7 +342,7 @@ def render_envelope(scene, part, folder: Path, exaggeration: float, rho) -> dict
             part.show_only_shape_key = True
         plain = me.color_attributes.new("PSE_plain", "FLOAT_COLOR", "POINT")
         plain.data.foreach_set("color", np.tile(np.float32([0.78, 0.78, 0.8, 1.0]), len(me.vertices)))
-        heatmap_show(me, "PSE_plain")
+        bridge_mesh.show_color_attribute(me, "PSE_plain")
         if zones is not None:
             zones.hide_render = False
         bridge_net.set_visible(part, True, which=(False,))
@@ -343,7 +350,7 @@ def render_envelope(scene, part, folder: Path, exaggeration: float, rho) -> dict
         with _StillView(scene, "pse_envelope_view"):
             out["envelope"] = render_still(scene, folder / "envelope.png", frame=1)
         me.color_attributes.remove(me.color_attributes["PSE_plain"])
-        heatmap_show(me, active)
+        bridge_mesh.show_color_attribute(me, active)
         part.show_only_shape_key, part.active_shape_key_index = saved
         # 2. The variant with the largest rho among the kept, its displaced net beside the nominal one.
         if zones is not None:
@@ -360,16 +367,10 @@ def render_envelope(scene, part, folder: Path, exaggeration: float, rho) -> dict
     finally:
         if "PSE_plain" in me.color_attributes:
             me.color_attributes.remove(me.color_attributes["PSE_plain"])
-            heatmap_show(me, active)
+            bridge_mesh.show_color_attribute(me, active)
         part.show_only_shape_key, part.active_shape_key_index = saved
         for obj, hidden in ghost_hidden:
             obj.hide_render = hidden
         legend.refresh(part, "DEVIATION")
     return out
 
-
-def heatmap_show(me, name) -> None:
-    """Make the colour attribute ``name`` the active and rendered one."""
-    if name and name in me.color_attributes:
-        me.color_attributes.active_color_name = name
-        me.color_attributes.render_color_index = [a.name for a in me.color_attributes].index(name)

@@ -346,12 +346,9 @@ def measured_fit(context, part, measured_obj, noise_mm=0.01, register=False):
     M = np.array(part.matrix_world.inverted() @ measured_obj.matrix_world)
     pts = co.reshape(-1, 3).astype(float) @ M[:3, :3].T + M[:3, 3]
     pts *= geo.mm_per_unit
-    same = (measured_faces is not None and len(pts) == len(geo.vertices)
-            and np.asarray(measured_faces).shape == np.asarray(geo.faces).shape
-            and np.array_equal(measured_faces, geo.faces))          # the part's own mesh: its vertices correspond
+    same = len(pts) == len(geo.vertices) and core.fitting.same_faces(measured_faces, geo.faces)
     limits = core.study.resolve_limits(config_store.config_of(part), len(geo.vertices), geo.groups or {})
-    req = limits.required
-    limit = float(np.max(np.maximum(-limits.lower[req], limits.upper[req]))) if req.any() else None
+    limit = core.fitting.tolerance_scale(limits.lower, limits.upper, limits.required)
     fit = core.fit_measured(env, geo.vertices, N, pts, results["radii"], weights=W,
                             variants=results.get("displacements"), noise_mm=noise_mm, faces=geo.faces,
                             correspondence="vertices" if same else "scan", register=register, limit_mm=limit)

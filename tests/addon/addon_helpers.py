@@ -49,6 +49,14 @@ def evaluated(obj, frame=None):
         e.to_mesh_clear()
 
 
+def key_coordinates(obj, name):
+    """Coordinates (V, 3) of shape key ``name`` of a mesh object, scene units."""
+    kb = obj.data.shape_keys.key_blocks[name]
+    co = np.empty(len(kb.data) * 3, dtype=np.float32)
+    kb.data.foreach_get("co", co)
+    return co.reshape(-1, 3)
+
+
 def snapshot():
     """Names of everything a study could add or change, to check that nothing changed."""
     out = {

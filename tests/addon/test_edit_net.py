@@ -6,20 +6,13 @@ import bpy
 import numpy as np
 import pytest
 
-from addon_helpers import evaluated, ext, snapshot
+from addon_helpers import evaluated, ext, key_coordinates, snapshot
 
 core = ext("core")
 edit_net = ext("pse_addon.edit_net")
 store = ext("pse_addon.store")
 names = ext("pse_addon.names")
 zones_mod = ext("pse_addon.bridge_zones")
-
-
-def _key(part, name):
-    kb = part.data.shape_keys.key_blocks[name]
-    co = np.empty(len(kb.data) * 3, dtype=np.float32)
-    kb.data.foreach_get("co", co)
-    return co.reshape(-1, 3)
 
 
 def _move(part, moves_mm):
@@ -64,7 +57,7 @@ def test_moving_lattice_points_is_the_exact_pse_map(part, demo_geometry, with_va
     _move(part, {J1: dP[J1], J2: dP[J2]})
     V = demo_geometry.vertices
     expected = res["envelope"].deform(V, dP)                    # the engine's PSE map
-    np.testing.assert_allclose(_key(part, edit_net.EDIT_KEY), expected, atol=2e-4)
+    np.testing.assert_allclose(key_coordinates(part, edit_net.EDIT_KEY), expected, atol=2e-4)
     co, _ = evaluated(part)                                     # shown as nominal + F (edit - nominal)
     F = ext("pse_addon.heatmap").exaggeration(part) if with_variants else 1.0
     np.testing.assert_allclose(co, V + F * (expected - V), atol=2e-3 * max(F, 1.0))
@@ -87,7 +80,7 @@ def test_moving_lattice_points_is_the_exact_pse_map(part, demo_geometry, with_va
     # Keep: a shape key with the edit, its rho recorded; the edit lattice gone, the envelope back.
     assert bpy.ops.pse.edit_end(keep=True) == {"FINISHED"}
     assert not part.pse.editing and edit_net.session_of(part) is None
-    np.testing.assert_allclose(_key(part, "PSE_edit_001"), res["envelope"].deform(V, dP), atol=2e-4)
+    np.testing.assert_allclose(key_coordinates(part, "PSE_edit_001"), res["envelope"].deform(V, dP), atol=2e-4)
     kept = edit_net.kept_edits(part)["PSE_edit_001"]
     assert kept["rho"] == pytest.approx(rho, rel=1e-5) and kept["inside"] is False
     np.testing.assert_allclose(kept["displacements_mm"], dP, atol=1e-5)      # float32 lattice points
@@ -108,7 +101,7 @@ def test_discard_leaves_the_part_exactly_as_before(part, with_variants):
     before = snapshot()
     me = part.data
     state = (me.color_attributes.active_color_name, part.show_only_shape_key, part.active_shape_key_index)
-    keys_before = {k.name: _key(part, k.name) for k in me.shape_keys.key_blocks} if me.shape_keys else {}
+    keys_before = {k.name: key_coordinates(part, k.name) for k in me.shape_keys.key_blocks} if me.shape_keys else {}
     assert bpy.ops.pse.edit_begin() == {"FINISHED"}
     res = store.load_results(part)
     J = int(np.flatnonzero(~res["frozen"])[0])
@@ -118,7 +111,7 @@ def test_discard_leaves_the_part_exactly_as_before(part, with_variants):
     assert snapshot() == before
     assert (me.color_attributes.active_color_name, part.show_only_shape_key, part.active_shape_key_index) == state
     for name, co in keys_before.items():
-        np.testing.assert_array_equal(_key(part, name), co)
+        np.testing.assert_array_equal(key_coordinates(part, name), co)
     assert bpy.context.active_object == part
 
 
@@ -151,7 +144,7 @@ def test_grabbing_a_point_in_edit_mode_moves_the_part(part, demo_geometry):
     dP = np.zeros((len(session.radii), 3))
     dP[J] = [0.0, 0.0, 0.5]
     res = store.load_results(part)
-    np.testing.assert_allclose(_key(part, edit_net.EDIT_KEY), res["envelope"].deform(demo_geometry.vertices, dP),
+    np.testing.assert_allclose(key_coordinates(part, edit_net.EDIT_KEY), res["envelope"].deform(demo_geometry.vertices, dP),
                                atol=2e-4)
     assert bpy.ops.pse.edit_end(keep=True) == {"FINISHED"}     # leaves Edit Mode, keeps the edit
     assert lat_name not in bpy.data.objects and "PSE_edit_001" in part.data.shape_keys.key_blocks

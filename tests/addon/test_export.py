@@ -11,7 +11,7 @@ import bpy
 import numpy as np
 import pytest
 
-from addon_helpers import ROOT, ext
+from addon_helpers import ROOT, ext, key_coordinates
 
 CLI = ROOT / "pse_addon" / "cli.py"
 PRESET = ROOT / "presets" / "hinge_plate_six_sigma.toml"
@@ -215,20 +215,13 @@ def _read_ply_vertices(path):
     return np.frombuffer(body[: n * 24], "<f8").reshape(n, 3)
 
 
-def _key(part, name):
-    kb = part.data.shape_keys.key_blocks[name]
-    co = np.empty(len(kb.data) * 3, dtype=np.float32)
-    kb.data.foreach_get("co", co)
-    return co.reshape(-1, 3)
-
-
 def test_file_export_writes_the_parts_variants(part, tmp_path):
     assert bpy.ops.pse.variants_generate() == {"FINISHED"}
     assert bpy.ops.pse.export_variants(directory=str(tmp_path), format="ply", variants="1-2") == {"FINISHED"}
     folder = tmp_path / f"{part.name}_ply"
     assert sorted(p.name for p in folder.glob("*.ply")) == ["nominal.ply", "variant_0001.ply", "variant_0002.ply"]
     for q in (1, 2):
-        np.testing.assert_allclose(_read_ply_vertices(folder / f"variant_{q:04d}.ply"), _key(part, f"PSE_{q:04d}"),
+        np.testing.assert_allclose(_read_ply_vertices(folder / f"variant_{q:04d}.ply"), key_coordinates(part, f"PSE_{q:04d}"),
                                    atol=2e-4)
     # The same folder again needs the replace option; a deck export of a mesh part is refused.
     with pytest.raises(RuntimeError, match="holds an earlier result"):
@@ -256,5 +249,5 @@ def test_file_export_of_an_imported_deck(scene, tmp_path):
     assert [ln for i, ln in enumerate(out) if i not in node_lines(out, "abaqus")] == \
         [ln for i, ln in enumerate(original) if i not in node_lines(original, "abaqus")]
     got = {n.node_id: n.xyz for n in core.decks.scan_nodes("".join(out), "abaqus")}
-    key = _key(part, "PSE_0003") * ext("pse_addon.units").mm_per_unit(scene)     # scene units -> mm (deck units)
+    key = key_coordinates(part, "PSE_0003") * ext("pse_addon.units").mm_per_unit(scene)     # scene units -> mm (deck units)
     np.testing.assert_allclose([got[int(i)] for i in ids], key, atol=2e-4)

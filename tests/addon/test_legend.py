@@ -2,7 +2,6 @@
 variant number and rho of the frame, and the exaggeration — drawn by Blender itself (a camera-parented
 object with Geometry Nodes text), so a plain Blender with no extension and no matplotlib renders it."""
 
-import json
 import os
 import subprocess
 import sys
@@ -140,3 +139,17 @@ print("ADDON", hasattr(bpy.types.Object, "pse"))
     top = rgb[: int(w * legend.BAND_TOP)]
     assert (top[:, : w // 3].max(axis=2) < 0.6).sum() > 30
     assert (top[:, 2 * w // 3:].max(axis=2) < 0.6).sum() > 30
+
+
+def test_a_users_object_named_like_the_camera_is_left_alone(scene, part):
+    assert bpy.ops.pse.variants_generate() == {"FINISHED"}
+    mine = bpy.data.objects.new(render.CAMERA, None)
+    scene.collection.objects.link(mine)
+    with pytest.raises(ValueError, match="did not make: rename it"):
+        render.setup_turntable(scene, part, frames=2, resolution=(64, 48))
+    assert bpy.data.objects.get(render.CAMERA) == mine and legend.find_legend() is None
+    mine.name = "my_camera"
+    render.setup_turntable(scene, part, frames=2, resolution=(64, 48))
+    again = render.setup_turntable(scene, part, frames=2, resolution=(64, 48))   # its own: replaced
+    assert again.name == render.CAMERA and "my_camera" in bpy.data.objects
+    assert sum(1 for o in bpy.data.objects if o.name.startswith(render.CAMERA)) == 1
