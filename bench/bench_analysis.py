@@ -1,9 +1,12 @@
-"""Monte Carlo analysis: Q = 10,000 samples on V = 100,000 vertices, g = 64.
+"""Monte Carlo analysis against the bare float32 GEMM of the same shapes (issue 17, item 1).
 
-Measured in the same process as its floor, the bare float32 product A @ dP
-for the same shapes (chunked over Q with a preallocated output, as fast as
-numpy does it). Targets (DESIGN.md section 5): analysis within 1.5x of the
-floor; peak RSS under 1.5 GB and flat in Q (each Q runs in a fresh process).
+Cases: 100,000 vertices, g = 64 (4x4x4) and 1,000,000 vertices, g = 24 (4x3x2); Q = 10,000.
+The floor is the fastest bare product ``D = dP A^T`` of all deviations this machine gives,
+measured in the same process and interleaved with the analysis (best of three each): the smaller of
+(a) numpy's own threaded GEMM over all vertices (Q in slabs of 512, preallocated output) and
+(b) the same tiles as the analysis (1024 samples x 2048 vertices), one thread per core, products only.
+Target: the analysis within 1.2x of the floor. Peak RSS is read per case (each runs in a fresh
+process) and must stay flat in Q.
 """
 
 import json
@@ -11,63 +14,91 @@ import resource
 import subprocess
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
 from _common import write
 
+CASES = {"100k_g64": (100_000, (4, 4, 4)), "1M_g24": (1_000_000, (4, 3, 2))}
 
-def child(Q: int, mode: str) -> dict:
-    from core import Envelope, Tolerance, deformation_matrix, hinge_plate, solve_radii, vertex_normals
+
+def floor_whole(A, X):
+    """(a): numpy's threaded GEMM, all vertices, 512 samples at a time."""
+    out = np.empty((min(len(A), 200_000), 512), dtype=np.float32)
+    t0 = time.perf_counter()
+    for s in range(0, len(X), 512):
+        Xs = np.ascontiguousarray(X[s:s + 512].T)
+        for lo in range(0, len(A), len(out)):
+            hi = min(len(A), lo + len(out))
+            np.matmul(A[lo:hi], Xs[:, : len(out)], out=out[: hi - lo, : Xs.shape[1]])
+    return time.perf_counter() - t0
+
+
+def floor_tiles(A, X, workers, chunk=1024, block=2048):
+    """(b): the analysis's tiles, products only."""
+    from core import threads
+    blocks = [np.ascontiguousarray(A[lo:lo + block].T) for lo in range(0, len(A), block)]
+    bufs = [np.empty((chunk, block), dtype=np.float32) for _ in range(workers)]
+
+    def work(w, Xc):
+        for b in range(w, len(blocks), workers):
+            np.matmul(Xc, blocks[b], out=bufs[w][: len(Xc), : blocks[b].shape[1]])
+
+    t0 = time.perf_counter()
+    with threads.limited(1 if workers > 1 else None), ThreadPoolExecutor(workers) as pool:
+        for s in range(0, len(X), chunk):
+            Xc = X[s:s + chunk]
+            list(pool.map(lambda w: work(w, Xc), range(workers)))
+    return time.perf_counter() - t0
+
+
+def child(case: str, Q: int) -> dict:
+    from core import Envelope, Tolerance, deformation_matrix, solve_radii, threads
     from core.analysis import monte_carlo
+    from core.mc_tiles import worker_count
     from core.sampling import Sampler
 
-    part = hinge_plate(spacing=0.425)
-    V = part.vertices
-    N = vertex_normals(V, part.faces)
-    env = Envelope.around(V, counts=(4, 4, 4), padding=0.02)
+    V_count, counts = CASES[case]
+    rng = np.random.default_rng(0)
+    V = rng.random((V_count, 3)) * [200.0, 120.0, 30.0]
+    N = rng.normal(size=(V_count, 3))
+    N /= np.linalg.norm(N, axis=1, keepdims=True)
+    env = Envelope.around(V, counts=counts, padding=0.02)
     W = env.weights(V)
-    lim = Tolerance.symmetric(1.0).resolve(len(V))
-    radii = solve_radii(env, V, N, lim, mode=mode, max_radius=10.0, weights=W).radii
-    truncate = mode == "worst_case"
+    lim = Tolerance.symmetric(1.0).resolve(V_count)
+    radii = solve_radii(env, V, N, lim, mode="statistical", max_radius=10.0, weights=W).radii
+    A = deformation_matrix(W, N, dtype=np.float32)
+    X = np.ascontiguousarray(Sampler(radii, truncate=False, seed=0).draw(Q).reshape(Q, -1), dtype=np.float32)
+    workers = worker_count(10**6)
     rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-
-    def floor():
-        A = deformation_matrix(W, N, dtype=np.float32)
-        X = np.ascontiguousarray(Sampler(radii, truncate=truncate, seed=0).draw(512).reshape(512, -1).T,
-                                 dtype=np.float32)
-        out = np.empty((len(V), 512), dtype=np.float32)
+    t_whole = t_tiles = best = float("inf")
+    for _ in range(3):                      # interleaved, best of three: the machine is noisy
+        t_whole = min(t_whole, floor_whole(A, X))
+        t_tiles = min(t_tiles, floor_tiles(A, X, workers))
         t0 = time.perf_counter()
-        for _ in range(-(-Q // 512)):
-            np.matmul(A, X, out=out)
-        return time.perf_counter() - t0
-
-    # Alternate floor and analysis, best of three each: the machine is noisy.
-    t_floor = best = float("inf")
-    for _ in range(3):
-        t_floor = min(t_floor, floor())
-        t0 = time.perf_counter()
-        mc = monte_carlo(W, N, lim, Sampler(radii, truncate=truncate, seed=0), Q, keep=50)
+        mc = monte_carlo(W, N, lim, Sampler(radii, truncate=False, seed=0), Q, keep=50)
         best = min(best, time.perf_counter() - t0)
-    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    return {"Q": Q, "V": len(V), "g": env.g, "mode": mode, "analysis_s": best, "floor_gemm_s": t_floor,
-            "analysis_over_floor": best / t_floor, "target_ratio": 1.5, "yield": mc.yield_,
-            "peak_rss_mb": rss, "rss_before_analysis_mb": rss_before, "target_peak_rss_mb": 1536}
+    floor = min(t_whole, t_tiles)
+    return {"case": case, "Q": Q, "V": V_count, "g": env.g, "threads": workers,
+            "analysis_s": best, "floor_gemm_s": floor, "floor_whole_gemm_s": t_whole,
+            "floor_tiled_gemm_s": t_tiles, "analysis_over_floor": best / floor, "target_ratio": 1.2,
+            "yield": mc.yield_, "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+            "rss_before_analysis_mb": rss_before, "blas_threads": threads.blas_threads()}
 
 
 def main():
     if len(sys.argv) > 2 and sys.argv[1] == "--child":
-        print(json.dumps(child(int(sys.argv[2]), sys.argv[3])))
+        print(json.dumps(child(sys.argv[2], int(sys.argv[3]))))
         return
     runs = []
-    for mode in ("statistical", "worst_case"):
-        for Q in (2000, 10000, 30000) if mode == "statistical" else (10000,):
-            out = subprocess.run([sys.executable, __file__, "--child", str(Q), mode],
-                                 capture_output=True, text=True, check=True)
-            runs.append(json.loads(out.stdout.strip().splitlines()[-1]))
-            print(runs[-1], flush=True)
-    rss = [r["peak_rss_mb"] for r in runs if r["mode"] == "statistical"]
-    write("analysis", {"runs": runs, "peak_rss_growth_2k_to_30k_mb": rss[-1] - rss[0]})
+    for case, Q in (("100k_g64", 10_000), ("1M_g24", 10_000), ("100k_g64", 2_000), ("100k_g64", 30_000)):
+        out = subprocess.run([sys.executable, __file__, "--child", case, str(Q)],
+                             capture_output=True, text=True, check=True)
+        runs.append(json.loads(out.stdout.strip().splitlines()[-1]))
+        print(runs[-1], flush=True)
+    rss = {r["Q"]: r["peak_rss_mb"] - r["rss_before_analysis_mb"] for r in runs if r["case"] == "100k_g64"}
+    write("analysis", {"runs": runs, "analysis_rss_growth_2k_to_30k_mb": rss[30_000] - rss[2_000]})
 
 
 if __name__ == "__main__":

@@ -14,14 +14,13 @@ and Cpk. Per control point: its share of each vertex's variance.
 from __future__ import annotations
 
 import time
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
 from scipy import stats
 
-from .tolerance import deformation_matrix
+from .mc_tiles import TilePlan, Totals, worker_count
 
 __all__ = ["MonteCarloResult", "monte_carlo", "clopper_pearson", "variance_shares", "row_shares",
            "calibration_factor", "riskiest_vertices"]
@@ -78,6 +77,7 @@ class MonteCarloResult:
     statistics: str = "monte_carlo"           # "exact" once replaced by the closed form (core.exact)
     exceed_prob_sampled: np.ndarray | None = None
     exceed_check: dict | None = None
+    compute: dict | None = None               # where the tiles ran: scheduler, workers / threads
 
     def exceed_prob_se(self) -> np.ndarray:
         """Standard error of the sampled exceedance probability per vertex, sqrt(p (1 - p) / Q)."""
@@ -111,7 +111,7 @@ class MonteCarloResult:
 
 def monte_carlo(W, normals, limits, sampler, samples: int, keep: int = 0, chunk: int = 1024,
                 vertex_block: int = 2048, progress=None, reference=None, points=None,
-                measure_rows=None) -> MonteCarloResult:
+                measure_rows=None, scheduler=None) -> MonteCarloResult:
     """Draw ``samples`` variants and analyse their conformance, streaming.
 
     Parameters
@@ -139,6 +139,9 @@ def monte_carlo(W, normals, limits, sampler, samples: int, keep: int = 0, chunk:
     measure_rows : ndarray, shape (M, g, 3), optional
         Measures as linear maps of the control moves; their values per sample
         are returned in ``measure_values`` (Q, M).
+    scheduler : str, optional
+        A Dask distributed scheduler's address (``tcp://host:port``): the chunks' tiles are computed
+        on its workers (:mod:`core.distributed`); the results are identical to a local run.
 
     Returns
     -------
@@ -151,36 +154,24 @@ def monte_carlo(W, normals, limits, sampler, samples: int, keep: int = 0, chunk:
     keep = int(keep)
     if not 0 <= keep <= Q:
         raise ValueError(f"variants kept ({keep}) must lie between 0 and the samples ({Q})")
-    chunk, vertex_block = max(1, int(chunk)), max(1, int(vertex_block))
+    chunk = max(1, int(chunk))
     V, g = W.shape
     N = np.asarray(normals, dtype=float)
     req = limits.required
-    upper = np.where(req, limits.upper, 1.0)
-    lower = np.where(req, limits.lower, -1.0)
-    scale = 1.0 / upper                       # D = d / upper
-    neg_ratio = upper / -lower                # -D * ratio = d / lower  (1 when symmetric)
-    symmetric = bool(np.allclose(neg_ratio, 1.0, rtol=0, atol=1e-12))
-    blocks = [(lo, min(V, lo + vertex_block)) for lo in range(0, V, vertex_block)]
-    # Tiles are (samples, vertices): both reductions then run on contiguous rows
-    # or columns at full SIMD speed. Blocks of (diag(scale) A)^T, float32.
     ref = None if reference is None or reference.is_nominal else reference
-    if ref is not None and points is None:
-        raise ValueError("a best-fit or locator reference needs the vertices (points)")
-    A_blocks = [_scaled_block_T(W, N, scale, lo, hi, ref, points) for lo, hi in blocks]
+    plan = TilePlan(W, N, limits, ref, points, vertex_block)
     Bm = None if measure_rows is None or not len(measure_rows) else \
         np.asarray(measure_rows, dtype=float).reshape(len(measure_rows), -1)
     mvals = np.empty((Q, 0 if Bm is None else len(Bm)))
-    reducer = _TileReducer(V, blocks, req, neg_ratio, symmetric)
+    totals = Totals.empty(V)
     rho = np.empty(Q)
     kept = np.empty((keep, g, 3))
     s1 = np.zeros(3 * g)
     s2 = np.zeros((3 * g, 3 * g))
-    # Two tile buffers: while a worker thread reduces one tile, the next tile's
-    # product runs (numpy releases the GIL in both), hiding most reduction time.
-    bufs = [np.empty((chunk, vertex_block), dtype=np.float32) for _ in range(2)]
-    pending = [None, None]
-    done = 0
-    with ThreadPoolExecutor(max_workers=1) as pool:
+
+    def chunks():
+        """The samples in chunks, in order; sample-side sums here (the same with any scheduler)."""
+        done = 0
         while done < Q:
             q = min(chunk, Q - done)
             X = sampler.view(q) if hasattr(sampler, "view") else sampler.draw(q)     # read only
@@ -190,29 +181,23 @@ def monte_carlo(W, normals, limits, sampler, samples: int, keep: int = 0, chunk:
             Xf = X.reshape(q, 3 * g)
             if Bm is not None:
                 mvals[done:done + q] = Xf @ Bm.T
-            s1 += Xf.sum(axis=0)
-            s2 += Xf.T @ Xf
-            X32 = Xf.astype(np.float32)
-            reducer.start_chunk(q)
-            for b, (lo, hi) in enumerate(blocks):
-                slot = b % 2
-                if pending[slot] is not None:
-                    pending[slot].result()
-                D = bufs[slot][:q, : hi - lo]
-                if sp.issparse(A_blocks[b]):
-                    D[...] = (A_blocks[b].T @ X32.T).T
-                else:
-                    np.matmul(X32, A_blocks[b], out=D)
-                pending[slot] = pool.submit(reducer.reduce, D, b)
-            for slot in range(2):
-                if pending[slot] is not None:
-                    pending[slot].result()
-                    pending[slot] = None
-            rho[done:done + q] = reducer.chunk_rho()
+            s1[...] += Xf.sum(axis=0)
+            s2[...] += Xf.T @ Xf
+            yield done, Xf.astype(np.float32)
             done += q
-            if progress is not None:
-                progress(done / Q)
-    vmax, vmin, exceed = reducer.vmax, reducer.vmin, reducer.exceed
+
+    if scheduler is None:
+        compute = {"scheduler": None, "threads": worker_count(len(plan.blocks))}
+        with plan.running(chunk) as run:
+            for start, X32 in chunks():
+                rho[start:start + len(X32)] = run(X32, totals)
+                if progress is not None:
+                    progress((start + len(X32)) / Q)
+    else:
+        from .distributed import reduce_on_cluster
+        compute = reduce_on_cluster(scheduler, plan, chunks(), Q, rho, totals, progress)
+    vmax, vmin, exceed = totals.vmax, totals.vmin, totals.exceed
+    scale = plan.scale
 
     mean_x = s1 / Q
     cov_x = s2 / Q - np.outer(mean_x, mean_x)
@@ -220,10 +205,8 @@ def monte_carlo(W, normals, limits, sampler, samples: int, keep: int = 0, chunk:
         cov_x *= Q / (Q - 1)
     dev_mean = _rowwise_mean(W, N, mean_x) if ref is None else np.concatenate(
         [np.einsum("sjc,jc->s", ref.rows(W[lo:hi], N[lo:hi], points[lo:hi], slice(lo, hi)), mean_x.reshape(-1, 3))
-         for lo, hi in blocks])
-    # a^T C a per vertex from the float32 blocks (relative precision ~1e-6).
-    C32 = cov_x.astype(np.float32)
-    dev_var = np.concatenate([_quadratic_T(Ab, C32) for Ab in A_blocks]) / scale**2
+         for lo, hi in plan.blocks])
+    dev_var = plan.variance(cov_x)
     dev_std = np.sqrt(np.maximum(dev_var, 0.0))
     dev_min = vmin.astype(float) / scale
     dev_max = vmax.astype(float) / scale
@@ -232,60 +215,7 @@ def monte_carlo(W, normals, limits, sampler, samples: int, keep: int = 0, chunk:
         cp = np.where(req, (limits.upper - limits.lower) / (6 * dev_std), np.nan)
         cpk = np.where(req, np.minimum(limits.upper - dev_mean, dev_mean - limits.lower) / (3 * dev_std), np.nan)
     return MonteCarloResult(rho, kept, dev_mean, dev_std, dev_min, dev_max, exceed_prob, cp, cpk,
-                            mean_x, cov_x, time.perf_counter() - t0, mvals)
-
-
-class _TileReducer:
-    """Reductions of (samples, vertices) tiles of scaled deviations ``D = d / upper``.
-
-    Keeps per-vertex max, min and exceedance counts, and per-sample largest
-    positive (``d / upper``) and negative (``d / lower``) ratios of the
-    current chunk of samples.
-    """
-
-    def __init__(self, V, blocks, required, neg_ratio, symmetric):
-        self.blocks, self.req, self.symmetric = blocks, required, symmetric
-        self.block_req = [bool(required[lo:hi].all()) for lo, hi in blocks]
-        self.ratio = neg_ratio.astype(np.float32)
-        self.vmax = np.full(V, -np.inf, dtype=np.float32)
-        self.vmin = np.full(V, np.inf, dtype=np.float32)
-        self.exceed = np.zeros(V, dtype=np.int64)
-
-    def start_chunk(self, q):
-        self.pos = np.full(q, -np.inf, dtype=np.float32)
-        self.neg = np.full(q, -np.inf, dtype=np.float32)
-
-    def chunk_rho(self):
-        return np.maximum(self.pos, self.neg)
-
-    def reduce(self, D, b):
-        lo, hi = self.blocks[b]
-        np.maximum(self.vmax[lo:hi], D.max(axis=0), out=self.vmax[lo:hi])
-        np.minimum(self.vmin[lo:hi], D.min(axis=0), out=self.vmin[lo:hi])
-        all_req = self.block_req[b]
-        r_b = self.req[lo:hi]
-        Dr = D if all_req else D[:, r_b]
-        if Dr.shape[1] == 0:
-            return
-        row_pos = Dr.max(axis=1)
-        if self.symmetric:
-            row_neg = -Dr.min(axis=1)
-        else:
-            rb = self.ratio[lo:hi] if all_req else self.ratio[lo:hi][r_b]
-            row_neg = (-Dr * rb).max(axis=1)
-        np.maximum(self.pos, row_pos, out=self.pos)
-        np.maximum(self.neg, row_neg, out=self.neg)
-        # Only samples that leave the zone somewhere in this block can add
-        # exceedances: count over those rows only (few, even when many fail).
-        fail = np.flatnonzero((row_pos > 1) | (row_neg > 1))
-        if len(fail):
-            Dh = Dr[fail]
-            out = (Dh > 1) | ((Dh < -1) if self.symmetric else (-Dh * rb > 1))
-            counts = np.count_nonzero(out, axis=0)
-            if all_req:
-                self.exceed[lo:hi] += counts
-            else:
-                self.exceed[lo + np.flatnonzero(r_b)] += counts
+                            mean_x, cov_x, time.perf_counter() - t0, mvals, compute=compute)
 
 
 def calibration_factor(rho, target_yield: float) -> float:
@@ -344,25 +274,6 @@ def riskiest_vertices(result: MonteCarloResult, limits, count: int = 10) -> np.n
     rel = np.where(req, result.dev_std / t, -1.0)
     order = np.lexsort((-rel, -ex))
     return order[: min(count, int(req.sum()))]
-
-
-def _scaled_block_T(W, N, scale, lo, hi, reference=None, points=None):
-    """``(diag(scale) A)[lo:hi].T`` in float32, shape (3g, hi - lo); sparse if W is
-    (dense with a best-fit or locator reference, whose rigid correction is global)."""
-    if reference is not None:
-        a = reference.rows(W[lo:hi], N[lo:hi], points[lo:hi], slice(lo, hi)).reshape(hi - lo, -1) * scale[lo:hi, None]
-        return np.ascontiguousarray(a.T.astype(np.float32))
-    Wb = W[lo:hi]
-    Wb = sp.csr_array(sp.diags_array(scale[lo:hi]) @ Wb) if sp.issparse(Wb) else np.asarray(Wb) * scale[lo:hi, None]
-    A = deformation_matrix(Wb, N[lo:hi], dtype=np.float32)
-    return A.T.tocsr() if sp.issparse(A) else np.ascontiguousarray(A.T)
-
-
-def _quadratic_T(At, C):
-    """``a_s^T C a_s`` for the columns a_s of ``At`` (3g, n)."""
-    if sp.issparse(At):
-        At = At.toarray()
-    return np.einsum("in,in->n", C @ At, At).astype(float)
 
 
 def _rowwise_mean(W, N, mean_x):

@@ -107,9 +107,16 @@ class FixtureConfig:
     points: list = field(default_factory=list)   # [{point | group, direction = x | y | z, kind = locator | clamp}]
 
 
+@dataclass
+class ComputeConfig:
+    """``[compute]``: where the Monte Carlo runs."""
+
+    scheduler: object = None          # a Dask distributed scheduler, "tcp://host:port"; None = this process
+
+
 _SECTIONS = {"envelope": EnvelopeConfig, "tolerance": ToleranceConfig,
              "zones": ZonesConfig, "sampling": SamplingConfig, "reference": ReferenceConfig,
-             "material": MaterialConfig, "fixture": FixtureConfig}
+             "material": MaterialConfig, "fixture": FixtureConfig, "compute": ComputeConfig}
 _TOP = ("name", "description")
 _MEASURE_KEYS = ("name", "point", "group", "direction", "lsl", "usl", "mate")
 _LOCATOR_KEYS = ("name", "point", "group", "direction")
@@ -132,6 +139,7 @@ class StudyConfig:
     reference: ReferenceConfig = field(default_factory=ReferenceConfig)
     material: MaterialConfig = field(default_factory=MaterialConfig)
     fixture: FixtureConfig = field(default_factory=FixtureConfig)
+    compute: ComputeConfig = field(default_factory=ComputeConfig)
     measures: list = field(default_factory=list)   # [[measures]]: name, point | group, direction, lsl, usl, mate
     #: The preset file this came from (mating-surface files are relative to it); not a setting.
     source: object = field(default=None, compare=False, repr=False)
@@ -259,6 +267,10 @@ class StudyConfig:
     def validate(self) -> None:
         """Raise ``ValueError`` naming the first bad value."""
         e, t, z, s = self.envelope, self.tolerance, self.zones, self.sampling
+        sched = self.compute.scheduler
+        if sched is not None and (not isinstance(sched, str) or "://" not in sched or not sched.split("://", 1)[1]):
+            raise ValueError(f"compute.scheduler must be a Dask scheduler address such as "
+                             f"'tcp://host:8786', got {sched!r}")
         _int_list(e.counts, "envelope.counts", 3, minimum=2)
         _choice(e.basis, "envelope.basis", BASES)
         if e.degree is not None:

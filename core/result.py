@@ -128,6 +128,7 @@ class StudyResult:
             "measures": self.measure_summary,
             "display": dict(self.display),
             "learned": self.learned,
+            "compute": mc.compute,
             "eta_table": self.eta_rows,
             "timings_s": self.timings,
             "software": _versions(),

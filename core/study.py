@@ -131,12 +131,13 @@ def run_study(config: StudyConfig, vertices, faces, groups=None, progress=None,
                             "control point beyond its zone (the measured process varies more than the zones allow)")
 
     ref = prep.reference
+    sched = config.compute.scheduler
     m_rows = np.array([m.signed_rows for m in prep.measures]) if prep.measures else None
 
     def run(r, seed, keep, phase):
         return monte_carlo(W, normals_safe, limits, sampler(r, seed), s.samples, keep=keep,
                            chunk=s.chunk, progress=lambda f: report(phase, f), reference=ref, points=V,
-                           measure_rows=m_rows)
+                           measure_rows=m_rows, scheduler=sched)
 
     t0 = time.perf_counter()
     mc = run(radii, s.seed, s.variants, "monte carlo")
@@ -164,7 +165,7 @@ def run_study(config: StudyConfig, vertices, faces, groups=None, progress=None,
     if not ref.is_nominal and config.reference.mode == "restrained":
         t0 = time.perf_counter()
         free = monte_carlo(W, normals_safe, limits, sampler(radii, s.seed), s.samples, chunk=s.chunk,
-                           progress=lambda f: report("free state", f))
+                           progress=lambda f: report("free state", f), scheduler=sched)
         timings["free_state"] = time.perf_counter() - t0
     final_sampler = sampler(radii, s.seed)
     if exact_applies(final_sampler):
@@ -178,7 +179,7 @@ def run_study(config: StudyConfig, vertices, faces, groups=None, progress=None,
         W, normals_safe, limits, Sampler(radii, eta=1.0, method="sobol" if s.method == "sobol" else "gaussian",
                                          distribution="gaussian",
                                          truncate=False, seed=s.seed + ETA_SEED_OFFSET, correlation=corr),
-        q, chunk=s.chunk, reference=ref, points=V).rho)
+        q, chunk=s.chunk, reference=ref, points=V, scheduler=sched).rho)
     contributors = _contributors(env, W, normals_safe, mc, limits, ref, V)
     measures = _measure_summary(prep, mc, radii)
     timings["eta_table_contributors"] = time.perf_counter() - t0

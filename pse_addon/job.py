@@ -57,6 +57,9 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--overwrite", action="store_true", help="replace an earlier study in --out")
     run.add_argument("--threads", type=int, default=0,
                      help="threads of the engine's linear algebra and of CalculiX (default 0: all cores)")
+    run.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                     help="run the Monte Carlo's tiles on this Dask distributed scheduler's workers (needs "
+                          "'pip install distributed'; default: the preset's [compute] scheduler, else this machine)")
     run.add_argument("--allow-large", action="store_true",
                      help="run a study above the size limits (its time and memory estimate)")
     run.add_argument("--samples", type=int, help="Q, variants analysed")
@@ -179,9 +182,14 @@ def main(argv) -> int:
 
 def _run(args, t0) -> int:
     cfg = core.StudyConfig.from_toml(args.preset, samples=args.samples, variants=args.variants,
-                                     seed=args.seed, mode=args.mode, **{"reference.mode": args.reference})
+                                     seed=args.seed, mode=args.mode, **{"reference.mode": args.reference,
+                                                                        "compute.scheduler": args.scheduler})
     exaggerate = _exaggeration_arg(args.exaggerate)
     out = core.output.check_output(args.out, args.overwrite)   # refuse before any work
+    if cfg.compute.scheduler:
+        client = core.distributed.client_for(cfg.compute.scheduler)       # unreachable: exit 2 before any work
+        say(f"  Monte Carlo on the Dask cluster at {cfg.compute.scheduler} "
+            f"({len(client.scheduler_info()['workers'])} workers)")
     bpy.ops.wm.read_homefile(use_empty=True)
     scene = bpy.context.scene
     say(f"PSE Variation: preset '{cfg.name}'")

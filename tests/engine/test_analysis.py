@@ -109,6 +109,32 @@ def test_results_do_not_depend_on_chunk_size(setup):
     assert np.nanmax(np.abs(a.exceed_prob - b.exceed_prob)) <= 1 / 2000
 
 
+def test_results_do_not_depend_on_the_worker_threads(setup):
+    """Tiles are shared out to as many threads as BLAS may use; each vertex block is reduced by one
+    thread, so 1, 2 or 3 threads give the same numbers bit for bit (asymmetric, partly required)."""
+    from core import threads
+    from core.mc_tiles import worker_count
+    if not threads.available():
+        pytest.skip("threadpoolctl is not installed")
+    part, V, N, env, W = setup
+    n = len(V)
+    rng = np.random.default_rng(4)
+    required = np.ones(n, bool)
+    required[::5] = False
+    lim = Tolerance(-rng.uniform(0.3, 0.8, n), rng.uniform(0.4, 1.0, n), required).resolve(n)
+    res = solve_radii(env, V, N, 1.0, mode="statistical", max_radius=10.0, weights=W)
+    runs = {}
+    for t in (1, 2, 3):
+        with threads.limited(t):
+            assert worker_count(50) == t
+            runs[t] = monte_carlo(W, N, lim, Sampler(res.radii * 1.2, truncate=False, seed=5), 1500,
+                                  keep=3, chunk=256, vertex_block=97)
+    assert 0 < runs[1].yield_ < 1
+    for t in (2, 3):
+        for name in ("rho", "dev_min", "dev_max", "exceed_prob", "displacements"):
+            np.testing.assert_array_equal(getattr(runs[t], name), getattr(runs[1], name), err_msg=name)
+
+
 def test_sobol_spreads_the_yield_estimate_less_than_plain_monte_carlo(setup):
     part, V, N, env, W = setup
     res = solve_radii(env, V, N, 1.0, mode="statistical", max_radius=10.0, weights=W)

@@ -1,0 +1,58 @@
+"""The Monte Carlo on a Dask distributed cluster: identical results to the single process."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+distributed = pytest.importorskip("distributed")
+
+from core import StudyConfig, hinge_plate, run_study  # noqa: E402
+from core.distributed import SchedulerError, client_for  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[2]
+ARRAYS = ("rho", "dev_mean", "dev_std", "dev_min", "dev_max", "exceed_prob", "cp", "cpk", "mean_x", "cov_x",
+          "displacements", "measure_values")
+
+
+@pytest.fixture(scope="module")
+def part():
+    return hinge_plate(spacing=3.0)
+
+
+def _config(**kw):
+    # Calibration to a target yield runs the Monte Carlo three times (calibration, fresh check) and
+    # the eta table once more: every path that goes to the cluster.
+    return StudyConfig.from_toml(ROOT / "presets/statistical_six_sigma.toml",
+                                 **{"samples": 6000, "variants": 6, "chunk": 700, **kw})
+
+
+def test_one_two_and_four_workers_give_the_single_process_results(part):
+    local = run_study(_config(), part.vertices, part.faces, part.groups)
+    assert local.mc.compute["scheduler"] is None
+    assert local.config.sampling.target_yield is not None
+    for n in (1, 2, 4):
+        with distributed.LocalCluster(n_workers=n, threads_per_worker=1, dashboard_address=None,
+                                      processes=True) as cluster:
+            addr = cluster.scheduler_address
+            res = run_study(_config(**{"compute.scheduler": addr}), part.vertices, part.faces, part.groups)
+            client_for(addr).close()
+        assert res.mc.compute == {"scheduler": addr, "workers": n, "tasks": 2}
+        for name in ARRAYS:
+            a, b = getattr(local.mc, name), getattr(res.mc, name)
+            np.testing.assert_allclose(b, a, rtol=0, atol=1e-12, err_msg=f"{n} workers: {name}")
+        np.testing.assert_array_equal(res.radii, local.radii)
+        assert res.calibration_factor == local.calibration_factor
+        assert res.check == local.check
+        assert res.eta_rows == local.eta_rows
+        s, t = res.summary(), local.summary()
+        assert s["yield"] == t["yield"] and s["risk"] == t["risk"] and s["compute"]["workers"] == n
+
+
+def test_an_unreachable_or_malformed_scheduler_is_refused_clearly():
+    with pytest.raises(SchedulerError, match="cannot reach the Dask scheduler at tcp://127.0.0.1:9"):
+        client_for("tcp://127.0.0.1:9")
+    with pytest.raises(ValueError, match="compute.scheduler must be a Dask scheduler address"):
+        _config(**{"compute.scheduler": "localhost"})
+    with pytest.raises(ValueError, match="unknown key 'address' in \\[compute\\]"):
+        StudyConfig.from_dict({"compute": {"address": "tcp://a:1"}})
