@@ -88,19 +88,42 @@ def triangulate(faces, n_vertices: int | None = None) -> tuple[np.ndarray, np.nd
 
 
 def _triangle_area_vectors(vertices, tris) -> np.ndarray:
-    a, b, c = (vertices[tris[:, i]] for i in range(3))
-    return 0.5 * np.cross(b - a, c - a)
+    """Half the cross product of each triangle's edges, shape (T, 3), mm^2."""
+    P = np.take(vertices, tris, axis=0)                  # (T, 3 corners, 3)
+    u, w = P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]
+    out = np.empty((len(tris), 3))
+    out[:, 0] = u[:, 1] * w[:, 2] - u[:, 2] * w[:, 1]      # np.cross, written out (a third faster)
+    out[:, 1] = u[:, 2] * w[:, 0] - u[:, 0] * w[:, 2]
+    out[:, 2] = u[:, 0] * w[:, 1] - u[:, 1] * w[:, 0]
+    out *= 0.5
+    return out
+
+
+def _face_area_vectors(vec, owner, n_faces) -> np.ndarray:
+    """Sum the triangles' area vectors (T, 3) into their faces (F, 3)."""
+    if len(owner) == n_faces and np.array_equal(owner, np.arange(n_faces)):   # one triangle per face
+        return vec
+    return np.stack([np.bincount(owner, weights=vec[:, c], minlength=n_faces) for c in range(3)], axis=1)
+
+
+def _normals_from(vec, tris, n_vertices) -> np.ndarray:
+    """Area-weighted unit normals (V, 3) from the triangles' area vectors (zero where none)."""
+    idx = tris.ravel()
+    acc = np.stack([np.bincount(idx, weights=np.repeat(vec[:, c], 3), minlength=n_vertices)
+                    for c in range(3)], axis=1)
+    norm = np.linalg.norm(acc, axis=1)
+    scale = np.max(norm) if len(norm) else 0.0
+    ok = norm > 1e-12 * max(scale, 1e-300)
+    out = np.zeros_like(acc)
+    out[ok] = acc[ok] / norm[ok, None]
+    return out
 
 
 def face_areas(vertices, faces) -> np.ndarray:
     """Face areas, shape (F,), mm^2 (zero for degenerate faces)."""
     v = np.asarray(vertices, dtype=float)
     tris, owner = triangulate(faces, len(v))
-    vec = _triangle_area_vectors(v, tris)
-    n_faces = len(faces)
-    area_vec = np.zeros((n_faces, 3))
-    np.add.at(area_vec, owner, vec)
-    return np.linalg.norm(area_vec, axis=1)
+    return np.linalg.norm(_face_area_vectors(_triangle_area_vectors(v, tris), owner, len(faces)), axis=1)
 
 
 def vertex_normals(vertices, faces) -> np.ndarray:
@@ -113,16 +136,7 @@ def vertex_normals(vertices, faces) -> np.ndarray:
     """
     v = np.asarray(vertices, dtype=float)
     tris, _ = triangulate(faces, len(v))
-    vec = _triangle_area_vectors(v, tris)
-    acc = np.zeros_like(v)
-    for i in range(3):
-        np.add.at(acc, tris[:, i], vec)
-    norm = np.linalg.norm(acc, axis=1)
-    scale = np.max(norm) if len(norm) else 0.0
-    ok = norm > 1e-12 * max(scale, 1e-300)
-    out = np.zeros_like(v)
-    out[ok] = acc[ok] / norm[ok, None]
-    return out
+    return _normals_from(_triangle_area_vectors(v, tris), tris, len(v))
 
 
 @dataclass
@@ -176,18 +190,22 @@ def orientation_report(faces, n_vertices: int) -> OrientationReport:
         return OrientationReport(0, 0, 0, 0.0, 0, 0, True)
     starts = np.r_[0, np.cumsum(sizes)[:-1]]
     owner = np.repeat(np.arange(n_faces), sizes)
-    pos = np.arange(len(flat)) - starts[owner]
-    nxt = flat[starts[owner] + (pos + 1) % sizes[owner]]
+    if sizes.min() == sizes.max():               # one polygon size: the next corner by rolling columns
+        nxt = np.roll(flat.reshape(n_faces, -1), -1, axis=1).ravel()
+    else:
+        pos = np.arange(len(flat)) - starts[owner]
+        nxt = flat[starts[owner] + (pos + 1) % sizes[owner]]
     a, b = flat, nxt
-    lo, hi = np.minimum(a, b), np.maximum(a, b)
     forward = a < b
-    key = lo * np.int64(n_vertices) + hi
-    order = np.argsort(key, kind="stable")
+    key = np.minimum(a, b) * np.int64(n_vertices) + np.maximum(a, b)
+    order = np.argsort(key)
     key_s = key[order]
-    uniq, first, count = np.unique(key_s, return_index=True, return_counts=True)
+    # Runs of equal keys in the sorted half-edges: the uses of one edge.
+    starts_e = np.flatnonzero(np.r_[True, key_s[1:] != key_s[:-1]])
+    count = np.diff(np.r_[starts_e, len(key_s)])
     boundary = int(np.sum(count == 1))
     non_manifold = int(np.sum(count > 2))
-    pair = first[count == 2]
+    pair = starts_e[count == 2]
     e1, e2 = order[pair], order[pair + 1]
     f1, f2 = owner[e1], owner[e2]
     same_dir = forward[e1] == forward[e2]
@@ -197,28 +215,27 @@ def orientation_report(faces, n_vertices: int) -> OrientationReport:
     keep = f1 != f2
     f1, f2, same_dir = f1[keep], f2[keep], same_dir[keep]
     n_comp, labels = connected_components(
-        sp.coo_array((np.ones(len(f1)), (f1, f2)), shape=(n_faces, n_faces)), directed=False)
-    roots = np.unique(labels, return_index=True)[1]
+        sp.coo_array((np.ones(len(f1), dtype=np.int8), (f1, f2)), shape=(n_faces, n_faces)), directed=False)
+    roots = np.empty(n_comp, dtype=np.int64)
+    roots[labels[::-1]] = np.arange(n_faces - 1, -1, -1)            # the first face of each component
     # A virtual node joined to one face of every component gives one BFS for all.
     virtual = n_faces
     g1 = np.r_[f1, np.full(len(roots), virtual)]
     g2 = np.r_[f2, roots]
-    flag = np.r_[same_dir, np.zeros(len(roots), dtype=bool)]
-    graph = sp.coo_array((np.ones(len(g1)), (g1, g2)), shape=(n_faces + 1, n_faces + 1)).tocsr()
+    graph = sp.coo_array((np.ones(len(g1), dtype=np.int8), (g1, g2)), shape=(n_faces + 1, n_faces + 1)).tocsr()
     _, pred = breadth_first_order(graph, virtual, directed=False, return_predecessors=True)
-    edge_key = np.minimum(g1, g2) * np.int64(n_faces + 1) + np.maximum(g1, g2)
-    key_order = np.argsort(edge_key)
-    nodes = np.arange(n_faces)
     parent = pred[:n_faces].astype(np.int64)
-    pk = np.minimum(nodes, parent) * np.int64(n_faces + 1) + np.maximum(nodes, parent)
-    hit = key_order[np.searchsorted(edge_key[key_order], pk)]
-    step = np.r_[flag[hit], False]          # parity step to the parent; the root has none
+    step = _parent_flags(parent, f1, f2, same_dir, e1[keep], e2[keep], owner, sizes, n_faces, virtual)
+    # Pointer doubling towards the virtual node (its own ancestor, parity 0): after round r,
+    # parity holds the xor over 2^r steps.
     anc = np.r_[parent, virtual]
-    parity = step.copy()
-    # Pointer doubling: after each round, parity holds the xor over 2^r steps.
-    while np.any(anc != virtual):
-        parity = parity ^ np.where(anc != virtual, parity[anc], False)
-        anc = np.where(anc != virtual, anc[anc], virtual)
+    parity = np.r_[step, False]
+    while True:
+        nxt_anc = anc[anc]
+        parity ^= parity[anc]
+        if np.array_equal(nxt_anc, anc):
+            break
+        anc = nxt_anc
     parity = parity[:n_faces]
     orientable = bool(np.all((parity[f1] ^ parity[f2]) == same_dir))
     n_odd = np.bincount(labels, weights=parity, minlength=n_comp)
@@ -226,6 +243,31 @@ def orientation_report(faces, n_vertices: int) -> OrientationReport:
     flipped = int(np.minimum(n_odd, n_all - n_odd).sum())
     return OrientationReport(n_faces, inconsistent, flipped, flipped / n_faces,
                              boundary, non_manifold, orientable)
+
+
+def _parent_flags(parent, f1, f2, same_dir, e1, e2, owner, sizes, n_faces, virtual) -> np.ndarray:
+    """Per face, whether it and its BFS parent traverse their shared edge the same way (False at roots).
+
+    With one polygon size the faces' half-edges form an (F, k) table of neighbours: the parent is
+    found by comparing along k. Otherwise by a sorted lookup of the (face, parent) pairs."""
+    step = np.zeros(n_faces, dtype=bool)
+    has = parent != virtual
+    if sizes.min() == sizes.max():
+        k = int(sizes[0])
+        nbr = np.full(n_faces * k, -1, dtype=np.int64)
+        flg = np.zeros(n_faces * k, dtype=bool)
+        nbr[e1], nbr[e2] = f2, f1
+        flg[e1] = flg[e2] = same_dir
+        nbr, flg = nbr.reshape(n_faces, k), flg.reshape(n_faces, k)
+        j = np.argmax(nbr == parent[:, None], axis=1)
+        step[has] = flg[np.flatnonzero(has), j[has]]
+        return step
+    key = np.minimum(f1, f2) * np.int64(n_faces + 1) + np.maximum(f1, f2)
+    order = np.argsort(key)
+    nodes = np.flatnonzero(has)
+    pk = np.minimum(nodes, parent[nodes]) * np.int64(n_faces + 1) + np.maximum(nodes, parent[nodes])
+    step[nodes] = same_dir[order[np.searchsorted(key[order], pk)]]
+    return step
 
 
 @dataclass
@@ -242,6 +284,8 @@ class MeshReport:
     zero_normal_vertices : ndarray of int
         Vertices that got no normal (unreferenced, or only degenerate faces).
     orientation : OrientationReport
+    normals : ndarray, shape (V, 3)
+        Area-weighted unit normals, as :func:`vertex_normals` gives them (computed once here).
     """
 
     n_vertices: int
@@ -250,6 +294,7 @@ class MeshReport:
     unreferenced_vertices: np.ndarray
     zero_normal_vertices: np.ndarray
     orientation: OrientationReport
+    normals: np.ndarray | None = None        # (V, 3) the area-weighted unit normals (vertex_normals)
 
     def problems(self) -> list[str]:
         """Human-readable list of problems (empty when the mesh is clean)."""
@@ -287,16 +332,17 @@ def check_mesh(vertices, faces) -> MeshReport:
     tris, owner = triangulate(faces, len(v))
     if len(tris) == 0:
         raise ValueError("the mesh has no faces: normals (and deviations) are undefined")
-    n_faces = int(owner.max()) + 1
-    areas = face_areas(v, faces)
+    n_faces = len(faces)
+    vec = _triangle_area_vectors(v, tris)             # once, for the areas and the normals
+    areas = np.linalg.norm(_face_area_vectors(vec, owner, n_faces), axis=1)
     scale = np.ptp(v, axis=0).max()
     degenerate = int(np.sum(areas <= 1e-12 * max(scale, 1e-300) ** 2))
     used = np.zeros(len(v), dtype=bool)
     used[tris.ravel()] = True
-    normals = vertex_normals(v, faces)
-    zero = np.flatnonzero(np.linalg.norm(normals, axis=1) == 0)
+    normals = _normals_from(vec, tris, len(v))
+    zero = np.flatnonzero(~normals.any(axis=1))
     return MeshReport(len(v), n_faces, degenerate, np.flatnonzero(~used), zero,
-                      orientation_report(faces, len(v)))
+                      orientation_report(faces, len(v)), normals)
 
 
 def size_warning(vertices, unit_hint: str = "--unit on the command line, the scene's unit scale in Blender") -> str | None:

@@ -25,7 +25,7 @@ from .envelope import Envelope
 from .budget import Estimate, estimate_study
 from .exact import applies as exact_applies, binomial_check, gaussian_statistics
 from .measures import contributors as measure_contributors, measure_statistics, resolve_measures
-from .mesh import check_mesh, size_warning, vertex_normals
+from .mesh import check_mesh, size_warning
 from .parts import BUILTIN_MATES
 from .calculix import Material, influence_coefficients, resolve_fixture
 from .reference import Reference, best_fit as best_fit_reference, locators as locator_reference
@@ -291,7 +291,7 @@ def prepare_study(config: StudyConfig, vertices, faces, groups=None, progress=No
         o = mesh_report.orientation
         messages.append(f"inconsistent face winding: {o.flipped_faces} faces ({100 * o.flipped_share:.1f}%) "
                         "disagree with their neighbours; deviations there use flipped normals")
-    normals = vertex_normals(V, faces)
+    normals = mesh_report.normals
     limits = resolve_limits(config, len(V), groups or {})
     zero = np.linalg.norm(normals, axis=1) == 0
     if np.any(zero & limits.required):

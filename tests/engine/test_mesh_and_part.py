@@ -119,3 +119,77 @@ def test_hinge_plate_is_a_clean_deterministic_sheet():
 def test_hinge_plate_bad_spacing():
     with pytest.raises(ValueError, match="spacing"):
         hinge_plate(spacing=0)
+
+
+def _plain_orientation(faces):
+    """Flips per component and orientability by a plain breadth-first walk over the faces."""
+    from collections import defaultdict, deque
+    uses = defaultdict(list)
+    for fi, f in enumerate(faces):
+        for a, b in zip(f, list(f[1:]) + [f[0]]):
+            uses[(min(a, b), max(a, b))].append((fi, a < b))
+    nbrs = defaultdict(list)
+    for pair in uses.values():
+        if len(pair) == 2 and pair[0][0] != pair[1][0]:
+            (f1, d1), (f2, d2) = pair
+            nbrs[f1].append((f2, d1 == d2))
+            nbrs[f2].append((f1, d1 == d2))
+    parity, flipped, orientable = {}, 0, True
+    for start in range(len(faces)):
+        if start in parity:
+            continue
+        parity[start], seen, queue = False, [start], deque([start])
+        while queue:
+            f = queue.popleft()
+            for g, flip in nbrs[f]:
+                want = parity[f] ^ flip
+                if g not in parity:
+                    parity[g] = want
+                    seen.append(g)
+                    queue.append(g)
+                elif parity[g] != want:
+                    orientable = False
+        odd = sum(parity[f] for f in seen)
+        flipped += min(odd, len(seen) - odd)
+    return flipped, orientable
+
+
+@pytest.mark.parametrize("kind", ["triangles", "quads", "mixed polygons"])
+def test_orientation_flips_match_a_plain_walk_over_faces(kind):
+    rng = np.random.default_rng(7)
+    v, f = grid_mesh(n=9, quads=kind != "triangles")
+    f = np.vstack([f, f + len(v)])                                  # two components
+    faces = [list(x) for x in f]
+    if kind == "mixed polygons":                                    # split some quads into triangles
+        faces = [p for q in faces for p in ([q[:3], [q[0], q[2], q[3]]] if rng.random() < 0.4 else [q])]
+    for i in rng.choice(len(faces), size=len(faces) // 5, replace=False):
+        faces[i] = faces[i][::-1]
+    arg = faces if kind == "mixed polygons" else np.array(faces)
+    rep = mesh.orientation_report(arg, 2 * len(v))
+    flipped, orientable = _plain_orientation(faces)
+    assert rep.orientable == orientable is True
+    assert rep.flipped_faces == flipped > 0
+
+
+def test_a_moebius_strip_is_not_orientable():
+    n = 12
+    v = np.array([[np.cos(2 * np.pi * i / n), np.sin(2 * np.pi * i / n), s] for i in range(n) for s in (0, 1)])
+    faces = [[2 * i, 2 * i + 1, 2 * i + 3, 2 * i + 2] for i in range(n - 1)] + [[2 * n - 2, 2 * n - 1, 0, 1]]
+    rep = mesh.orientation_report(np.array(faces), len(v))     # the last quad joins the ends twisted
+    assert rep.orientable is False and _plain_orientation(faces)[1] is False
+
+
+def test_normals_and_areas_equal_a_plain_accumulation():
+    part = hinge_plate(spacing=6.0)
+    v, f = part.vertices, part.faces
+    acc = np.zeros_like(v)
+    for tri in f:                                               # written out, one face at a time
+        a, b, c = v[tri]
+        n = 0.5 * np.cross(b - a, c - a)
+        acc[tri] += n
+    np.testing.assert_allclose(mesh.vertex_normals(v, f), acc / np.linalg.norm(acc, axis=1, keepdims=True),
+                               atol=1e-12)
+    report = mesh.check_mesh(v, f)
+    np.testing.assert_allclose(report.normals, mesh.vertex_normals(v, f), atol=0)
+    areas = [0.5 * np.linalg.norm(np.cross(v[b] - v[a], v[c] - v[a])) for a, b, c in f]
+    np.testing.assert_allclose(mesh.face_areas(v, f), areas, rtol=1e-12)
