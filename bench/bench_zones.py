@@ -1,7 +1,7 @@
-"""Influence radii for V = 100,000 constraints, g = 64 and g = 512, both modes, max_volume.
+"""Influence radii for V = 100,000 constraints, g = 64, 512 and 1000, both modes, max_volume.
 
 Targets (DESIGN.md section 5): under 2 s for g = 64 and under 20 s for g = 512
-on this 2-core machine. The floor is building W for the same points (measured
+on this 2-core machine, under 5 s for g = 1000 (issue 17). The floor is building W for the same points (measured
 in the same run), reported beside the absolute figures. Each case also records
 the size estimate of ``core.budget`` (weights + zones, the figure a study is
 refused on above its limits) beside the measured weights + zones time.
@@ -21,7 +21,7 @@ def main():
     pts = part.vertices
     normals = vertex_normals(pts, part.faces)
     out = {"vertices": len(pts), "cases": []}
-    for counts in [(4, 4, 4), (8, 8, 8)]:
+    for counts in [(4, 4, 4), (8, 8, 8), (10, 10, 10)]:
         env = Envelope.around(pts, counts=counts, padding=0.02)
         t_w = best_time(lambda: env.weights(pts), repeat=2)
         for mode in ("worst_case", "statistical"):
@@ -31,7 +31,7 @@ def main():
             out["cases"].append({
                 "g": env.g, "mode": mode, "seconds": total, "weights_floor_s": t_w,
                 "over_weights_floor": total / t_w,
-                "target_s": 2.0 if env.g == 64 else 20.0,
+                "target_s": {64: 2.0, 512: 20.0}.get(env.g, 5.0),
                 "rounds": res.rounds, "constraints_used": res.n_constraints,
                 "ipm_iterations": res.iterations, "kkt": res.kkt_residual,
                 "max_utilization": float(np.nanmax(res.utilization)), "status": res.status,

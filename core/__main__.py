@@ -66,6 +66,8 @@ def main(argv=None) -> int:
     run.add_argument("--mode", choices=["worst_case", "statistical"], help="zone mode")
     run.add_argument("--reference", choices=["nominal", "best_fit", "locators", "restrained"],
                      help="deviation reference")
+    run.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                     help="run the Monte Carlo's tiles on this Dask distributed scheduler (pip install distributed)")
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:
@@ -77,8 +79,12 @@ def main(argv=None) -> int:
 def _run(args) -> int:
     try:
         cfg = StudyConfig.from_toml(args.preset, samples=args.samples, variants=args.variants,
-                                    seed=args.seed, mode=args.mode, **{"reference.mode": args.reference})
+                                    seed=args.seed, mode=args.mode, **{"reference.mode": args.reference,
+                                                                       "compute.scheduler": args.scheduler})
         check_output(args.out, args.overwrite)
+        if cfg.compute.scheduler:
+            from .distributed import client_for
+            client_for(cfg.compute.scheduler)          # unreachable: exit 2 before any work
         part = hinge_plate()
         print(f"PSE Variation: '{cfg.name}' on the built-in {part.name} "
               f"({len(part.vertices)} vertices), Q = {cfg.sampling.samples}, K = {cfg.sampling.variants}")

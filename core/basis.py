@@ -1,9 +1,10 @@
 """One-dimensional bases of the envelope and their tensor product.
 
-Every basis here is built on :meth:`scipy.interpolate.BSpline.design_matrix`:
+Every basis here is a clamped B-spline (:meth:`scipy.interpolate.BSpline.design_matrix`):
 
 * Bernstein polynomials of degree ``count - 1`` are a clamped B-spline with a
-  single span (knots ``[0]*(p+1) + [1]*(p+1)``);
+  single span (knots ``[0]*(p+1) + [1]*(p+1)``), evaluated in closed form, and
+  their dense tensor product (the Bezier W) is built a block of points at a time;
 * clamped B-splines of a chosen degree with uniform or given knots;
 * NURBS: B-splines with one weight per control point, rational basis
   ``R_J = w_J N_J / sum_K w_K N_K`` (formed on the tensor product, because
@@ -15,6 +16,7 @@ All are partitions of unity with non-negative values on ``[0, 1]``.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from math import comb
 
 import numpy as np
 import scipy.sparse as sp
@@ -81,6 +83,9 @@ class Basis1D:
         n_cols = self.degree + 1
         if x.size == 0:
             return np.zeros((0, n_cols)), np.zeros((0, n_cols), dtype=np.int64)
+        if self.count == n_cols:                 # one span: the Bernstein polynomials
+            columns = np.broadcast_to(np.arange(n_cols, dtype=np.int64), (x.size, n_cols))
+            return _bernstein_values(x, self.degree), columns
         design = BSpline.design_matrix(x, self.knots, self.degree)
         values = np.asarray(design.data, dtype=float).reshape(x.size, n_cols)
         columns = np.asarray(design.indices, dtype=np.int64).reshape(x.size, n_cols)
@@ -92,6 +97,51 @@ class Basis1D:
         out = np.zeros((len(values), self.count))
         np.put_along_axis(out, columns, values, axis=1)
         return out
+
+
+def _bernstein_rows(x: np.ndarray, p: int) -> np.ndarray:
+    """Bernstein polynomials of degree ``p`` at ``x`` (N,) in [0, 1], shape (p + 1, N):
+    ``C(p, i) x^i (1 - x)^(p - i)`` from the running powers (rows: every pass runs on contiguous
+    memory)."""
+    up = np.empty((p + 1, x.size))
+    down = np.empty((p + 1, x.size))
+    up[0] = down[p] = 1.0
+    t = 1.0 - x
+    for i in range(1, p + 1):
+        np.multiply(up[i - 1], x, out=up[i])
+        np.multiply(down[p - i + 1], t, out=down[p - i])
+    up *= down
+    up *= np.array([comb(p, i) for i in range(p + 1)], dtype=float)[:, None]
+    return up
+
+
+def _bernstein_values(x: np.ndarray, p: int) -> np.ndarray:
+    """As :func:`_bernstein_rows`, shape (N, p + 1)."""
+    return np.ascontiguousarray(_bernstein_rows(x, p).T)
+
+
+def _bezier_weights(bases, uvw: np.ndarray) -> np.ndarray:
+    """Dense W (N, g) of single-span (Bernstein) bases: the tensor product of the closed-form 1-D
+    rows."""
+    n = len(uvw)
+    counts = [b.count for b in bases]
+    g = counts[0] * counts[1] * counts[2]
+    W = np.empty((n, g))
+    # Long contiguous passes over a block of points as (g, points), written transposed; for a large
+    # g a block small enough for that write to stay in cache (256 points at g = 512, measured). The
+    # block's products go to buffers made once (fresh temporaries would be fresh pages every block).
+    block = min(n, 16384 if g <= 128 else max(64, 2**17 // g))
+    l, m, k = counts
+    vw = np.empty((m, k, block))
+    prod = np.empty((l, m * k, block))
+    for lo in range(0, n, block):
+        hi = min(n, lo + block)
+        b = hi - lo
+        bu, bv, bw = (_bernstein_rows(np.ascontiguousarray(uvw[lo:hi, a]), base.degree) for a, base in enumerate(bases))
+        np.multiply(bv[:, None, :], bw[None, :, :], out=vw[:, :, :b])
+        np.multiply(bu[:, None, :], vw[:, :, :b].reshape(1, m * k, b), out=prod[:, :, :b])
+        W[lo:hi] = prod[:, :, :b].reshape(g, b).T
+    return W
 
 
 def bernstein(count: int) -> Basis1D:
@@ -192,6 +242,8 @@ def tensor_weights(
     n = len(uvw)
     counts = tuple(b.count for b in bases)
     g = counts[0] * counts[1] * counts[2]
+    if control_weights is None and not sparse and all(b.count == b.degree + 1 for b in bases):
+        return _bezier_weights(bases, uvw)
     (bu, cu), (bv, cv), (bw, cw) = (b.evaluate(uvw[:, a]) for a, b in enumerate(bases))
     # Outer product of the non-zero 1-D values per point: (N, pu+1, pv+1, pw+1).
     uv = (bu[:, :, None] * bv[:, None, :]).reshape(n, -1)

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["Estimate", "estimate_study", "MAX_SECONDS", "MAX_BYTES", "MAX_CONTROL_POINTS"]
+__all__ = ["Estimate", "estimate_study", "MAX_SECONDS", "MAX_BYTES", "MAX_CONTROL_POINTS", "variant_chunks"]
 
 #: Refuse above these (seconds of the zone phase, bytes of peak memory, control points).
 MAX_SECONDS = 600.0
@@ -106,3 +106,15 @@ def _duration(s: float) -> str:
     if s < 5400:
         return f"{s / 60:.0f} min"
     return f"{s / 3600:.1f} h"
+
+
+#: Bytes of a float64 working array of a few variants (never all K at once: at a million
+#: vertices and K = 50, (V, 3K) float64 is 1.2 GB).
+CHUNK_BYTES = 64 * 2**20
+
+
+def variant_chunks(n_vertices: int, K: int, per_vertex: int = 1, limit: int = CHUNK_BYTES) -> list[slice]:
+    """Slices of the K variants whose (V, k * per_vertex) float64 array stays under ``limit`` bytes
+    (at least one variant per slice)."""
+    step = max(1, int(limit) // max(1, 8 * int(n_vertices) * int(per_vertex)))
+    return [slice(lo, min(K, lo + step)) for lo in range(0, K, step)]

@@ -175,7 +175,12 @@ def run_study(config: StudyConfig, vertices, faces, groups=None, progress=None,
 
     t0 = time.perf_counter()
     report("eta table", 0.0)
-    eta_rows = _eta_rows(config, mc, lambda q: monte_carlo(
+    eta_q = eta_samples(s.samples, len(V) * env.g)
+    if eta_q < min(s.samples, ETA_SAMPLES) and not _eta_own(config):
+        messages.append(f"eta table: {eta_q} independent samples (a tenth of Q for a part of {len(V)} vertices x "
+                        f"{env.g} control points, to keep its cost near 10 % of the study); its part yields "
+                        "carry correspondingly wider intervals")
+    eta_rows = _eta_rows(config, mc, eta_q, lambda q: monte_carlo(
         W, normals_safe, limits, Sampler(radii, eta=1.0, method="sobol" if s.method == "sobol" else "gaussian",
                                          distribution="gaussian",
                                          truncate=False, seed=s.seed + ETA_SEED_OFFSET, correlation=corr),
@@ -387,19 +392,38 @@ def _frozen_spec(frozen):
     return [tuple(f) if isinstance(f, list) else f for f in frozen] or None
 
 
-def _eta_rows(config, mc, unit_rho_fn):
+#: Samples of the eta table's own set (when the study's samples cannot be rescaled).
+ETA_SAMPLES = 4000
+#: Above this many weights (V x g) the eta table's set is a tenth of Q (at least 1000).
+ETA_LARGE_WEIGHTS = 5_000_000
+
+
+def eta_samples(samples: int, weights: int) -> int:
+    """Size of the eta table's independent sample set for Q = ``samples`` and V x g = ``weights``."""
+    q = min(int(samples), ETA_SAMPLES)
+    if weights > ETA_LARGE_WEIGHTS:
+        q = min(q, max(1000, int(samples) // 10))
+    return q
+
+
+def _eta_own(config) -> bool:
+    """Whether the study's own samples, rescaled, give the eta table (statistical, untruncated Gaussian)."""
+    s = config.sampling
+    return (config.zones.mode == "statistical" and not config.truncate
+            and (s.distribution in (None, "gaussian")) and s.method != "uniform")
+
+
+def _eta_rows(config, mc, samples, unit_rho_fn):
     """eta table: per-point rate and measured part-level yield for sigma = r / eta.
 
     The part-level yield at eta' comes from untruncated Gaussian samples at
     sigma = r (eta = 1): rho scales as 1 / eta'. In a statistical, untruncated
     study these are the study's own samples rescaled; otherwise an extra
-    independent set of min(Q, 4000) samples.
+    independent set of ``samples`` (:func:`eta_samples`).
     """
     table = eta_table(ETA_TABLE)
-    s = config.sampling
-    own = (config.zones.mode == "statistical" and not config.truncate
-           and (s.distribution in (None, "gaussian")) and s.method != "uniform")
-    rho_unit = mc.rho * config.zones.eta if own else unit_rho_fn(min(s.samples, 4000))
+    own = _eta_own(config)
+    rho_unit = mc.rho * config.zones.eta if own else unit_rho_fn(samples)
     rows = []
     for eta, rate, ppm in zip(table["eta"], table["per_point_rate"], table["per_point_ppm_out"]):
         k = int(np.sum(rho_unit / eta <= 1.0))

@@ -94,7 +94,11 @@ def _ipm_log(G, cap, x0, tol, max_iter=300, report=None):
             break
         mu = gap / n_dual
         # Predictor (affine) step to choose the centring parameter (Mehrotra).
-        Gd = G * np.sqrt(lam / s)[:, None]
+        # Rows whose weight lam / s has fallen below 1e-14 of the largest add nothing to H at double
+        # precision; left in, they cost the product and, once tiny, subnormal arithmetic.
+        w = lam / s
+        keep = np.flatnonzero(w > 1e-12 * w.max()) if len(w) else np.zeros(0, dtype=np.int64)
+        Gd = G[keep] * np.sqrt(w[keep])[:, None]
         H = Gd.T @ Gd             # symmetric rank-k update
         H[np.diag_indices(n)] += 1.0 / x**2
         H[capped, capped] += nu / z

@@ -13,6 +13,7 @@ from __future__ import annotations
 import bpy
 import numpy as np
 
+from .. import core
 from . import compat, names
 from .bridge_lattice import blender_order, local_points
 
@@ -39,13 +40,18 @@ def write_variants(part, lattice, env, W, displacements_mm, mm_per_unit, scene, 
     rest = np.empty(n * 3, dtype=np.float32)
     basis.data.foreach_get("co", rest)
     rest = rest.reshape(-1, 3)
-    # All variants' offsets in one product: (V, g) @ (g, K*3).
-    dP = np.asarray(displacements_mm, dtype=float).transpose(1, 0, 2).reshape(env.g, -1) / mm_per_unit
-    offsets = np.asarray(W @ dP).reshape(n, K, 3)
-    for q in range(K):
-        kb = part.shape_key_add(name=names.SHAPE_KEY.format(q + 1), from_mix=False)
-        kb.relative_key = basis
-        kb.data.foreach_set("co", (rest + offsets[:, q]).astype(np.float32).ravel())
+    # A few variants' offsets per product, (V, g) @ (g, k * 3): never all K at once in float64
+    # (at a million vertices and K = 50 that would be 1.2 GB).
+    dP_all = np.asarray(displacements_mm, dtype=float) / mm_per_unit
+    co = np.empty((n, 3), dtype=np.float32)
+    for sl in core.budget.variant_chunks(n, K, per_vertex=3):
+        dP = dP_all[sl].transpose(1, 0, 2).reshape(env.g, -1)
+        offsets = np.asarray(W @ dP).reshape(n, -1, 3)
+        for i, q in enumerate(range(sl.start, sl.stop)):
+            kb = part.shape_key_add(name=names.SHAPE_KEY.format(q + 1), from_mix=False)
+            kb.relative_key = basis
+            np.add(rest, offsets[:, i], out=co, casting="unsafe")
+            kb.data.foreach_set("co", co.ravel())
     _key_frames(key, names.action_name(part.name), K)
     if restrained_mm is not None:
         for q in range(K):

@@ -98,14 +98,15 @@ def apply_zones(part, geo, computed):
     env = prep.envelope
     bridge_lattice.ensure_lattice(part, env, geo.mm_per_unit)
     bridge_zones.write_zones(part, env.control_points(), zones.radii, zones.frozen, geo.mm_per_unit)
-    if part.pse.influence_groups:
+    notes = []
+    if influence_groups_wanted(part, prep.W.shape, notes):
         bridge_mesh.write_influence_groups(part, prep.W, env.counts)
     store.save_zones(part, zones, env, geo.mm_per_unit)
     s = part.pse
     r = zones.radii[~zones.frozen]
     s.radius_min, s.radius_mean, s.radius_max = float(r.min()), float(r.mean()), float(r.max())
     s.has_zones = True
-    return zones, geo.notes + messages
+    return zones, geo.notes + messages + notes
 
 
 class Cancelled(Exception):
@@ -161,15 +162,16 @@ def apply_study(context, part, inputs: StudyInputs, result, exaggerate="auto"):
     """Write a computed study into the scene (main thread). Returns (result, notes)."""
     geo, cfg = inputs.geo, inputs.cfg
     W = result.weights
-    # The heat map follows the study's reference (nominal, best fit, the locators or the restrained state).
-    d = result.reference.deviations(W, result.normals, result.vertices, result.displacements)   # (V, K)
     lim = result.limits
-    ratios = heatmap.deviation_ratio(d, lim.lower, lim.upper, lim.required)
+    # With the nominal reference (and no restrained state) the heat-map modifier computes each
+    # variant's deviation from the shape on screen: only variant 1's ratios are stored (the placeholder).
+    computed_display = result.reference.mode == "nominal" and result.reference.sensitivity is None
+    # The heat map follows the study's reference (nominal, best fit, the locators or the restrained state).
+    ratios, max_dev = variant_ratios(result.reference.deviations, W, result, every=not computed_display)
     restrained = free_ratios = None
     if result.reference.sensitivity is not None:
         restrained = result.reference.restrained_displacements(W, result.displacements)           # (K, V, 3)
-        free_ratios = heatmap.deviation_ratio(core.deviations(W, result.normals, result.displacements),
-                                              lim.lower, lim.upper, lim.required)
+        free_ratios, _ = variant_ratios(lambda *a: core.deviations(*a[:2], a[3]), W, result)
     # Scene writes from here on.
     stash.remember(part, context.scene)
     config_store.store(part, cfg)
@@ -177,14 +179,15 @@ def apply_study(context, part, inputs: StudyInputs, result, exaggerate="auto"):
     env = result.envelope
     lattice = bridge_lattice.ensure_lattice(part, env, mm)
     bridge_zones.write_zones(part, env.control_points(), result.radii, result.zones.frozen, mm)
-    if part.pse.influence_groups:
+    notes = []
+    if influence_groups_wanted(part, W.shape, notes):
         bridge_mesh.write_influence_groups(part, W, env.counts)
     bridge_variants.write_variants(part, lattice, env, W, result.displacements, mm, context.scene, restrained)
     _write_markers(part, cfg, result, mm)
     bridge_ghost.write_ghost(part, part.pse.show_ghost)
     mc = result.mc
     stats = dict(zip(names.STAT_ATTRIBUTES, (mc.dev_mean, mc.dev_std, mc.dev_min, mc.dev_max, mc.exceed_prob)))
-    factor = exaggeration_for(result, d, exaggerate)
+    factor = exaggeration_for(result, max_dev, exaggerate)
     result.display = {"exaggeration": factor, "auto": exaggerate == "auto"}
     computed = None
     if result.reference.mode == "nominal":       # the deviation is a function of the shape on screen
@@ -208,19 +211,58 @@ def apply_study(context, part, inputs: StudyInputs, result, exaggerate="auto"):
     s.has_zones = s.has_variants = True
     s.heatmap = "DEVIATION"
     _vertex_color_shading(context)
-    return result, geo.notes + result.messages
+    return result, geo.notes + result.messages + notes
 
 
-def exaggeration_for(result, deviations, exaggerate="auto") -> float:
+#: Weights (V x g) above which influence vertex groups are not written unless asked for: Blender has
+#: no bulk write for vertex groups (about 0.2 us per weight: 5 s at a million vertices, g = 24).
+INFLUENCE_GROUPS_MAX_WEIGHTS = 5_000_000
+
+
+def influence_groups_wanted(part, shape, notes) -> bool:
+    """Whether to write the influence vertex groups: as the part's setting says, except that the
+    default is not applied above INFLUENCE_GROUPS_MAX_WEIGHTS (a note says so)."""
+    s = part.pse
+    if not s.influence_groups:
+        return False
+    V, g = shape
+    if V * g > INFLUENCE_GROUPS_MAX_WEIGHTS and not s.is_property_set("influence_groups"):
+        notes.append(f"influence vertex groups not written for {V} vertices x {g} control points (several "
+                     "seconds); switch Influence Groups on in the Weights panel to write them")
+        return False
+    return True
+
+
+def variant_ratios(deviations, W, result, every=True):
+    """Deviation / limit of the kept variants, float32 (V, K) (``every``) or (V, 1) for variant 1
+    alone, and the largest |deviation| of all K (mm); computed a few variants at a time.
+
+    ``deviations(W, normals, vertices, displacements (k, g, 3))`` gives (V, k) mm."""
+    lim, D = result.limits, result.displacements
+    V, K = len(result.vertices), len(D)
+    out = np.zeros((V, K if every else min(K, 1)), dtype=np.float32)
+    biggest = 0.0
+    for sl in core.budget.variant_chunks(V, K):
+        d = deviations(W, result.normals, result.vertices, D[sl])
+        if d.size:
+            biggest = max(biggest, float(np.max(np.abs(d))))
+        r = heatmap.deviation_ratio(d, lim.lower, lim.upper, lim.required)
+        take = slice(sl.start, min(sl.stop, out.shape[1]))
+        if take.stop > take.start:
+            out[:, take] = r[:, : take.stop - take.start]
+    return out, biggest
+
+
+def exaggeration_for(result, max_deviation, exaggerate="auto") -> float:
     """The display scale: a number as given, or ``"auto"`` (the largest deviation of the kept
-    variants about 2 % of the part's largest side, on a 1-2-5 step)."""
+    variants, ``max_deviation`` mm, about 2 % of the part's largest side, on a 1-2-5 step)."""
     if exaggerate != "auto":
         factor = float(exaggerate)
         if not np.isfinite(factor) or factor <= 0:
             raise ValueError(f"the exaggeration must be a number > 0 or 'auto', got {exaggerate!r}")
         return factor
     size = float(np.ptp(result.vertices, axis=0).max())
-    return core.study.auto_exaggeration(float(np.max(np.abs(deviations))) if np.size(deviations) else 0.0, size)
+    return core.study.auto_exaggeration(float(max_deviation), size)
 
 
 def safe_normals(geo) -> np.ndarray:

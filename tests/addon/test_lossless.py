@@ -45,11 +45,12 @@ def every_key_dict():
 def test_the_preset_uses_every_key_of_the_schema():
     data = tomllib.loads(EVERY_KEY.read_text())
     cfg = core.StudyConfig()
-    for section in ("envelope", "tolerance", "zones", "sampling", "reference", "material", "fixture"):
+    for section in ("envelope", "tolerance", "zones", "sampling", "reference", "material", "fixture", "compute"):
         # tolerance.limit / profile are the alternatives to the lower / upper used here; sampling.model
-        # belongs to method = "learned" (a preset of its own: tests/addon/test_learn.py).
-        schema = set(cfg.to_dict()[section]) - {"tolerance": {"limit", "profile"},
-                                                 "sampling": {"model"}}.get(section, set())
+        # belongs to method = "learned" (a preset of its own: tests/addon/test_learn.py); compute.scheduler
+        # to a Dask cluster (tests/addon/test_scheduler_cli.py).
+        schema = set(cfg.to_dict()[section]) - {"tolerance": {"limit", "profile"}, "sampling": {"model"},
+                                                 "compute": {"scheduler"}}.get(section, set())
         assert set(data[section]) == schema, section
     assert set(data) == set(cfg.to_dict())
     kinds = {k for reg in data["tolerance"]["regions"] for k in reg} - {"group"}

@@ -143,3 +143,30 @@ def test_nurbs_weight_pulls_influence():
     # Rational basis formula, written out.
     ref = W1 * w / (W1 * w).sum(1, keepdims=True)
     np.testing.assert_allclose(W5, ref, atol=1e-14)
+
+
+@pytest.mark.parametrize("counts", [(2, 2, 2), (4, 3, 2), (8, 8, 8), (3, 9, 5)])
+def test_bezier_weights_equal_the_plain_bernstein_product(counts):
+    """The dense Bezier path (closed-form rows, built a block of points at a time) against the
+    Bernstein product written out, at more points than one block, with the cube's faces."""
+    from math import comb
+
+    from core import basis
+    rng = np.random.default_rng(3)
+    uvw = rng.random((20_000, 3))
+    uvw[:6] = [[0, 0, 0], [1, 1, 1], [0, 1, 0.5], [1, 0, 0], [0.5, 0.5, 1], [1e-9, 1 - 1e-9, 0.25]]
+    bases = tuple(basis.bernstein(c) for c in counts)
+    W = basis.tensor_weights(bases, uvw)
+
+    def b(c, x):
+        return np.stack([comb(c - 1, i) * x**i * (1 - x) ** (c - 1 - i) for i in range(c)], axis=1)
+
+    plain = np.einsum("ni,nj,nk->nijk", *(b(c, uvw[:, a]) for a, c in enumerate(counts))).reshape(len(uvw), -1)
+    assert W.flags.c_contiguous and W.shape == plain.shape
+    np.testing.assert_allclose(W, plain, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(W.sum(axis=1), 1.0, atol=1e-13)
+    # and the same functions as the B-spline design matrix of one span
+    for a, c in enumerate(counts):
+        vals, cols = bases[a].evaluate(uvw[:, a])
+        dm = basis.BSpline.design_matrix(uvw[:, a], bases[a].knots, c - 1).toarray()
+        np.testing.assert_allclose(vals, dm, rtol=0, atol=1e-14)
