@@ -104,11 +104,6 @@ class TilePlan:
                      "req": self.req, "ratio": self.ratio, "symmetric": self.symmetric,
                      "vertex_block": vertex_block}
 
-    def reduce(self, X32: np.ndarray, totals: Totals, chunk: int = 1024, workers: int | None = None) -> np.ndarray:
-        """Deviations of the samples ``X32`` (n, 3g) folded into ``totals``; returns rho (n,)."""
-        with self.running(chunk, workers) as run:
-            return run(X32, totals)
-
     @contextmanager
     def running(self, chunk: int = 1024, workers: int | None = None):
         """A reducer ``run(X32, totals) -> rho`` with its threads and tile buffers set up once.
