@@ -111,7 +111,7 @@ class MonteCarloResult:
 
 def monte_carlo(W, normals, limits, sampler, samples: int, keep: int = 0, chunk: int = 1024,
                 vertex_block: int = 2048, progress=None, reference=None, points=None,
-                measure_rows=None, scheduler=None) -> MonteCarloResult:
+                measure_rows=None, scheduler=None, plan=None) -> MonteCarloResult:
     """Draw ``samples`` variants and analyse their conformance, streaming.
 
     Parameters
@@ -142,6 +142,9 @@ def monte_carlo(W, normals, limits, sampler, samples: int, keep: int = 0, chunk:
     scheduler : str, optional
         A Dask distributed scheduler's address (``tcp://host:port``): the chunks' tiles are computed
         on its workers (:mod:`core.distributed`); the results are identical to a local run.
+    plan : core.mc_tiles.TilePlan, optional
+        The deviation blocks of ``W``, ``normals``, ``limits`` and ``reference``, made once for
+        several analyses of one study (and sent to a cluster's workers once); built here if None.
 
     Returns
     -------
@@ -159,7 +162,10 @@ def monte_carlo(W, normals, limits, sampler, samples: int, keep: int = 0, chunk:
     N = np.asarray(normals, dtype=float)
     req = limits.required
     ref = None if reference is None or reference.is_nominal else reference
-    plan = TilePlan(W, N, limits, ref, points, vertex_block)
+    if plan is None:
+        plan = TilePlan(W, N, limits, ref, points, vertex_block)
+    elif plan.V != V or plan.g != g:
+        raise ValueError(f"the tile plan is for {plan.V} vertices x {plan.g} control points, not {V} x {g}")
     Bm = None if measure_rows is None or not len(measure_rows) else \
         np.asarray(measure_rows, dtype=float).reshape(len(measure_rows), -1)
     mvals = np.empty((Q, 0 if Bm is None else len(Bm)))

@@ -113,8 +113,9 @@ def _duration(s: float) -> str:
 CHUNK_BYTES = 64 * 2**20
 
 
-def variant_chunks(n_vertices: int, K: int, per_vertex: int = 1, limit: int = CHUNK_BYTES) -> list[slice]:
+def variant_chunks(n_vertices: int, K: int, per_vertex: int = 1, limit: int | None = None) -> list[slice]:
     """Slices of the K variants whose (V, k * per_vertex) float64 array stays under ``limit`` bytes
-    (at least one variant per slice)."""
+    (default CHUNK_BYTES; at least one variant per slice)."""
+    limit = CHUNK_BYTES if limit is None else limit
     step = max(1, int(limit) // max(1, 8 * int(n_vertices) * int(per_vertex)))
     return [slice(lo, min(K, lo + step)) for lo in range(0, K, step)]

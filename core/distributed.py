@@ -96,7 +96,12 @@ def reduce_on_cluster(address, plan: TilePlan, chunks, samples: int, rho: np.nda
     # dask tries the standard pickle first, which would name our module for the worker to import; a
     # lambda cannot be pickled so, and cloudpickle then sends it and the kernel by value.
     task = lambda plan_data, X32, chunk, kernel=tile_kernel.reduce_group: kernel(plan_data, X32, chunk)  # noqa: E731
-    plan_future = client.scatter([plan.data], broadcast=True, hash=False)[0]   # a list: one future for the dict
+    # The blocks go to every worker once per plan (a study's analyses share one plan); the future
+    # lives with the plan, and the workers drop the data when the plan is gone.
+    sent = plan.__dict__.setdefault("_scattered", {})
+    plan_future = sent.get(address)
+    if plan_future is None or plan_future.status != "finished":
+        plan_future = sent[address] = client.scatter([plan.data], broadcast=True, hash=False)[0]  # list: one future
     pending = {}
     done_samples = tasks = 0
     chunk = None
@@ -127,8 +132,6 @@ def reduce_on_cluster(address, plan: TilePlan, chunks, samples: int, rho: np.nda
     except BaseException:
         client.cancel(list(pending))
         raise
-    finally:
-        client.cancel(plan_future)
     return {"scheduler": address, "workers": n_workers, "tasks": tasks}
 
 

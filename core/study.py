@@ -18,6 +18,7 @@ import numpy as np
 
 from .bundle import StudyBundle, load_study
 from .result import StudyResult
+from .mc_tiles import TilePlan
 from .analysis import (calibration_factor, clopper_pearson, monte_carlo,
                        riskiest_vertices, variance_shares)
 from .config import StudyConfig
@@ -134,10 +135,13 @@ def run_study(config: StudyConfig, vertices, faces, groups=None, progress=None,
     sched = config.compute.scheduler
     m_rows = np.array([m.signed_rows for m in prep.measures]) if prep.measures else None
 
+    # One set of deviation blocks for every analysis measured with the study's reference.
+    plan = TilePlan(W, normals_safe, limits, ref, V)
+
     def run(r, seed, keep, phase):
         return monte_carlo(W, normals_safe, limits, sampler(r, seed), s.samples, keep=keep,
                            chunk=s.chunk, progress=lambda f: report(phase, f), reference=ref, points=V,
-                           measure_rows=m_rows, scheduler=sched)
+                           measure_rows=m_rows, scheduler=sched, plan=plan)
 
     t0 = time.perf_counter()
     mc = run(radii, s.seed, s.variants, "monte carlo")
@@ -184,7 +188,7 @@ def run_study(config: StudyConfig, vertices, faces, groups=None, progress=None,
         W, normals_safe, limits, Sampler(radii, eta=1.0, method="sobol" if s.method == "sobol" else "gaussian",
                                          distribution="gaussian",
                                          truncate=False, seed=s.seed + ETA_SEED_OFFSET, correlation=corr),
-        q, chunk=s.chunk, reference=ref, points=V, scheduler=sched).rho)
+        q, chunk=s.chunk, reference=ref, points=V, scheduler=sched, plan=plan).rho)
     contributors = _contributors(env, W, normals_safe, mc, limits, ref, V)
     measures = _measure_summary(prep, mc, radii)
     timings["eta_table_contributors"] = time.perf_counter() - t0

@@ -99,8 +99,7 @@ def apply_zones(part, geo, computed):
     bridge_lattice.ensure_lattice(part, env, geo.mm_per_unit)
     bridge_zones.write_zones(part, env.control_points(), zones.radii, zones.frozen, geo.mm_per_unit)
     notes = []
-    if influence_groups_wanted(part, prep.W.shape, notes):
-        bridge_mesh.write_influence_groups(part, prep.W, env.counts)
+    _influence_groups(part, prep.W, env.counts, notes)
     store.save_zones(part, zones, env, geo.mm_per_unit)
     s = part.pse
     r = zones.radii[~zones.frozen]
@@ -171,7 +170,7 @@ def apply_study(context, part, inputs: StudyInputs, result, exaggerate="auto"):
     restrained = free_ratios = None
     if result.reference.sensitivity is not None:
         restrained = result.reference.restrained_displacements(W, result.displacements)           # (K, V, 3)
-        free_ratios, _ = variant_ratios(lambda *a: core.deviations(*a[:2], a[3]), W, result)
+        free_ratios, _ = variant_ratios(_free_deviations, W, result)
     # Scene writes from here on.
     stash.remember(part, context.scene)
     config_store.store(part, cfg)
@@ -180,8 +179,7 @@ def apply_study(context, part, inputs: StudyInputs, result, exaggerate="auto"):
     lattice = bridge_lattice.ensure_lattice(part, env, mm)
     bridge_zones.write_zones(part, env.control_points(), result.radii, result.zones.frozen, mm)
     notes = []
-    if influence_groups_wanted(part, W.shape, notes):
-        bridge_mesh.write_influence_groups(part, W, env.counts)
+    _influence_groups(part, W, env.counts, notes)
     bridge_variants.write_variants(part, lattice, env, W, result.displacements, mm, context.scene, restrained)
     _write_markers(part, cfg, result, mm)
     bridge_ghost.write_ghost(part, part.pse.show_ghost)
@@ -231,6 +229,21 @@ def influence_groups_wanted(part, shape, notes) -> bool:
                      "seconds); switch Influence Groups on in the Weights panel to write them")
         return False
     return True
+
+
+def _influence_groups(part, W, counts, notes) -> None:
+    """Write the influence vertex groups where wanted. Skipped for the part's size, ours of an
+    earlier study are removed (they would hold another envelope's weights beside this study)."""
+    before = len(notes)
+    if influence_groups_wanted(part, W.shape, notes):
+        bridge_mesh.write_influence_groups(part, W, counts)
+    elif len(notes) > before:
+        bridge_mesh.remove_influence_groups(part)
+
+
+def _free_deviations(W, normals, vertices, displacements):
+    """Deviations (V, k) of the free state (the nominal reference), for :func:`variant_ratios`."""
+    return core.deviations(W, normals, displacements)
 
 
 def variant_ratios(deviations, W, result, every=True):

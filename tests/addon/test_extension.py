@@ -295,3 +295,52 @@ def test_saved_file_reopens_and_plays_without_the_extension(part, demo_geometry,
     for f in (2, 5):
         assert out[f"co{f}"] < 2e-4
         assert out[f"col{f}"] < 1e-5
+
+
+def test_variants_written_a_few_at_a_time_are_the_same_shapes(part, demo_geometry, monkeypatch):
+    """With a tiny chunk budget each variant's offsets are computed alone (as at a million vertices)."""
+    monkeypatch.setattr(core.budget, "CHUNK_BYTES", 1)
+    assert [(s.start, s.stop) for s in core.budget.variant_chunks(1000, 3, per_vertex=3)] == [(0, 1), (1, 2), (2, 3)]
+    bpy.ops.pse.variants_generate()
+    part.pse.exaggeration = 1.0
+    res, env, W, N = engine_view(part, demo_geometry)
+    for f in (1, 4, 6):
+        expected = env.deform(demo_geometry.vertices, res["displacements"][f - 1], weights=W)
+        np.testing.assert_allclose(evaluated(part, f)[0], expected, atol=2e-4)
+
+
+def test_variant_ratios_in_chunks_equal_the_whole_computation(demo_geometry, monkeypatch):
+    runner, heatmap = ext("pse_addon.runner"), ext("pse_addon.heatmap")
+    cfg = core.StudyConfig.from_toml(ROOT / "presets" / "hinge_plate_gap.toml", samples=300, variants=7)
+    res = core.run_study(cfg, demo_geometry.vertices, demo_geometry.faces, demo_geometry.groups)
+    assert res.reference.mode == "locators"
+    d = res.reference.deviations(res.weights, res.normals, res.vertices, res.displacements)
+    lim = res.limits
+    whole = heatmap.deviation_ratio(d, lim.lower, lim.upper, lim.required)
+    monkeypatch.setattr(core.budget, "CHUNK_BYTES", 8 * len(res.vertices) * 3)     # 3 variants a chunk
+    ratios, biggest = runner.variant_ratios(res.reference.deviations, res.weights, res)
+    assert ratios.dtype == np.float32 and ratios.shape == whole.shape
+    np.testing.assert_allclose(ratios, whole, rtol=1e-6, atol=1e-7)
+    assert biggest == pytest.approx(np.abs(d).max(), rel=1e-12)
+    first, same = runner.variant_ratios(res.reference.deviations, res.weights, res, every=False)
+    assert first.shape == (len(res.vertices), 1) and same == biggest
+    np.testing.assert_array_equal(first[:, 0], ratios[:, 0])
+
+
+def test_influence_groups_skipped_above_the_size_unless_asked_for(part, demo_geometry, monkeypatch):
+    runner = ext("pse_addon.runner")
+    bpy.ops.pse.zones_compute()
+    assert "PSE_P1_2_3" in part.vertex_groups                          # the demo part: written
+    monkeypatch.setattr(runner, "INFLUENCE_GROUPS_MAX_WEIGHTS", 1000)   # this part is now "large"
+    bpy.ops.pse.zones_compute()
+    assert not [g for g in part.vertex_groups if g.name.startswith("PSE_P")]   # ours, of the last study: gone
+    notes = []
+    assert runner.influence_groups_wanted(part, (len(demo_geometry.vertices), 24), notes) is False
+    assert len(notes) == 1 and "influence vertex groups not written" in notes[0]
+    part.pse.influence_groups = True                                   # the user asks for them
+    notes = []
+    assert runner.influence_groups_wanted(part, (len(demo_geometry.vertices), 24), notes) is True and not notes
+    bpy.ops.pse.zones_compute()
+    assert "PSE_P1_2_3" in part.vertex_groups
+    part.pse.influence_groups = False
+    assert runner.influence_groups_wanted(part, (10, 2), []) is False

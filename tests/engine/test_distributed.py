@@ -56,3 +56,46 @@ def test_an_unreachable_or_malformed_scheduler_is_refused_clearly():
         _config(**{"compute.scheduler": "localhost"})
     with pytest.raises(ValueError, match="unknown key 'address' in \\[compute\\]"):
         StudyConfig.from_dict({"compute": {"address": "tcp://a:1"}})
+
+
+def test_a_scheduler_without_workers_and_the_engines_command_line(tmp_path):
+    import subprocess
+    import sys
+    with distributed.LocalCluster(n_workers=0, dashboard_address=None) as cluster:
+        with pytest.raises(SchedulerError, match="has no workers"):
+            client_for(cluster.scheduler_address)
+    out = subprocess.run([sys.executable, "-m", "core", "run", str(ROOT / "presets/worst_case.toml"), "--out",
+                          str(tmp_path / "res"), "--scheduler", "tcp://127.0.0.1:9"], cwd=ROOT,
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2 and "cannot reach the Dask scheduler" in out.stderr
+    assert "Traceback" not in out.stderr and not (tmp_path / "res").exists()
+
+
+def test_a_plan_goes_to_the_workers_once_for_all_its_analyses(part):
+    from core import Envelope, Tolerance, solve_radii, vertex_normals
+    from core.analysis import monte_carlo
+    from core.mc_tiles import TilePlan
+    from core.sampling import Sampler
+    V, N = part.vertices, vertex_normals(part.vertices, part.faces)
+    env = Envelope.around(V, counts=(2, 3, 4), padding=0.02)
+    W = env.weights(V)
+    lim = Tolerance.symmetric(1.0).resolve(len(V))
+    r = solve_radii(env, V, N, lim, max_radius=10.0, weights=W).radii
+    plan = TilePlan(W, N, lim)
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, dashboard_address=None) as cluster:
+        addr = cluster.scheduler_address
+        client = client_for(addr)
+        sent = []
+        scatter = client.scatter
+        client.scatter = lambda *a, **k: sent.append(1) or scatter(*a, **k)
+        try:
+            runs = [monte_carlo(W, N, lim, Sampler(r, seed=s), 1500, scheduler=addr, plan=plan) for s in (1, 2, 1)]
+        finally:
+            client.scatter = scatter
+            client.close()
+    assert len(sent) == 1
+    np.testing.assert_array_equal(runs[0].rho, runs[2].rho)
+    local = monte_carlo(W, N, lim, Sampler(r, seed=2), 1500)
+    np.testing.assert_array_equal(runs[1].rho, local.rho)
+    with pytest.raises(ValueError, match="tile plan is for"):
+        monte_carlo(W[:10], N[:10], Tolerance.symmetric(1.0).resolve(10), Sampler(r, seed=0), 10, plan=plan)

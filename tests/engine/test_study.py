@@ -221,3 +221,20 @@ def test_t_joints_run_with_each_face_on_its_own_side_and_a_note():
     assert res.mc.yield_ == 1.0 and np.all(np.isfinite(res.radii))
 
 
+
+
+def test_the_eta_tables_own_samples_shrink_on_large_parts_with_a_note(part, monkeypatch):
+    from core import study
+    assert study.eta_samples(10_000, 1_000_000) == 4000            # the demo's size: as before
+    assert study.eta_samples(2_000, 1_000_000) == 2000
+    assert study.eta_samples(10_000, 6_000_000) == 1000            # a tenth of Q above 5M weights
+    assert study.eta_samples(50_000, 6_000_000) == 4000
+    assert study.eta_samples(3_000, 6_000_000) == 1000
+    monkeypatch.setattr(study, "ETA_LARGE_WEIGHTS", 1000)          # the demo part counts as large
+    res = run_study(small(ROOT / "presets/worst_case.toml", samples=20_000), part.vertices, part.faces, part.groups)
+    assert {row["samples"] for row in res.eta_rows} == {2000}
+    assert any(m.startswith("eta table: 2000 independent samples") for m in res.messages)
+    own = run_study(small(ROOT / "presets/statistical_six_sigma.toml", target_yield=None), part.vertices,
+                    part.faces, part.groups)                       # rescaled study samples: no extra set, no note
+    assert {row["samples"] for row in own.eta_rows} == {1500}
+    assert not any(m.startswith("eta table") for m in own.messages)
