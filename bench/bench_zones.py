@@ -5,15 +5,36 @@ on this 2-core machine, under 5 s for g = 1000 (issue 17). The floor is building
 in the same run), reported beside the absolute figures. Each case also records
 the size estimate of ``core.budget`` (weights + zones, the figure a study is
 refused on above its limits) beside the measured weights + zones time.
+
+Each case is solved a second time with the constraint-generation strategy of before issue 17 (first
+working set of 8 rows per column, rows pruned below 0.9 utilization, cold restarts, no near-active
+rows, no early end of a round): the log-volumes must agree within 1e-6.
 """
 
 import time
+from contextlib import contextmanager
 
 import numpy as np
 
 from _common import best_time, write
 from core import Envelope, hinge_plate, solve_radii, vertex_normals
+from core import zone_solvers
 from core.budget import estimate_study
+
+PREVIOUS_STRATEGY = {"_SPREAD_MAX_VOLUME": 8, "_PRUNE_BELOW": 0.9, "_NEAR_ACTIVE": np.inf,
+                     "_WARM_START": False, "_EARLY_GAP": 0.0}
+
+
+@contextmanager
+def previous_strategy():
+    saved = {k: getattr(zone_solvers, k) for k in PREVIOUS_STRATEGY}
+    try:
+        for k, v in PREVIOUS_STRATEGY.items():
+            setattr(zone_solvers, k, v)
+        yield
+    finally:
+        for k, v in saved.items():
+            setattr(zone_solvers, k, v)
 
 
 def main():
@@ -28,6 +49,10 @@ def main():
             t0 = time.perf_counter()
             res = solve_radii(env, pts, normals, 1.0, mode=mode, max_radius=10.0)
             total = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            with previous_strategy():
+                before = solve_radii(env, pts, normals, 1.0, mode=mode, max_radius=10.0)
+            t_before = time.perf_counter() - t0
             out["cases"].append({
                 "g": env.g, "mode": mode, "seconds": total, "weights_floor_s": t_w,
                 "over_weights_floor": total / t_w,
@@ -36,6 +61,12 @@ def main():
                 "ipm_iterations": res.iterations, "kkt": res.kkt_residual,
                 "max_utilization": float(np.nanmax(res.utilization)), "status": res.status,
                 "radius_min": float(res.radii.min()), "radius_max": float(res.radii.max()),
+                "log_volume": res.objective_value,
+                "previous_strategy_log_volume": before.objective_value,
+                "log_volume_difference": abs(res.objective_value - before.objective_value),
+                "log_volume_tolerance": 1e-6,
+                "previous_strategy_s": t_before, "previous_strategy_rounds": before.rounds,
+                "previous_strategy_ipm_iterations": before.iterations,
                 "budget_estimate_s": estimate_study(len(pts), counts, mode).seconds,
                 "estimate_over_measured": estimate_study(len(pts), counts, mode).seconds / (total + t_w),
             })

@@ -27,7 +27,33 @@ from scipy.optimize import linprog
 _VIOLATION = 1e-9
 
 #: Working-set rows with a utilization below this are dropped between rounds.
-_PRUNE_BELOW = 0.9
+_PRUNE_BELOW = 0.99
+
+#: Rows outside the working set at or above this utilization (but not violated) join it with the
+#: violated ones: they are the next to bind, and each round they would otherwise cost is a whole
+#: interior point solve.
+_NEAR_ACTIVE = 0.99
+
+#: The first working set of the log-volume solver: an even subsample of this many rows per column
+#: (with the largest row sums and each column's most influenced row). Small, because every row of it
+#: is in every Newton step of the first round; the rounds after it add what binds.
+_SPREAD_MAX_VOLUME = 2
+
+#: Restarting the interior point after a round: the last solution shrunk by this fraction (strictly
+#: feasible for the rows added) with the last multipliers, centred at this complementarity.
+_WARM_START = True
+_WARM_SHRINK = 1e-3
+_WARM_MU = 1e-5
+
+#: Duality gap per variable below which a constraint-generation round may stop as soon as its iterate
+#: violates rows outside the working set by more than ``_EARLY_VIOLATION``.
+_EARLY_GAP = 1e-4
+_EARLY_VIOLATION = 1e-3
+
+#: Rows whose Newton weight ``lam / s`` is below this fraction of the largest are left out of the
+#: Newton matrix (they add nothing at double precision). Much larger values make the directions
+#: inexact enough to stall the method.
+_LIVE_W = 1e-12
 
 
 def _uniform(G, cap, report=None):
@@ -43,34 +69,49 @@ def _uniform(G, cap, report=None):
 def _max_volume(G, cap, tol=1e-10, max_rounds=60, report=None):
     """maximize sum log x  s.t.  G x <= 1, x <= cap  (constraint generation + IPM)."""
     m, n = G.shape
-    rows = _initial_rows(G)
+    rows = _initial_rows(G, spread=_SPREAD_MAX_VOLUME)
     rowsum = G.matvec(np.ones(n))
     x0 = np.minimum(np.full(n, 0.5 / rowsum.max()), 0.5 * cap)
+    lam0 = None
     total_it = 0
     status = f"stopped after {max_rounds} constraint rounds (feasible after scaling)"
     for rnd in range(1, max_rounds + 1):
         solved = rows
         step = None if report is None else (lambda k, r=rnd, m=len(solved): report(
             f"round {r}: {m} constraints, Newton step {k}"))
-        x, lam, nu, it, kkt = _ipm_log(G.rows(solved), cap, x0, tol, report=step)
+        x, lam, nu, it, kkt = _ipm_log(G.rows(solved), cap, x0, tol, report=step, lam0=lam0,
+                                       leaves=lambda x: G.matvec(x).max() > 1 + _EARLY_VIOLATION)
         total_it += it
         u = G.matvec(x)
         over = np.setdiff1d(np.flatnonzero(u > 1 + _VIOLATION), solved)
         if len(over) == 0:
             status = "optimal"
             break
-        # Drop rows far from active (they cost Newton time and cannot bind soon).
-        rows = np.union1d(solved[u[solved] > _PRUNE_BELOW], _most_violated(G, u, over, n))
-        x0 = 0.9 * x / u.max()
+        # Drop rows far from active (they cost Newton time and cannot bind soon); add the violated
+        # ones and the unviolated ones about to bind.
+        near = np.setdiff1d(np.flatnonzero(u >= _NEAR_ACTIVE), solved)
+        near = near[np.argsort(-u[near], kind="stable")[: 2 * n]]
+        rows = np.union1d(solved[u[solved] > _PRUNE_BELOW], np.union1d(_most_violated(G, u, over, n), near))
+        if _WARM_START:
+            lam_all = np.zeros(m)
+            lam_all[solved] = lam
+            lam0 = lam_all[rows]
+            x0 = (1 - _WARM_SHRINK) * x / u.max()
+        else:
+            x0 = 0.9 * x / u.max()
     x = x / max(1.0, float(u.max()))
     return x, {"iterations": total_it, "rounds": rnd, "n_constraints": len(solved), "kkt": kkt,
                "status": status, "lam_rows": solved, "lam": lam}
 
 
-def _ipm_log(G, cap, x0, tol, max_iter=300, report=None):
+def _ipm_log(G, cap, x0, tol, max_iter=300, report=None, lam0=None, leaves=None):
     """Primal-dual interior point for: min -sum log x  s.t.  G x <= 1, x <= cap.
 
-    Starts from a strictly feasible x0 and stays primal feasible.
+    Starts from a strictly feasible x0 and stays primal feasible; ``lam0`` (per row of G), the
+    multipliers of a neighbouring problem, starts it warm (near the end of the central path).
+    ``leaves(x) -> bool``, asked once the duality gap is below ``_EARLY_GAP`` per variable (and
+    again at each further hundredfold drop), ends the solve early when the iterate already leaves a
+    wider problem (constraint generation: this round's optimum would not be the answer anyway).
 
     Returns x, lam (per row of G), nu (per capped column), iterations, KKT residual.
     """
@@ -80,9 +121,17 @@ def _ipm_log(G, cap, x0, tol, max_iter=300, report=None):
     x = x0.astype(float).copy()
     s = 1.0 - G @ x
     z = c - x[capped]
-    lam = (n / max(m, 1)) * s.mean() / s
-    nu = np.full(len(capped), 1e-3) / np.maximum(z, 1e-300) * (z.mean() if len(z) else 1.0)
+    if lam0 is None:
+        lam = (n / max(m, 1)) * s.mean() / s
+        nu = np.full(len(capped), 1e-3) / np.maximum(z, 1e-300) * (z.mean() if len(z) else 1.0)
+    else:
+        lam = np.maximum(lam0, _WARM_MU / s)
+        nu = _WARM_MU / np.maximum(z, 1e-300)
     n_dual = m + len(capped)
+    check_gap = _EARLY_GAP * n
+    # The weighted rows and the Newton matrix are rebuilt each step into buffers made once.
+    Gd_buf = np.empty((m, n))
+    H_buf = np.empty((n, n))
     for it in range(1, max_iter + 1):
         if report is not None:
             report(it)
@@ -92,18 +141,31 @@ def _ipm_log(G, cap, x0, tol, max_iter=300, report=None):
         stat = np.max(np.abs(x * grad))
         if gap < tol * n and stat < 1e-8:
             break
+        if leaves is not None and gap < check_gap:
+            if leaves(x):
+                break
+            check_gap = gap / 100      # each check reads the whole problem: a few per solve
         mu = gap / n_dual
         # Predictor (affine) step to choose the centring parameter (Mehrotra).
         # Rows whose weight lam / s has fallen below 1e-14 of the largest add nothing to H at double
         # precision; left in, they cost the product and, once tiny, subnormal arithmetic.
         w = lam / s
-        keep = np.flatnonzero(w > 1e-12 * w.max()) if len(w) else np.zeros(0, dtype=np.int64)
-        Gd = G[keep] * np.sqrt(w[keep])[:, None]
-        H = Gd.T @ Gd             # symmetric rank-k update
+        live = w > _LIVE_W * w.max() if len(w) else np.zeros(0, dtype=bool)
+        k = int(live.sum())
+        if 2 * k > m:             # scaling every row (dead ones by 0) streams; gathering does not
+            Gd = np.multiply(G, np.sqrt(np.where(live, w, 0.0))[:, None], out=Gd_buf)
+        else:
+            keep = np.flatnonzero(live)
+            Gd = np.take(G, keep, axis=0, out=Gd_buf[:k], mode="clip")   # "raise" would buffer
+            Gd *= np.sqrt(w[keep])[:, None]
+        H = np.matmul(Gd.T, Gd, out=H_buf)            # symmetric rank-k update
         H[np.diag_indices(n)] += 1.0 / x**2
         H[capped, capped] += nu / z
         try:
-            cho = sla.cho_factor(H, check_finite=False)
+            # numpy's LAPACK, like the product before it: scipy's own BLAS threads would compete
+            # with numpy's, still spinning after the product (3-4x slower on 2 cores).
+            # Its lower factor is C-ordered: the transpose, upper and Fortran-ordered, needs no copy.
+            cho = (np.linalg.cholesky(H).T, False)
         except np.linalg.LinAlgError:
             cho = None
 

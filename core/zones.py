@@ -435,8 +435,9 @@ def _power(M, p):
     return M.power(p) if sp.issparse(M) else M**p
 
 
-def _column_max_argmax(M, scale, chunk=8192):
-    """Per column, the largest scaled entry and its row, in row chunks (no full copy)."""
+def _column_max_argmax(M, scale, chunk=1024):
+    """Per column, the largest scaled entry and its row, in row chunks (no full copy; small ones, as
+    an argmax down the columns of a block is several times slower once it leaves the cache)."""
     m, g = M.shape
     best = np.zeros(g)
     arg = np.zeros(g, dtype=np.int64)

@@ -101,6 +101,27 @@ def test_max_volume_equals_brute_force_optimum_on_small_case(mode):
     assert res.kkt_residual < 1e-6
 
 
+@pytest.mark.parametrize("mode", ["worst_case", "statistical"])
+def test_constraint_generation_reaches_the_optimum_over_every_constraint(mode):
+    """Several rounds (pruned working sets, near-active rows, warm restarts, rounds ended early)
+    end at the optimum of one interior point solve over all 19k constraints at once."""
+    from core.zone_solvers import _ipm_log
+    part = hinge_plate(spacing=1.0)
+    N = vertex_normals(part.vertices, part.faces)
+    env = Envelope.around(part.vertices, counts=(5, 5, 4), padding=0.02)
+    res = solve_radii(env, part.vertices, N, 1.0, mode=mode, max_radius=10.0)
+    assert res.status == "optimal" and res.rounds >= 3
+    assert res.n_constraints < len(part.vertices) // 10
+    p = 1 if mode == "worst_case" else 2
+    G = dense(env.weights(part.vertices)) ** p
+    cap = np.full(env.g, 10.0**p)
+    x0 = np.minimum(np.full(env.g, 0.5 / G.sum(axis=1).max()), 0.5 * cap)
+    x, *_ = _ipm_log(G, cap, x0, 1e-12)
+    x /= max(1.0, (G @ x).max())
+    assert res.objective_value == pytest.approx(np.log(x).sum() / p, abs=1e-7)
+    np.testing.assert_allclose(res.radii, x ** (1 / p), rtol=1e-5)
+
+
 def test_kkt_conditions_hold(plate):
     part, N, env = plate
     res = solve_radii(env, part.vertices, N, 1.0, mode="worst_case")
