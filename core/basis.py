@@ -120,6 +120,10 @@ def _bernstein_values(x: np.ndarray, p: int) -> np.ndarray:
     return np.ascontiguousarray(_bernstein_rows(x, p).T)
 
 
+#: Dense Bezier weight matrices from this size (bytes) have their pages touched in order first.
+PREFAULT_BYTES = 2**30
+
+
 def _bezier_weights(bases, uvw: np.ndarray) -> np.ndarray:
     """Dense W (N, g) of single-span (Bernstein) bases: the tensor product of the closed-form 1-D
     rows."""
@@ -127,6 +131,11 @@ def _bezier_weights(bases, uvw: np.ndarray) -> np.ndarray:
     counts = [b.count for b in bases]
     g = counts[0] * counts[1] * counts[2]
     W = np.empty((n, g))
+    # A very large W's fresh pages first touched by one sequential pass: touched block by block from
+    # the loop below they cost about 2x the whole build at 1M points x g = 512 (4 GB, measured);
+    # below a gigabyte the extra pass costs more than it saves.
+    if W.nbytes >= PREFAULT_BYTES:
+        W.fill(0.0)
     # Long contiguous passes over a block of points as (g, points), written transposed; for a large
     # g a block small enough for that write to stay in cache (256 points at g = 512, measured). The
     # block's products go to buffers made once (fresh temporaries would be fresh pages every block).

@@ -146,7 +146,7 @@ def test_nurbs_weight_pulls_influence():
 
 
 @pytest.mark.parametrize("counts", [(2, 2, 2), (4, 3, 2), (8, 8, 8), (3, 9, 5)])
-def test_bezier_weights_equal_the_plain_bernstein_product(counts):
+def test_bezier_weights_equal_the_plain_bernstein_product(counts, monkeypatch):
     """The dense Bezier path (closed-form rows, built a block of points at a time) against the
     Bernstein product written out, at more points than one block, with the cube's faces."""
     from math import comb
@@ -164,6 +164,9 @@ def test_bezier_weights_equal_the_plain_bernstein_product(counts):
     plain = np.einsum("ni,nj,nk->nijk", *(b(c, uvw[:, a]) for a, c in enumerate(counts))).reshape(len(uvw), -1)
     assert W.flags.c_contiguous and W.shape == plain.shape
     np.testing.assert_allclose(W, plain, rtol=0, atol=1e-14)
+    # A matrix large enough to have its pages touched first (1 GB and up) is the same matrix.
+    monkeypatch.setattr(basis, "PREFAULT_BYTES", 0)
+    np.testing.assert_array_equal(basis.tensor_weights(bases, uvw), W)
     np.testing.assert_allclose(W.sum(axis=1), 1.0, atol=1e-13)
     # and the same functions as the B-spline design matrix of one span
     for a, c in enumerate(counts):
