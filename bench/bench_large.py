@@ -8,12 +8,10 @@ remove: the imported part alone and its K shape keys (K x V x 12 bytes). Targets
 """
 
 import json
-import resource
 import struct
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np

@@ -121,7 +121,7 @@ def _bernstein_values(x: np.ndarray, p: int) -> np.ndarray:
 
 
 #: Dense Bezier weight matrices from this size (bytes) have their pages touched in order first.
-PREFAULT_BYTES = 2**30
+PREFAULT_BYTES = 2**29
 
 
 def _bezier_weights(bases, uvw: np.ndarray) -> np.ndarray:
@@ -131,9 +131,10 @@ def _bezier_weights(bases, uvw: np.ndarray) -> np.ndarray:
     counts = [b.count for b in bases]
     g = counts[0] * counts[1] * counts[2]
     W = np.empty((n, g))
-    # A very large W's fresh pages first touched by one sequential pass: touched block by block from
-    # the loop below they cost about 2x the whole build at 1M points x g = 512 (4 GB, measured);
-    # below a gigabyte the extra pass costs more than it saves.
+    # A large W's fresh pages first touched by one sequential pass: touched block by block from the
+    # loop below they cost 2-5x the whole build (measured: 100k points x g = 1000, 0.8 GB, the first
+    # build in a process 1.0-2.3 s -> 0.4-0.6 s; 1M x 512, 4 GB, 5 -> 2.5 s). Where the memory is
+    # not fresh (a repeated build) the pass costs 10-20 %, which below 512 MB outweighs the gain.
     if W.nbytes >= PREFAULT_BYTES:
         W.fill(0.0)
     # Long contiguous passes over a block of points as (g, points), written transposed; for a large

@@ -1,6 +1,5 @@
 """Influence zones (eq. 4-7): feasibility, optimality, statistics, freezing, bad input."""
 
-import warnings
 
 import numpy as np
 import pytest
