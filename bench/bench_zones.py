@@ -8,7 +8,7 @@ refused on above its limits) beside the measured weights + zones time.
 
 Each case is solved a second time with the constraint-generation strategy of before issue 17 (first
 working set of 8 rows per column, rows pruned below 0.9 utilization, cold restarts, no near-active
-rows, no early end of a round): the log-volumes must agree within 1e-6.
+rows, no early end of a round, no columns held at their caps): the log-volumes must agree within 1e-6.
 """
 
 import time
@@ -22,7 +22,8 @@ from core import zone_solvers
 from core.budget import estimate_study
 
 PREVIOUS_STRATEGY = {"_SPREAD_MAX_VOLUME": 8, "_PRUNE_BELOW": 0.9, "_NEAR_ACTIVE": np.inf,
-                     "_WARM_START": False, "_EARLY_GAP": 0.0}
+                     "_WARM_START": False, "_EARLY_GAP": 0.0, "_HOLD_COLUMNS": False,
+                     "_HOLD_FIRST": 0.0}
 
 
 @contextmanager

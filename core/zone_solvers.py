@@ -50,6 +50,18 @@ _WARM_MU = 1e-5
 _EARLY_GAP = 1e-4
 _EARLY_VIOLATION = 1e-3
 
+#: Columns within this fraction of their cap after a round are held there in the next ones (their
+#: multipliers are checked: a held column comes down when ``(1/cap - G^T lam) cap < -_RELEASE``).
+_HOLD_COLUMNS = True
+_AT_CAP = 1e-4
+_RELEASE = 1e-9
+
+#: Holding columns is given up for a round when it leaves a working row less room than this.
+_HELD_ROOM = 0.05
+
+#: Columns held from the first round: those whose cap times their largest entry is below this.
+_HOLD_FIRST = 0.01
+
 #: Rows whose Newton weight ``lam / s`` is below this fraction of the largest are left out of the
 #: Newton matrix (they add nothing at double precision). Much larger values make the directions
 #: inexact enough to stall the method.
@@ -67,41 +79,105 @@ def _uniform(G, cap, report=None):
 
 
 def _max_volume(G, cap, tol=1e-10, max_rounds=60, report=None):
-    """maximize sum log x  s.t.  G x <= 1, x <= cap  (constraint generation + IPM)."""
+    """maximize sum log x  s.t.  G x <= 1, x <= cap  (constraint generation + IPM).
+
+    Rows are generated (the working set grows by the violated and near-active rows, loses the slack
+    ones), and so are the columns: after a round, the columns at their cap are held there and leave
+    the Newton systems (at g = 1000 a third to two thirds of them), until their multiplier
+    ``1 / cap_j - (G^T lam)_j`` says one should come down. The answer satisfies the full problem's
+    KKT conditions: every row within 1e-9, every held column with a non-negative multiplier.
+    """
     m, n = G.shape
     rows = _initial_rows(G, spread=_SPREAD_MAX_VOLUME)
     rowsum = G.matvec(np.ones(n))
     x0 = np.minimum(np.full(n, 0.5 / rowsum.max()), 0.5 * cap)
+    held = np.zeros(n, dtype=bool)
+    Gn = None
+    if _HOLD_COLUMNS and _HOLD_FIRST > 0:
+        # Columns that at their cap take little of any row's room most likely end there: held from
+        # the first round on (their multipliers decide, as for any held column).
+        held = np.asarray(G.column_max) * cap < _HOLD_FIRST
+        Gn = G.rows(rows)
+        room = 1.0 - Gn[:, held] @ cap[held]
+        if held.any() and room.min() > _HELD_ROOM:
+            free = ~held
+            x0[held] = cap[held]
+            x0[free] = np.minimum(0.5 * room.min() / max(float((Gn[:, free] @ np.ones(free.sum())).max()), 1e-300),
+                                  0.5 * cap[free])
+        else:
+            held[:] = False
     lam0 = None
     total_it = 0
     status = f"stopped after {max_rounds} constraint rounds (feasible after scaling)"
     for rnd in range(1, max_rounds + 1):
         solved = rows
         step = None if report is None else (lambda k, r=rnd, m=len(solved): report(
-            f"round {r}: {m} constraints, Newton step {k}"))
-        x, lam, nu, it, kkt = _ipm_log(G.rows(solved), cap, x0, tol, report=step, lam0=lam0,
-                                       leaves=lambda x: G.matvec(x).max() > 1 + _EARLY_VIOLATION)
+            f"round {r}: {m} constraints, {int((~held).sum())} free columns, Newton step {k}"))
+        Gs = G.rows(solved) if Gn is None else Gn
+        x, lam, it, kkt = _round_with_held_columns(
+            Gs, cap, x0, held, tol, step, lam0, leaves=lambda x: G.matvec(x).max() > 1 + _EARLY_VIOLATION)
         total_it += it
         u = G.matvec(x)
         over = np.setdiff1d(np.flatnonzero(u > 1 + _VIOLATION), solved)
-        if len(over) == 0:
+        # A held column whose cap no longer pushes (negative multiplier) must come down.
+        release = held & ((1.0 / cap - Gs.T @ lam) * cap < -_RELEASE)
+        if len(over) == 0 and not release.any():
             status = "optimal"
             break
-        # Drop rows far from active (they cost Newton time and cannot bind soon); add the violated
-        # ones and the unviolated ones about to bind.
-        near = np.setdiff1d(np.flatnonzero(u >= _NEAR_ACTIVE), solved)
-        near = near[np.argsort(-u[near], kind="stable")[: 2 * n]]
-        rows = np.union1d(solved[u[solved] > _PRUNE_BELOW], np.union1d(_most_violated(G, u, over, n), near))
+        if len(over):
+            # Drop rows far from active (they cost Newton time and cannot bind soon); add the
+            # violated ones and the unviolated ones about to bind.
+            near = np.setdiff1d(np.flatnonzero(u >= _NEAR_ACTIVE), solved)
+            near = near[np.argsort(-u[near], kind="stable")[: 2 * n]]
+            rows = np.union1d(solved[u[solved] > _PRUNE_BELOW],
+                              np.union1d(_most_violated(G, u, over, n), near))
+        x0 = x.copy()
+        x0[release] *= 1 - _WARM_SHRINK
+        held = (held & ~release) | (_HOLD_COLUMNS & ~held & (x >= cap * (1 - _AT_CAP)))
+        Gn = G.rows(rows)
+        room = 1.0 - Gn[:, held] @ cap[held]
+        if held.any() and room.min() <= _HELD_ROOM:
+            held[:] = False          # the held columns would leave a new row no room: free them all
+            room = np.ones(len(rows))
+        x0[held] = cap[held]
+        # Strictly feasible for the next working set: the free columns scaled into the room left.
+        free = ~held
+        scale = (1 - _WARM_SHRINK) * min(1.0, float(np.min(room / np.maximum(Gn[:, free] @ x0[free], 1e-300))))
         if _WARM_START:
             lam_all = np.zeros(m)
             lam_all[solved] = lam
             lam0 = lam_all[rows]
-            x0 = (1 - _WARM_SHRINK) * x / u.max()
+            x0[free] *= scale
         else:
-            x0 = 0.9 * x / u.max()
+            lam0 = None
+            x0[free] *= min(scale, 0.9)
     x = x / max(1.0, float(u.max()))
     return x, {"iterations": total_it, "rounds": rnd, "n_constraints": len(solved), "kkt": kkt,
                "status": status, "lam_rows": solved, "lam": lam}
+
+
+def _round_with_held_columns(Gs, cap, x0, held, tol, report, lam0, leaves):
+    """One interior point solve over the working rows ``Gs`` with the ``held`` columns at their caps.
+
+    The free columns see ``Gs[:, free] x_f <= 1 - Gs[:, held] cap_held``, each row divided by its
+    room so the solver's form ``G x <= 1`` holds (multipliers scale with the row). Returns the full
+    x, the row multipliers in the original scaling, the Newton steps and the KKT residual.
+    """
+    if not held.any():
+        x, lam, nu, it, kkt = _ipm_log(Gs, cap, x0, tol, report=report, lam0=lam0, leaves=leaves)
+        return x, lam, it, kkt
+    free = ~held
+    room = 1.0 - Gs[:, held] @ cap[held]
+    x = x0.copy()
+
+    def full(xf):
+        x[free] = xf
+        return x
+
+    xf, lam_r, nu, it, kkt = _ipm_log(Gs[:, free] / room[:, None], cap[free], x0[free], tol, report=report,
+                                      lam0=None if lam0 is None else lam0 * room,
+                                      leaves=lambda xf: leaves(full(xf)))
+    return full(xf).copy(), lam_r / room, it, kkt
 
 
 def _ipm_log(G, cap, x0, tol, max_iter=300, report=None, lam0=None, leaves=None):

@@ -1,6 +1,5 @@
 """Influence zones (eq. 4-7): feasibility, optimality, statistics, freezing, bad input."""
 
-
 import numpy as np
 import pytest
 import scipy.sparse as sp
@@ -101,10 +100,22 @@ def test_max_volume_equals_brute_force_optimum_on_small_case(mode):
 
 
 @pytest.mark.parametrize("mode", ["worst_case", "statistical"])
-def test_constraint_generation_reaches_the_optimum_over_every_constraint(mode):
-    """Several rounds (pruned working sets, near-active rows, warm restarts, rounds ended early)
-    end at the optimum of one interior point solve over all 19k constraints at once."""
+@pytest.mark.parametrize("at_cap", [None, 0.5])
+def test_constraint_generation_reaches_the_optimum_over_every_constraint(mode, at_cap, monkeypatch):
+    """Several rounds (pruned working sets, near-active rows, warm restarts, rounds ended early,
+    columns held at their caps) end at the optimum of one interior point solve over all 19k
+    constraints at once. With ``at_cap = 0.5`` columns are held that must come down again."""
+    from core import zone_solvers
     from core.zone_solvers import _ipm_log
+    released = []
+    if at_cap is not None:
+        monkeypatch.setattr(zone_solvers, "_AT_CAP", at_cap)
+        held_round = zone_solvers._round_with_held_columns
+
+        def spy(Gs, cap, x0, held, *args, **kw):
+            released.append(held.copy())
+            return held_round(Gs, cap, x0, held, *args, **kw)
+        monkeypatch.setattr(zone_solvers, "_round_with_held_columns", spy)
     part = hinge_plate(spacing=1.0)
     N = vertex_normals(part.vertices, part.faces)
     env = Envelope.around(part.vertices, counts=(5, 5, 4), padding=0.02)
@@ -119,6 +130,9 @@ def test_constraint_generation_reaches_the_optimum_over_every_constraint(mode):
     x /= max(1.0, (G @ x).max())
     assert res.objective_value == pytest.approx(np.log(x).sum() / p, abs=1e-7)
     np.testing.assert_allclose(res.radii, x ** (1 / p), rtol=1e-5)
+    if at_cap is not None:   # some held column was let go again, and it ends below its cap
+        came_down = np.flatnonzero(np.any([a & ~b for a, b in zip(released, released[1:])], axis=0))
+        assert len(came_down) and np.all(x[came_down] < cap[came_down] * (1 - 1e-3))
 
 
 def test_kkt_conditions_hold(plate):
