@@ -21,16 +21,13 @@ from core import Envelope, hinge_plate, solve_radii, vertex_normals
 from core import zone_solvers
 from core.budget import estimate_study
 
-PREVIOUS_STRATEGY = {"_SPREAD_MAX_VOLUME": 8, "_PRUNE_BELOW": 0.9, "_NEAR_ACTIVE": np.inf,
-                     "_WARM_START": False, "_EARLY_GAP": 0.0, "_HOLD_COLUMNS": False,
-                     "_HOLD_FIRST": 0.0}
 
 
 @contextmanager
 def previous_strategy():
-    saved = {k: getattr(zone_solvers, k) for k in PREVIOUS_STRATEGY}
+    saved = {k: getattr(zone_solvers, k) for k in zone_solvers.PREVIOUS_STRATEGY}
     try:
-        for k, v in PREVIOUS_STRATEGY.items():
+        for k, v in zone_solvers.PREVIOUS_STRATEGY.items():
             setattr(zone_solvers, k, v)
         yield
     finally:

@@ -62,6 +62,12 @@ _HELD_ROOM = 0.05
 #: Columns held from the first round: those whose cap times their largest entry is below this.
 _HOLD_FIRST = 0.01
 
+#: The constraint-generation strategy of before issue 17 (8 rows per column first, pruning below 0.9,
+#: cold restarts, no near-active rows, no early end of a round, no held columns), as settings of
+#: this module: ``bench_zones`` and the tests solve with it to check the optimum is unchanged.
+PREVIOUS_STRATEGY = {"_SPREAD_MAX_VOLUME": 8, "_PRUNE_BELOW": 0.9, "_NEAR_ACTIVE": np.inf,
+                     "_WARM_START": False, "_EARLY_GAP": 0.0, "_HOLD_COLUMNS": False}
+
 #: Rows whose Newton weight ``lam / s`` is below this fraction of the largest are left out of the
 #: Newton matrix (they add nothing at double precision). Much larger values make the directions
 #: inexact enough to stall the method.
@@ -223,8 +229,8 @@ def _ipm_log(G, cap, x0, tol, max_iter=300, report=None, lam0=None, leaves=None)
             check_gap = gap / 100      # each check reads the whole problem: a few per solve
         mu = gap / n_dual
         # Predictor (affine) step to choose the centring parameter (Mehrotra).
-        # Rows whose weight lam / s has fallen below 1e-14 of the largest add nothing to H at double
-        # precision; left in, they cost the product and, once tiny, subnormal arithmetic.
+        # Rows whose weight lam / s has fallen below _LIVE_W of the largest add nothing to H at
+        # double precision; left in, they cost the product and, once tiny, subnormal arithmetic.
         w = lam / s
         live = w > _LIVE_W * w.max() if len(w) else np.zeros(0, dtype=bool)
         k = int(live.sum())

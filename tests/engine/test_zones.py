@@ -100,15 +100,20 @@ def test_max_volume_equals_brute_force_optimum_on_small_case(mode):
 
 
 @pytest.mark.parametrize("mode", ["worst_case", "statistical"])
-@pytest.mark.parametrize("at_cap", [None, 0.5])
+@pytest.mark.parametrize("at_cap", [None, 0.5, "previous strategy"])
 def test_constraint_generation_reaches_the_optimum_over_every_constraint(mode, at_cap, monkeypatch):
     """Several rounds (pruned working sets, near-active rows, warm restarts, rounds ended early,
     columns held at their caps) end at the optimum of one interior point solve over all 19k
-    constraints at once. With ``at_cap = 0.5`` columns are held that must come down again."""
+    constraints at once. With ``at_cap = 0.5`` columns are held that must come down again; the
+    strategy of before (cold restarts, nothing held) ends there too."""
     from core import zone_solvers
     from core.zone_solvers import _ipm_log
     released = []
-    if at_cap is not None:
+    if at_cap == "previous strategy":
+        for key, value in zone_solvers.PREVIOUS_STRATEGY.items():
+            monkeypatch.setattr(zone_solvers, key, value)
+        at_cap = None
+    elif at_cap is not None:
         monkeypatch.setattr(zone_solvers, "_AT_CAP", at_cap)
         held_round = zone_solvers._round_with_held_columns
 
