@@ -3,6 +3,7 @@
 #                   build the extension zips, run every test on 5.0 and the add-on tests on 4.2 and 4.5
 #   make demo       set up .venv and run the main study on the built-in demo part into out/demo/
 #   make extension  download the scipy wheels and build the per-platform zips into dist/
+#   make native     compile the Monte Carlo's tile fold (core/native/fold.c) for every platform
 #   make bench      run the benchmarks in bench/ (results as JSON in bench/results/)
 PYTHON ?= python3.11
 VENV   := .venv
@@ -16,7 +17,7 @@ PY45   := $(VENV45)/bin/python
 STAMP45 := $(VENV45)/.installed
 PIP_FLAGS := --quiet --disable-pip-version-check
 
-.PHONY: test demo bench extension venv clean ccx
+.PHONY: test demo bench extension native venv clean ccx
 
 venv: $(STAMP)
 
@@ -36,7 +37,10 @@ $(STAMP45): requirements-blender45.txt
 	$(PY45) -m pip install $(PIP_FLAGS) -r requirements-blender45.txt
 	@touch $(STAMP45)
 
-extension: $(STAMP)
+native: $(STAMP)
+	$(PY) tools/build_native.py
+
+extension: $(STAMP) native
 	$(PY) tools/build_extension.py
 
 # CalculiX (ccx) for the restrained (compliant) analysis: installed where missing and the machine allows.
@@ -49,16 +53,16 @@ ccx:
 	    echo "CalculiX (ccx) is missing: install it (Debian/Ubuntu: sudo apt-get install calculix-ccx; FreeCAD ships it on Windows/macOS) or set PSE_CCX"; \
 	  fi; }
 
-test: $(STAMP) $(STAMP42) $(STAMP45) extension ccx
+test: $(STAMP) $(STAMP42) $(STAMP45) native extension ccx
 	$(PY) -m pytest
 	$(PY42) -m pytest tests/addon -m "not main_blender_only"
 	$(PY45) -m pytest tests/addon -m "not main_blender_only"
 
-demo: $(STAMP) ccx
+demo: $(STAMP) native ccx
 	$(PY) pse_addon/cli.py run presets/hinge_plate_six_sigma.toml --out out/demo --overwrite
 
-bench: $(STAMP)
+bench: $(STAMP) native
 	$(PY) bench/run_all.py
 
 clean:
-	rm -rf out dist bench/results .pytest_cache
+	rm -rf out dist bench/results .pytest_cache core/native/lib

@@ -20,7 +20,8 @@ import numpy as np
 import scipy.sparse as sp
 from scipy import stats
 
-from .mc_tiles import TilePlan, Totals, worker_count
+from . import native
+from .mc_tiles import TilePlan, Totals, vertex_groups, worker_count
 
 __all__ = ["MonteCarloResult", "monte_carlo", "clopper_pearson", "variance_shares", "row_shares",
            "calibration_factor", "riskiest_vertices"]
@@ -110,7 +111,7 @@ class MonteCarloResult:
 
 
 def monte_carlo(W, normals, limits, sampler, samples: int, keep: int = 0, chunk: int = 1024,
-                vertex_block: int = 2048, progress=None, reference=None, points=None,
+                vertex_block: int | None = None, progress=None, reference=None, points=None,
                 measure_rows=None, scheduler=None, plan=None) -> MonteCarloResult:
     """Draw ``samples`` variants and analyse their conformance, streaming.
 
@@ -129,7 +130,8 @@ def monte_carlo(W, normals, limits, sampler, samples: int, keep: int = 0, chunk:
     keep : int
         K, number of leading variants whose displacements are returned.
     chunk, vertex_block : int
-        Tile size (samples x vertices). Results do not depend on them.
+        Tile size (samples x vertices). Results do not depend on them (vertex_block: the
+        :class:`~core.mc_tiles.TilePlan` default if None).
     progress : callable(fraction), optional
     reference : core.reference.Reference, optional
         How deviations are measured (default nominal). The projection is applied
@@ -193,7 +195,7 @@ def monte_carlo(W, normals, limits, sampler, samples: int, keep: int = 0, chunk:
             done += q
 
     if scheduler is None:
-        compute = {"scheduler": None, "threads": worker_count(len(plan.blocks))}
+        compute = {"scheduler": None, "threads": worker_count(len(plan.blocks)), "fold": native.describe()}
         with plan.running(chunk) as run:
             for start, X32 in chunks():
                 rho[start:start + len(X32)] = run(X32, totals)
@@ -211,7 +213,7 @@ def monte_carlo(W, normals, limits, sampler, samples: int, keep: int = 0, chunk:
         cov_x *= Q / (Q - 1)
     dev_mean = _rowwise_mean(W, N, mean_x) if ref is None else np.concatenate(
         [np.einsum("sjc,jc->s", ref.rows(W[lo:hi], N[lo:hi], points[lo:hi], slice(lo, hi)), mean_x.reshape(-1, 3))
-         for lo, hi in plan.blocks])
+         for lo, hi, _ in vertex_groups(plan.blocks)])
     dev_var = plan.variance(cov_x)
     dev_std = np.sqrt(np.maximum(dev_var, 0.0))
     dev_min = vmin.astype(float) / scale

@@ -84,7 +84,8 @@ def reduce_on_cluster(address, plan: TilePlan, chunks, samples: int, rho: np.nda
     Returns
     -------
     dict
-        ``{"scheduler": address, "workers": n, "tasks": count}``.
+        ``{"scheduler": address, "workers": n, "tasks": count, "fold": [...]}``, the tile folds the
+        workers ran (each ``native (...)`` or ``numpy (...)``, see :mod:`core.native`).
     """
     from distributed import as_completed
 
@@ -102,6 +103,7 @@ def reduce_on_cluster(address, plan: TilePlan, chunks, samples: int, rho: np.nda
     plan_future = sent.get(address)
     if plan_future is None or plan_future.status != "finished":
         plan_future = sent[address] = client.scatter([plan.data], broadcast=True, hash=False)[0]  # list: one future
+    folds = sorted(set(client.run(lambda kernel=tile_kernel.worker_fold: kernel()).values()))
     pending = {}
     done_samples = tasks = 0
     chunk = None
@@ -132,7 +134,7 @@ def reduce_on_cluster(address, plan: TilePlan, chunks, samples: int, rho: np.nda
     except BaseException:
         client.cancel(list(pending))
         raise
-    return {"scheduler": address, "workers": n_workers, "tasks": tasks}
+    return {"scheduler": address, "workers": n_workers, "tasks": tasks, "fold": folds}
 
 
 def _groups(chunks, task_samples):

@@ -18,10 +18,10 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from . import threads, tile_kernel
+from . import native, threads, tile_kernel
 from .tolerance import deformation_matrix
 
-__all__ = ["TilePlan", "Totals", "worker_count"]
+__all__ = ["TilePlan", "Totals", "worker_count", "vertex_groups"]
 
 
 @dataclass
@@ -61,6 +61,13 @@ def worker_count(n_blocks: int) -> int:
     return max(1, min(int(n), n_blocks))
 
 
+#: Vertices per tile of a dense W: a 1024 x 512 float32 tile (2 MB) is still in the core's L2 cache
+#: when the fold reads it after the product (1M vertices, g = 24: 7% faster than 2048, which was best
+#: for numpy's four passes). A sparse W keeps 2048: each sparse product has a fixed cost.
+DENSE_BLOCK = 512
+SPARSE_BLOCK = 2048
+
+
 class TilePlan:
     """Scaled deviation blocks of one study's vertices and how to reduce their tiles.
 
@@ -73,11 +80,12 @@ class TilePlan:
         Non-nominal references project each block once.
     points : ndarray, shape (V, 3)
         The vertices, mm (a best-fit or locator reference needs them).
-    vertex_block : int
-        Vertices per tile (results do not depend on it).
+    vertex_block : int, optional
+        Vertices per tile (results do not depend on it). Default :data:`DENSE_BLOCK` for a dense W,
+        :data:`SPARSE_BLOCK` for a sparse one.
     """
 
-    def __init__(self, W, normals, limits, reference=None, points=None, vertex_block: int = 2048):
+    def __init__(self, W, normals, limits, reference=None, points=None, vertex_block: int | None = None):
         V, g = W.shape
         self.V, self.g = V, g
         N = np.asarray(normals, dtype=float)
@@ -89,20 +97,31 @@ class TilePlan:
         self.symmetric = bool(np.allclose(neg_ratio, 1.0, rtol=0, atol=1e-12))
         self.ratio = neg_ratio.astype(np.float32)
         self.req = req
+        if vertex_block is None:
+            vertex_block = SPARSE_BLOCK if sp.issparse(W) else DENSE_BLOCK
         vertex_block = max(1, int(vertex_block))
         self.vertex_block = vertex_block
         self.blocks = [(lo, min(V, lo + vertex_block)) for lo in range(0, V, vertex_block)]
         self.block_req = [bool(req[lo:hi].all()) for lo, hi in self.blocks]
+        self.block_any = [bool(req[lo:hi].any()) for lo, hi in self.blocks]
+        # The compiled fold's weights; symmetric limits take -D as numpy does, not -D * ratio.
+        self.wpos = req.astype(np.float32)
+        self.wneg = np.where(req, np.float32(-1) if self.symmetric else -self.ratio, np.float32(0)).astype(np.float32)
+        self.block_unit = [self.symmetric and r for r in self.block_req]
         ref = None if reference is None or reference.is_nominal else reference
         if ref is not None and points is None:
             raise ValueError("a best-fit or locator reference needs the vertices (points)")
         # Tiles are (samples, vertices): the reductions then run on contiguous rows or columns at
         # full SIMD speed. Blocks of (diag(scale) A)^T, float32.
-        self.A_blocks = [_scaled_block_T(W, N, self.scale, lo, hi, ref, points) for lo, hi in self.blocks]
+        if ref is None:
+            self.A_blocks = [_scaled_block_T(W, N, self.scale, lo, hi) for lo, hi in self.blocks]
+        else:
+            self.A_blocks = _projected_blocks_T(W, N, self.scale, self.blocks, ref, points)
         #: What a worker needs (plain data, see :mod:`core.tile_kernel`).
         self.data = {"V": V, "blocks": self.blocks, "A_blocks": self.A_blocks, "block_req": self.block_req,
                      "req": self.req, "ratio": self.ratio, "symmetric": self.symmetric,
-                     "vertex_block": vertex_block}
+                     "vertex_block": vertex_block, "block_any": self.block_any, "block_unit": self.block_unit,
+                     "wpos": self.wpos, "wneg": self.wneg}
 
     @contextmanager
     def running(self, chunk: int = 1024, workers: int | None = None):
@@ -120,9 +139,10 @@ class TilePlan:
 
         data = self.data
         arrays = None
+        kernel = native.fold_kernel()
 
         def tiles(w, X):
-            return tile_kernel.rho_of_blocks(data, X, arrays, bufs[w], first=w, step=workers)
+            return tile_kernel.rho_of_blocks(data, X, arrays, bufs[w], first=w, step=workers, kernel=kernel)
 
         with ExitStack() as stack:
             pool = None
@@ -145,23 +165,57 @@ class TilePlan:
     def variance(self, cov_x: np.ndarray) -> np.ndarray:
         """``a_v^T C a_v`` per vertex (V,), mm^2, from the float32 blocks (relative precision ~1e-6)."""
         C32 = cov_x.astype(np.float32)
-        return np.concatenate([_quadratic_T(Ab, C32) for Ab in self.A_blocks]) / self.scale**2
+        # Blocks side by side, GROUP vertices a product: per block, the calls cost more than the
+        # arithmetic.
+        step = max(1, GROUP // self.vertex_block)
+        groups = [self.A_blocks[i:i + step] for i in range(0, len(self.A_blocks), step)]
+        workers = worker_count(len(groups))
+        if workers == 1:
+            parts = [_quadratic_T(group, C32) for group in groups]
+        else:                                    # the groups in parallel, BLAS one thread each
+            with threads.limited(1), ThreadPoolExecutor(workers) as pool:
+                parts = list(pool.map(lambda group: _quadratic_T(group, C32), groups))
+        return np.concatenate(parts) / self.scale**2
 
 
-def _scaled_block_T(W, N, scale, lo, hi, reference=None, points=None):
-    """``(diag(scale) A)[lo:hi].T`` in float32, shape (3g, hi - lo); sparse if W is
-    (dense with a best-fit or locator reference, whose rigid correction is global)."""
-    if reference is not None:
-        a = reference.rows(W[lo:hi], N[lo:hi], points[lo:hi], slice(lo, hi)).reshape(hi - lo, -1) * scale[lo:hi, None]
-        return np.ascontiguousarray(a.T.astype(np.float32))
+def _scaled_block_T(W, N, scale, lo, hi):
+    """``(diag(scale) A)[lo:hi].T`` in float32, shape (3g, hi - lo); sparse if W is."""
     Wb = W[lo:hi]
-    Wb = sp.csr_array(sp.diags_array(scale[lo:hi]) @ Wb) if sp.issparse(Wb) else np.asarray(Wb) * scale[lo:hi, None]
-    A = deformation_matrix(Wb, N[lo:hi], dtype=np.float32)
-    return A.T.tocsr() if sp.issparse(A) else np.ascontiguousarray(A.T)
+    if sp.issparse(Wb):
+        A = deformation_matrix(sp.csr_array(sp.diags_array(scale[lo:hi]) @ Wb), N[lo:hi], dtype=np.float32)
+        return A.T.tocsr()
+    # A^T[3J + c, s] = W[s, J] scale[s] N[s, c], written in its final (3g, n) order at once: the same
+    # float32 products as deformation_matrix's, without its transposed copy.
+    g, n = Wb.shape[1], hi - lo
+    WT = (np.asarray(Wb) * scale[lo:hi, None]).T.astype(np.float32, order="C")
+    NT = N[lo:hi].T.astype(np.float32, order="C")
+    out = np.empty((g, 3, n), dtype=np.float32)
+    np.multiply(WT[:, None, :], NT[None, :, :], out=out)
+    return out.reshape(3 * g, n)
 
 
-def _quadratic_T(At, C):
-    """``a_s^T C a_s`` for the columns a_s of ``At`` (3g, n)."""
-    if sp.issparse(At):
-        At = At.toarray()
+#: Vertices per call of a reference's rows: its projection has a fixed cost per call.
+GROUP = 8192
+
+
+def vertex_groups(blocks, size: int = GROUP):
+    """Runs of consecutive blocks of about ``size`` vertices: [(lo, hi, [(lo_b, hi_b), ...]), ...]."""
+    step = max(1, size // max(1, blocks[0][1] - blocks[0][0])) if blocks else 1
+    runs = [blocks[i:i + step] for i in range(0, len(blocks), step)]
+    return [(run[0][0], run[-1][1], run) for run in runs]
+
+
+def _projected_blocks_T(W, N, scale, blocks, reference, points):
+    """The blocks of ``(diag(scale) A_ref)^T`` in float32, dense (a best-fit or locator
+    reference's rigid correction is global), computed a group of blocks at a time."""
+    out = []
+    for lo, hi, run in vertex_groups(blocks):
+        a = reference.rows(W[lo:hi], N[lo:hi], points[lo:hi], slice(lo, hi)).reshape(hi - lo, -1) * scale[lo:hi, None]
+        out += [np.ascontiguousarray(a[b_lo - lo:b_hi - lo].T.astype(np.float32)) for b_lo, b_hi in run]
+    return out
+
+
+def _quadratic_T(blocks, C):
+    """``a_s^T C a_s`` for the columns a_s of the ``blocks`` (3g, n_b) side by side."""
+    At = np.hstack([b.toarray() if sp.issparse(b) else b for b in blocks])
     return np.einsum("in,in->n", C @ At, At).astype(float)

@@ -6,6 +6,8 @@
 2. Stage the files the extension needs (``__init__.py``, the manifest,
    ``core/``, ``pse_addon/``, ``presets/``, the wheels) and write the staged
    manifest with its ``wheels`` and ``platforms`` lists.
+   Every zip carries the compiled tile fold of every platform (``core/native/lib``, built by
+   ``tools/build_native.py``; 20 KB compressed in all): only wheels are split by platform.
 3. Build one zip per platform with Blender's own builder
    (``blender_ext.py build --split-platforms``) into ``dist/`` and validate them.
 """
@@ -81,6 +83,9 @@ def staged_manifest(wheels: list[Path]) -> str:
 
 
 def build(out: Path) -> list[Path]:
+    sys.path.insert(0, str(ROOT / "tools"))
+    import build_native
+    libs = build_native.build()             # every platform's compiled fold (kept when up to date)
     wheels = download_wheels(ROOT / "wheels")
     out.mkdir(exist_ok=True)
     for old in out.glob("pse_variation-*.zip"):
@@ -109,6 +114,9 @@ def build(out: Path) -> list[Path]:
         bad = [n for n in names if n.split("/")[0] in ("tests", "bench", ".venv", "out", "tools", "dist")]
         if bad:
             raise SystemExit(f"{z.name} holds files it should not: {bad[:5]}")
+        missing = [p.relative_to(ROOT).as_posix() for p in libs if p.relative_to(ROOT).as_posix() not in names]
+        if missing:
+            raise SystemExit(f"{z.name} lacks the compiled fold {missing}")
         print(f"{z.name}: {z.stat().st_size / 1e6:.1f} MB, {len(names)} files", flush=True)
     return zips
 

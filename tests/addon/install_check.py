@@ -51,6 +51,11 @@ def main(zip_path):
     core = sys.modules[f"{module}.core"]
     out["core"] = core.__file__
     out["core_installed"] = Path(core.__file__).resolve().is_relative_to(USER.resolve())
+    native = sys.modules[f"{module}.core.native"] if f"{module}.core.native" in sys.modules else \
+        __import__(f"{module}.core.native", fromlist=["x"])
+    out["fold"] = native.describe()
+    lib = native.library_path()
+    out["fold_installed"] = lib is not None and lib.resolve().is_relative_to(USER.resolve())
     bm = __import__(f"{module}.pse_addon.bridge_mesh", fromlist=["x"])
     scene = bpy.context.scene
     scene.unit_settings.scale_length = 0.001

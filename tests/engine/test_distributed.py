@@ -37,7 +37,10 @@ def test_one_two_and_four_workers_give_the_single_process_results(part):
             addr = cluster.scheduler_address
             res = run_study(_config(**{"compute.scheduler": addr}), part.vertices, part.faces, part.groups)
             client_for(addr).close()
+        fold = res.mc.compute.pop("fold")
         assert res.mc.compute == {"scheduler": addr, "workers": n, "tasks": 2}
+        # the workers are on this machine, beside this package: they fold as this process does
+        assert fold == [local.mc.compute["fold"]], fold
         for name in ARRAYS:
             a, b = getattr(local.mc, name), getattr(res.mc, name)
             np.testing.assert_allclose(b, a, rtol=0, atol=1e-12, err_msg=f"{n} workers: {name}")
