@@ -8,11 +8,14 @@ approximation otherwise.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components, breadth_first_order
+
+from . import native
 
 __all__ = [
     "triangulate",
@@ -55,8 +58,11 @@ def triangulate(faces, n_vertices: int | None = None) -> tuple[np.ndarray, np.nd
                 raise ValueError("face indices must be integers")
         arr = arr.astype(np.int64)
         k = arr.shape[1]
-        fan = [np.stack([arr[:, 0], arr[:, i], arr[:, i + 1]], axis=1) for i in range(1, k - 1)]
-        tris = np.stack(fan, axis=1).reshape(-1, 3)
+        if k == 3:                                   # triangles already
+            tris = arr
+        else:
+            fan = [np.stack([arr[:, 0], arr[:, i], arr[:, i + 1]], axis=1) for i in range(1, k - 1)]
+            tris = np.stack(fan, axis=1).reshape(-1, 3)
         owner = np.repeat(np.arange(len(arr)), k - 2)
         if k > 3 and np.any(arr[:, 3:] < 0):
             # -1 pads mixed polygon sizes (the results bundle's faces): drop the padding's triangles
@@ -106,24 +112,71 @@ def _face_area_vectors(vec, owner, n_faces) -> np.ndarray:
     return np.stack([np.bincount(owner, weights=vec[:, c], minlength=n_faces) for c in range(3)], axis=1)
 
 
-def _normals_from(vec, tris, n_vertices) -> np.ndarray:
-    """Area-weighted unit normals (V, 3) from the triangles' area vectors (zero where none)."""
-    idx = tris.ravel()
-    acc = np.stack([np.bincount(idx, weights=np.repeat(vec[:, c], 3), minlength=n_vertices)
-                    for c in range(3)], axis=1)
-    norm = np.linalg.norm(acc, axis=1)
-    scale = np.max(norm) if len(norm) else 0.0
-    ok = norm > 1e-12 * max(scale, 1e-300)
+def _area_sums(v, tris, owner, n_faces, small2=None):
+    """The triangles' area vectors summed into their faces (F, 3) and into their corners'
+    vertices (V, 3), mm^2: by the compiled kernel in one pass (the same sums, bit for bit), or numpy.
+
+    Returns ``(faces, acc, used, degenerate)``: with ``small2`` (mm^4) also the vertices some
+    triangle uses (V,) bool and the number of faces whose squared area is at most ``small2``;
+    else None for both.
+    """
+    lib = native.area_kernel()
+    if lib is None:
+        vec = _triangle_area_vectors(v, tris)
+        idx = tris.ravel()
+        acc = np.stack([np.bincount(idx, weights=np.repeat(vec[:, c], 3), minlength=len(v))
+                        for c in range(3)], axis=1)
+        faces = _face_area_vectors(vec, owner, n_faces)
+        if small2 is None:
+            return faces, acc, None, None
+        used = np.zeros(len(v), dtype=bool)
+        used[idx] = True
+        return faces, acc, used, int(np.count_nonzero(_squared_norms(faces) <= small2))
+    v = np.ascontiguousarray(v, dtype=np.float64)
+    tris = np.ascontiguousarray(tris, dtype=np.int64)
+    # Fan triangulation gives every face at least one triangle, in order: as many triangles as
+    # faces means triangle t is face t.
+    owner = None if len(owner) == n_faces else np.ascontiguousarray(owner, dtype=np.int64)
+    faces = np.zeros((n_faces, 3))
+    acc = np.zeros((len(v), 3))
+    used = None if small2 is None else np.zeros(len(v), dtype=np.uint8)
+    degenerate = np.zeros(1, dtype=np.int64)
+    lib.pse_area_normals(len(tris), tris.ctypes.data, v.ctypes.data, None if owner is None else owner.ctypes.data,
+                         faces.ctypes.data, acc.ctypes.data, None if used is None else used.ctypes.data, n_faces,
+                         -1.0 if small2 is None else float(small2), None if used is None else degenerate.ctypes.data)
+    if small2 is None:
+        return faces, acc, None, None
+    return faces, acc, used.view(bool), int(degenerate[0])
+
+
+def _squared_norms(x) -> np.ndarray:
+    """``(x0 x0 + x1 x1) + x2 x2`` of the rows of ``x`` (n, 3), in the compiled kernels' order."""
+    x0, x1, x2 = x[:, 0], x[:, 1], x[:, 2]
+    return (x0 * x0 + x1 * x1) + x2 * x2
+
+
+def _unit_normals(acc):
+    """Unit rows of the summed area vectors (V, 3), zero where they vanish (at most 1e-12 of the
+    largest), and the mask (V,) of the rows that did not; compiled or numpy, the same bits."""
     out = np.zeros_like(acc)
-    out[ok] = acc[ok] / norm[ok, None]
-    return out
+    lib = native.area_kernel()
+    if lib is not None:
+        ok = np.zeros(len(acc), dtype=np.uint8)
+        acc = np.ascontiguousarray(acc, dtype=np.float64)
+        lib.pse_unit_normals(len(acc), acc.ctypes.data, out.ctypes.data, ok.ctypes.data)
+        return out, ok.view(bool)
+    norm = np.sqrt(_squared_norms(acc))
+    largest = float(np.max(norm)) if len(norm) else 0.0
+    ok = norm > 1e-12 * max(largest, 1e-300)
+    np.divide(acc, norm[:, None], out=out, where=ok[:, None])
+    return out, ok
 
 
 def face_areas(vertices, faces) -> np.ndarray:
     """Face areas, shape (F,), mm^2 (zero for degenerate faces)."""
     v = np.asarray(vertices, dtype=float)
     tris, owner = triangulate(faces, len(v))
-    return np.linalg.norm(_face_area_vectors(_triangle_area_vectors(v, tris), owner, len(faces)), axis=1)
+    return np.sqrt(_squared_norms(_area_sums(v, tris, owner, len(faces))[0]))
 
 
 def vertex_normals(vertices, faces) -> np.ndarray:
@@ -135,8 +188,8 @@ def vertex_normals(vertices, faces) -> np.ndarray:
     a zero normal — :func:`check_mesh` reports such vertices.
     """
     v = np.asarray(vertices, dtype=float)
-    tris, _ = triangulate(faces, len(v))
-    return _normals_from(_triangle_area_vectors(v, tris), tris, len(v))
+    tris, owner = triangulate(faces, len(v))
+    return _unit_normals(_area_sums(v, tris, owner, len(faces))[1])[0]
 
 
 @dataclass
@@ -175,6 +228,13 @@ class OrientationReport:
 
 def orientation_report(faces, n_vertices: int) -> OrientationReport:
     """Check that faces are consistently oriented; report the share that is not."""
+    kernel = native.orient_kernel()
+    if kernel is not None and isinstance(faces, np.ndarray) and faces.ndim == 2 and len(faces) \
+            and faces.size < 2**30 and n_vertices < 2**30 and faces.min() >= 0:
+        # one polygon size, no padding: the kernel reads the array as it is
+        flat = faces.astype(np.int32).ravel()
+        return _orientation_native(kernel, flat, np.arange(0, flat.size + 1, faces.shape[1], dtype=np.int32),
+                                   n_vertices)
     if isinstance(faces, np.ndarray) and faces.ndim == 2 and np.any(faces < 0):
         faces = [f[f >= 0] for f in faces.astype(np.int64)]    # -1 padding of mixed polygon sizes
     if isinstance(faces, np.ndarray) and faces.ndim == 2:
@@ -188,6 +248,10 @@ def orientation_report(faces, n_vertices: int) -> OrientationReport:
     n_faces = len(sizes)
     if n_faces == 0:
         return OrientationReport(0, 0, 0, 0.0, 0, 0, True)
+    if kernel is not None and max(len(flat), n_vertices) < 2**30:
+        starts = np.zeros(n_faces + 1, dtype=np.int32)
+        np.cumsum(sizes, out=starts[1:])
+        return _orientation_native(kernel, flat.astype(np.int32), starts, n_vertices)
     starts = np.r_[0, np.cumsum(sizes)[:-1]]
     owner = np.repeat(np.arange(n_faces), sizes)
     if sizes.min() == sizes.max():               # one polygon size: the next corner by rolling columns
@@ -243,6 +307,34 @@ def orientation_report(faces, n_vertices: int) -> OrientationReport:
     flipped = int(np.minimum(n_odd, n_all - n_odd).sum())
     return OrientationReport(n_faces, inconsistent, flipped, flipped / n_faces,
                              boundary, non_manifold, orientable)
+
+
+def _orientation_native(lib, flat, starts, n_vertices) -> OrientationReport:
+    """:func:`orientation_report` by the compiled kernels (core/native/mesh.c) in linear time, the
+    same counts for meshes whose components are orientable: ``flat`` (H,) int32 corners, ``starts``
+    (F + 1,) int32 offsets of the faces. The walk over the faces runs only for an inconsistent mesh."""
+    lo, hi = (int(flat.min()), int(flat.max())) if len(flat) else (0, 0)
+    if lo < 0 or hi >= n_vertices:
+        raise ValueError(f"face indices must lie in 0..{n_vertices - 1}, found {lo}..{hi}")
+    F, H = len(starts) - 1, len(flat)
+    owner = np.empty(H, dtype=np.int32)
+    entries = np.empty(H, dtype=np.int64)
+    bucket = np.zeros(n_vertices + 1, dtype=np.int32)
+    counts = np.zeros(4, dtype=np.int64)
+    lib.pse_orient_pairs(F, n_vertices, flat.ctypes.data, starts.ctypes.data, owner.ctypes.data,
+                         entries.ctypes.data, bucket.ctypes.data, counts.ctypes.data)
+    inconsistent, boundary, non_manifold, _ = (int(x) for x in counts)
+    flipped, orientable = 0, True
+    if inconsistent:
+        adj = np.full(H, -1, dtype=np.int32)
+        queue = np.empty(F, dtype=np.int32)
+        parity = np.full(F, -1, dtype=np.int32)
+        walk = np.zeros(3, dtype=np.int64)
+        lib.pse_orient_walk(F, n_vertices, starts.ctypes.data, owner.ctypes.data, entries.ctypes.data,
+                            bucket.ctypes.data, adj.ctypes.data, queue.ctypes.data, parity.ctypes.data,
+                            walk.ctypes.data)
+        flipped, orientable = int(walk[0]), bool(walk[1])
+    return OrientationReport(F, inconsistent, flipped, flipped / F, boundary, non_manifold, orientable)
 
 
 def _parent_flags(parent, f1, f2, same_dir, e1, e2, owner, sizes, n_faces, virtual) -> np.ndarray:
@@ -333,16 +425,17 @@ def check_mesh(vertices, faces) -> MeshReport:
     if len(tris) == 0:
         raise ValueError("the mesh has no faces: normals (and deviations) are undefined")
     n_faces = len(faces)
-    vec = _triangle_area_vectors(v, tris)             # once, for the areas and the normals
-    areas = np.linalg.norm(_face_area_vectors(vec, owner, n_faces), axis=1)
-    scale = np.ptp(v, axis=0).max()
-    degenerate = int(np.sum(areas <= 1e-12 * max(scale, 1e-300) ** 2))
-    used = np.zeros(len(v), dtype=bool)
-    used[tris.ravel()] = True
-    normals = _normals_from(vec, tris, len(v))
-    zero = np.flatnonzero(~normals.any(axis=1))
-    return MeshReport(len(v), n_faces, degenerate, np.flatnonzero(~used), zero,
-                      orientation_report(faces, len(v)), normals)
+    # The orientation check beside the areas and normals, on the other core: both release the GIL
+    # (compiled kernels, or numpy's loops).
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        orientation = pool.submit(orientation_report, faces, len(v))
+        scale = max(float(np.ptp(v[:, c])) for c in range(3))     # per column: 8x faster than axis=0
+        # once, for the areas and the normals; degenerate: area <= 1e-12 scale^2, compared squared
+        _, acc, used, degenerate = _area_sums(v, tris, owner, n_faces, small2=(1e-12 * max(scale, 1e-300) ** 2) ** 2)
+        normals, has_normal = _unit_normals(acc)
+        zero = np.flatnonzero(~has_normal)
+        orientation = orientation.result()
+    return MeshReport(len(v), n_faces, degenerate, np.flatnonzero(~used), zero, orientation, normals)
 
 
 def size_warning(vertices, unit_hint: str = "--unit on the command line, the scene's unit scale in Blender") -> str | None:

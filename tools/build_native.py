@@ -1,18 +1,19 @@
-"""Build the compiled tile fold for every platform of the extension: ``make native``.
+"""Build the compiled kernels for every platform of the extension: ``make native``.
 
-Cross-compiles ``core/native/fold.c`` with zig's C compiler (the ``ziglang`` wheel from PyPI, in
+Cross-compiles ``core/native/fold.c`` (the Monte Carlo's tile fold) and ``mesh.c`` (the mesh's
+orientation check) into one library per instruction set with zig's C compiler (the ``ziglang`` wheel from PyPI, in
 ``requirements.txt``) into ``core/native/lib/<platform>/``. The libraries link no C runtime and
 import nothing, so one build serves every machine of a platform. Up-to-date libraries are kept.
 
-=============  ========================  ==========================================
-platform       library                   instruction set
-=============  ========================  ==========================================
-linux-x64      pse_fold.so               x86-64-v2 (SSE4.2, Blender 4.2's minimum)
-               pse_fold_avx2.so          x86-64-v2 + AVX2 (taken when the CPU has it)
-windows-x64    pse_fold.dll, _avx2.dll   the same
-macos-x64      pse_fold.dylib, _avx2     the same
-macos-arm64    pse_fold.dylib            Apple M1 (NEON)
-=============  ========================  ==========================================
+=============  ==========================  ==========================================
+platform       library                     instruction set
+=============  ==========================  ==========================================
+linux-x64      pse_native.so               x86-64-v2 (SSE4.2, Blender 4.2's minimum)
+               pse_native_avx2.so          x86-64-v2 + AVX2 (taken when the CPU has it)
+windows-x64    pse_native.dll, _avx2.dll   the same
+macos-x64      pse_native.dylib, _avx2     the same
+macos-arm64    pse_native.dylib            Apple M1 (NEON)
+=============  ==========================  ==========================================
 """
 
 from __future__ import annotations
@@ -23,22 +24,26 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-SOURCE = ROOT / "core" / "native" / "fold.c"
+SOURCES = [ROOT / "core" / "native" / name for name in ("fold.c", "mesh.c")]
 LIB = ROOT / "core" / "native" / "lib"
 X64 = ["-mcpu=x86_64_v2"]
 AVX2 = X64 + ["-mavx2"]
-#: (platform, zig target, file name, flags)
+#: (platform, zig target, file name, flags). Every target's link refuses an undefined symbol (Windows
+#: and macOS by default, Linux by -z defs): a loop the compiler turned into memset would otherwise
+#: only fail when loaded.
 TARGETS = [
-    ("linux-x64", "x86_64-linux-gnu", "pse_fold.so", X64 + ["-fPIC"]),
-    ("linux-x64", "x86_64-linux-gnu", "pse_fold_avx2.so", AVX2 + ["-fPIC"]),
-    ("windows-x64", "x86_64-windows-gnu", "pse_fold.dll", X64),
-    ("windows-x64", "x86_64-windows-gnu", "pse_fold_avx2.dll", AVX2),
-    ("macos-x64", "x86_64-macos", "pse_fold.dylib", X64),
-    ("macos-x64", "x86_64-macos", "pse_fold_avx2.dylib", AVX2),
-    ("macos-arm64", "aarch64-macos", "pse_fold.dylib", ["-mcpu=apple_m1"]),
+    ("linux-x64", "x86_64-linux-gnu", "pse_native.so", X64 + ["-fPIC", "-Wl,-z,defs"]),
+    ("linux-x64", "x86_64-linux-gnu", "pse_native_avx2.so", AVX2 + ["-fPIC", "-Wl,-z,defs"]),
+    ("windows-x64", "x86_64-windows-gnu", "pse_native.dll", X64),
+    ("windows-x64", "x86_64-windows-gnu", "pse_native_avx2.dll", AVX2),
+    ("macos-x64", "x86_64-macos", "pse_native.dylib", X64),
+    ("macos-x64", "x86_64-macos", "pse_native_avx2.dylib", AVX2),
+    ("macos-arm64", "aarch64-macos", "pse_native.dylib", ["-mcpu=apple_m1"]),
 ]
-# No fast-math: the products must round as numpy's do (the results are bit-identical).
-COMMON = ["-O3", "-shared", "-nostdlib", "-fno-sanitize=all"]
+# No fast-math and no fused multiply-adds: the products must round as numpy's do (the fold's
+# results are bit-identical).
+# No errno either: square roots are then the instruction, correctly rounded as numpy's.
+COMMON = ["-O3", "-shared", "-nostdlib", "-fno-sanitize=all", "-ffp-contract=off", "-fno-math-errno"]
 
 
 def outputs() -> list[Path]:
@@ -46,7 +51,7 @@ def outputs() -> list[Path]:
 
 
 def up_to_date() -> bool:
-    newest = max(SOURCE.stat().st_mtime, Path(__file__).stat().st_mtime)
+    newest = max([p.stat().st_mtime for p in SOURCES] + [Path(__file__).stat().st_mtime])
     return all(p.is_file() and p.stat().st_mtime >= newest for p in outputs())
 
 
@@ -55,14 +60,14 @@ def build(force: bool = False) -> list[Path]:
         return outputs()
     import importlib.util
     if importlib.util.find_spec("ziglang") is None:
-        raise SystemExit("the compiled fold needs zig's C compiler: pip install ziglang (requirements.txt)")
+        raise SystemExit("the compiled kernels need zig's C compiler: pip install ziglang (requirements.txt)")
     built = []
     for plat, target, name, flags in TARGETS:
         out = LIB / plat / name
         out.parent.mkdir(parents=True, exist_ok=True)
         strip = [] if plat.startswith("macos") else ["-s"]     # zig's Mach-O linker strips by itself
         cmd = [sys.executable, "-m", "ziglang", "cc", *COMMON, *strip, "-target", target, *flags,
-               str(SOURCE), "-o", str(out)]
+               *map(str, SOURCES), "-o", str(out)]
         run = subprocess.run(cmd, capture_output=True, text=True)
         if run.returncode:
             raise SystemExit(f"building {plat}/{name} failed:\n{run.stderr.strip()}")
@@ -71,7 +76,7 @@ def build(force: bool = False) -> list[Path]:
                 junk.unlink()
         built.append(out)
     total = sum(p.stat().st_size for p in built)
-    print(f"compiled fold: {len(built)} libraries for {len({t[0] for t in TARGETS})} platforms, "
+    print(f"compiled kernels: {len(built)} libraries for {len({t[0] for t in TARGETS})} platforms, "
           f"{total / 1024:.0f} KiB in all", flush=True)
     return built
 

@@ -1,10 +1,12 @@
-"""The compiled fold of deviation tiles (``fold.c``), where it was built for this machine.
+"""The compiled kernels (``fold.c``: the Monte Carlo's tile fold; ``mesh.c``: the mesh's area
+vectors and orientation check), where a library was built for this machine.
 
-The libraries live in ``lib/<platform>/``, one per platform of the extension (``make native``,
-:mod:`tools.build_native`): ``pse_fold.<ext>`` for x86-64-v2 (SSE4.2, what Blender 4.2+ needs) or
-Apple silicon, and on x86-64 ``pse_fold_avx2.<ext>``, taken when the CPU has AVX2. Nothing here is
-required: without a library, or with ``PSE_NATIVE=0`` in the environment, numpy makes the same
-reductions, bit for bit, in four passes instead of one.
+The libraries live in ``lib/<platform>/``, one set per platform of the extension (``make native``,
+``tools/build_native.py``): ``pse_native.<ext>`` for x86-64-v2 (SSE4.2, what Blender 4.2+ needs)
+or Apple silicon, and on x86-64 ``pse_native_avx2.<ext>``, taken when the CPU has AVX2. Nothing
+here is required: without a library, or with ``PSE_NATIVE=0`` in the environment, numpy and scipy
+compute the same results (bit for bit for the fold and the area sums, the same counts for the
+orientation).
 """
 
 from __future__ import annotations
@@ -16,12 +18,15 @@ import platform
 import sys
 from pathlib import Path
 
-__all__ = ["PLATFORM", "fold_kernel", "describe", "library_path", "libraries"]
+__all__ = ["PLATFORM", "fold_kernel", "orient_kernel", "area_kernel", "describe", "library_path", "libraries"]
 
-#: The version of ``pse_fold_tile``'s calling convention this module speaks (``pse_fold_version``).
-ABI_VERSION = 2
+#: The versions of the calling conventions this module speaks (``pse_*_version``).
+FOLD_VERSION = 2
+ORIENT_VERSION = 4
+AREA_VERSION = 2
 LIB_DIR = Path(__file__).resolve().parent / "lib"
 _EXT = {"linux": ".so", "windows": ".dll", "macos": ".dylib"}
+_I64, _PTR = ctypes.c_int64, ctypes.c_void_p
 
 
 def _platform() -> str | None:
@@ -51,7 +56,7 @@ def libraries() -> list[Path]:
     """Every library built for this platform (the baseline and, on x86-64, the AVX2 one)."""
     if PLATFORM is None:
         return []
-    return sorted((LIB_DIR / PLATFORM).glob("pse_fold*" + _EXT[PLATFORM.split("-")[0]]))
+    return sorted((LIB_DIR / PLATFORM).glob("pse_native*" + _EXT[PLATFORM.split("-")[0]]))
 
 
 def library_path() -> Path | None:
@@ -59,7 +64,7 @@ def library_path() -> Path | None:
     if PLATFORM is None:
         return None
     ext = _EXT[PLATFORM.split("-")[0]]
-    names = (["pse_fold_avx2"] if PLATFORM.endswith("x64") and _has_avx2() else []) + ["pse_fold"]
+    names = (["pse_native_avx2"] if PLATFORM.endswith("x64") and _has_avx2() else []) + ["pse_native"]
     for name in names:
         path = LIB_DIR / PLATFORM / (name + ext)
         if path.is_file():
@@ -68,43 +73,71 @@ def library_path() -> Path | None:
 
 
 @functools.lru_cache(maxsize=None)
-def _load(path: Path):
+def load(path: Path):
+    """The library at ``path`` with its functions' signatures set; OSError if it does not load or
+    speaks another version."""
     lib = ctypes.CDLL(str(path))
-    lib.pse_fold_version.restype = ctypes.c_int64
-    lib.pse_fold_version.argtypes = []
-    if lib.pse_fold_version() != ABI_VERSION:
-        raise OSError(f"{path.name} speaks version {lib.pse_fold_version()}, not {ABI_VERSION}: rebuild it (make native)")
-    f = lib.pse_fold_tile
-    f.restype = None
-    f.argtypes = [ctypes.c_void_p, ctypes.c_int64, ctypes.c_int64, ctypes.c_int64] + [ctypes.c_void_p] * 7 + [ctypes.c_int64]
-    return f
+    for name, want in (("pse_fold_version", FOLD_VERSION), ("pse_orient_version", ORIENT_VERSION),
+                       ("pse_area_version", AREA_VERSION)):
+        f = getattr(lib, name)
+        f.restype, f.argtypes = _I64, []
+        if f() != want:
+            raise OSError(f"{path.name}: {name} is {f()}, not {want}: rebuild it (make native)")
+    lib.pse_fold_tile.restype = None
+    lib.pse_fold_tile.argtypes = [_PTR, _I64, _I64, _I64] + [_PTR] * 7 + [_I64]
+    lib.pse_orient_pairs.restype = None
+    lib.pse_orient_pairs.argtypes = [_I64, _I64] + [_PTR] * 6
+    lib.pse_orient_walk.restype = None
+    lib.pse_orient_walk.argtypes = [_I64, _I64] + [_PTR] * 8
+    lib.pse_area_normals.restype = None
+    lib.pse_area_normals.argtypes = [_I64] + [_PTR] * 6 + [_I64, ctypes.c_double, _PTR]
+    lib.pse_unit_normals.restype = None
+    lib.pse_unit_normals.argtypes = [_I64] + [_PTR] * 3
+    return lib
 
 
 def _disabled() -> bool:
     return os.environ.get("PSE_NATIVE", "1").strip().lower() in ("0", "no", "off", "false")
 
 
-def fold_kernel():
-    """``pse_fold_tile`` as a ctypes function (it releases the GIL), or None: numpy then folds."""
+def _library():
     path = None if _disabled() else library_path()
     if path is None:
         return None
     try:
-        return _load(path)
+        return load(path)
     except OSError:
         return None
 
 
+def fold_kernel():
+    """``pse_fold_tile`` as a ctypes function (it releases the GIL), or None: numpy then folds."""
+    lib = _library()
+    return None if lib is None else lib.pse_fold_tile
+
+
+def orient_kernel():
+    """The library with ``pse_orient_pairs`` and ``pse_orient_walk``, or None: numpy and scipy then
+    check the orientation."""
+    return _library()
+
+
+def area_kernel():
+    """The library with ``pse_area_normals`` and ``pse_unit_normals``, or None: numpy then sums the
+    area vectors and normalizes them."""
+    return _library()
+
+
 def describe() -> str:
-    """Which fold runs here, for the study's record: ``native (pse_fold_avx2.so)`` or
+    """Which kernels run here, for the study's record: ``native (pse_native_avx2.so)`` or
     ``numpy (...why)``."""
     if _disabled():
         return "numpy (PSE_NATIVE=0)"
     path = library_path()
     if path is None:
-        return f"numpy (no compiled fold for {PLATFORM or platform.machine()}: make native)"
+        return f"numpy (no compiled kernels for {PLATFORM or platform.machine()}: make native)"
     try:
-        _load(path)
+        load(path)
     except OSError as exc:
         return f"numpy ({path.name} does not load: {exc})"
     return f"native ({path.name})"

@@ -15,7 +15,7 @@
 
 #if defined(_WIN32)
 #define EXPORT __declspec(dllexport)
-/* linked without a C runtime: the DLL's entry point does nothing */
+/* linked without a C runtime: the DLL's entry point (for the whole library) does nothing */
 int __stdcall DllMainCRTStartup(void *module, unsigned long reason, void *reserved)
 {
     (void)module; (void)reason; (void)reserved;

@@ -33,7 +33,7 @@ def test_linux_zip_installs_and_runs_from_the_installed_copy_with_bundled_scipy(
     assert out["scipy_bundled"], out["scipy"]
     assert out["meshio_bundled"], out["meshio"]
     assert out["core_installed"], out["core"]
-    assert out["fold"].startswith("native (pse_fold") and out["fold_installed"], out["fold"]
+    assert out["fold"].startswith("native (pse_native") and out["fold_installed"], out["fold"]
     assert out["zones"] == ["FINISHED"] and out["variants"] == ["FINISHED"]
     assert out["keys"] == 5 and out["yield"] == 1.0
 
@@ -51,7 +51,7 @@ def test_zips_hold_only_what_the_extension_needs():
         assert any(w.startswith("meshio-") for w in wheels)
         # the compiled tile fold of every platform (tiny; only wheels are split by platform)
         libs = sorted(n for n in names if n.startswith("core/native/lib/"))
-        assert libs == ["core/native/lib/linux-x64/pse_fold.so", "core/native/lib/linux-x64/pse_fold_avx2.so",
-                        "core/native/lib/macos-arm64/pse_fold.dylib", "core/native/lib/macos-x64/pse_fold.dylib",
-                        "core/native/lib/macos-x64/pse_fold_avx2.dylib", "core/native/lib/windows-x64/pse_fold.dll",
-                        "core/native/lib/windows-x64/pse_fold_avx2.dll"], (z.name, libs)
+        assert libs == ["core/native/lib/linux-x64/pse_native.so", "core/native/lib/linux-x64/pse_native_avx2.so",
+                        "core/native/lib/macos-arm64/pse_native.dylib", "core/native/lib/macos-x64/pse_native.dylib",
+                        "core/native/lib/macos-x64/pse_native_avx2.dylib", "core/native/lib/windows-x64/pse_native.dll",
+                        "core/native/lib/windows-x64/pse_native_avx2.dll"], (z.name, libs)

@@ -8,6 +8,16 @@ from core.envelope import Envelope
 from core.parts import hinge_plate
 
 
+@pytest.fixture(autouse=True, params=["compiled", "numpy"])
+def kernels(request, monkeypatch):
+    """Every test here on both paths: the compiled mesh kernels (where built) and numpy's."""
+    if request.param == "numpy":
+        monkeypatch.setenv("PSE_NATIVE", "0")
+    else:
+        monkeypatch.delenv("PSE_NATIVE", raising=False)
+    return request.param
+
+
 def grid_mesh(n=6, quads=True):
     x, y = np.meshgrid(np.arange(n, dtype=float), np.arange(n, dtype=float), indexing="ij")
     v = np.column_stack([x.ravel(), y.ravel(), np.zeros(n * n)])

@@ -22,7 +22,7 @@ def test_the_compiled_fold_is_built_and_loads_here():
     assert sys.platform != "linux" or KERNEL is not None, native.describe()
     assert native.describe().startswith("native ("), native.describe()
     if native.PLATFORM == "linux-x64":
-        assert [p.name for p in native.libraries()] == ["pse_fold.so", "pse_fold_avx2.so"]
+        assert [p.name for p in native.libraries()] == ["pse_native.so", "pse_native_avx2.so"]
 
 
 def plan_for(V, rng, symmetric, required):
@@ -58,7 +58,7 @@ def test_the_compiled_fold_gives_numpys_bits_and_the_plain_answer(library, symme
     plan, lim = plan_for(V, rng, symmetric, required)
     # a spread that puts many samples over their limits, so the exceedance rows are read
     X = (rng.normal(size=(q, 24)) * 2.0).astype(np.float32)
-    rho_c, (vmax_c, vmin_c, exc_c) = fold_all(plan, X, native._load(library))
+    rho_c, (vmax_c, vmin_c, exc_c) = fold_all(plan, X, native.load(library).pse_fold_tile)
     rho_n, (vmax_n, vmin_n, exc_n) = fold_all(plan, X, None)
     assert np.array_equal(rho_c, rho_n) and np.array_equal(vmax_c, vmax_n) and np.array_equal(vmin_c, vmin_n)
     assert np.array_equal(exc_c, exc_n)
@@ -105,8 +105,8 @@ def test_no_library_or_a_broken_one_falls_back_to_numpy_and_says_why(monkeypatch
     if native.PLATFORM:
         ext = native._EXT[native.PLATFORM.split("-")[0]]
         (tmp_path / native.PLATFORM).mkdir()
-        (tmp_path / native.PLATFORM / ("pse_fold" + ext)).write_text("not a library")
+        (tmp_path / native.PLATFORM / ("pse_native" + ext)).write_text("not a library")
         if native._has_avx2():
-            (tmp_path / native.PLATFORM / ("pse_fold_avx2" + ext)).write_text("not a library")
+            (tmp_path / native.PLATFORM / ("pse_native_avx2" + ext)).write_text("not a library")
         assert native.fold_kernel() is None
         assert "does not load" in native.describe()
