@@ -15,12 +15,15 @@ All are partitions of unity with non-negative values on ``[0, 1]``.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from math import comb
 
 import numpy as np
 import scipy.sparse as sp
 from scipy.interpolate import BSpline
+
+from . import native, threads
 
 __all__ = [
     "Basis1D",
@@ -130,6 +133,9 @@ def _bezier_weights(bases, uvw: np.ndarray) -> np.ndarray:
     n = len(uvw)
     counts = [b.count for b in bases]
     g = counts[0] * counts[1] * counts[2]
+    kernel = native.tensor_kernel()
+    if kernel is not None:
+        return _bezier_weights_native(kernel, bases, uvw, counts)
     W = np.empty((n, g))
     # A large W's fresh pages first touched by one sequential pass: touched block by block from the
     # loop below they cost 2-5x the whole build (measured: 100k points x g = 1000, 0.8 GB, the first
@@ -151,6 +157,29 @@ def _bezier_weights(bases, uvw: np.ndarray) -> np.ndarray:
         np.multiply(bv[:, None, :], bw[None, :, :], out=vw[:, :, :b])
         np.multiply(bu[:, None, :], vw[:, :, :b].reshape(1, m * k, b), out=prod[:, :, :b])
         W[lo:hi] = prod[:, :, :b].reshape(g, b).T
+    return W
+
+
+def _bezier_weights_native(kernel, bases, uvw, counts) -> np.ndarray:
+    """:func:`_bezier_weights` by the compiled kernel (core/native/basis.c): one sequential pass
+    over W, the same bits, the points split between the engine's threads."""
+    n = len(uvw)
+    l, m, k = counts
+    rows = [_bernstein_values(np.ascontiguousarray(uvw[:, a]), base.degree) for a, base in enumerate(bases)]
+    W = np.empty((n, l * m * k))
+    parts = max(1, min(threads.blas_threads() or 1, n * l * m * k // 2**20))   # a thread per million weights
+    edges = np.linspace(0, n, parts + 1).astype(np.int64)
+    work = np.empty((parts, m * k))
+    ptrs = [r.ctypes.data for r in rows]
+
+    def fill(t):
+        kernel(int(edges[t]), int(edges[t + 1]), l, m, k, *ptrs, W.ctypes.data, work[t].ctypes.data)
+
+    if parts == 1:
+        fill(0)
+    else:
+        with ThreadPoolExecutor(parts) as pool:
+            list(pool.map(fill, range(parts)))
     return W
 
 

@@ -164,9 +164,13 @@ def test_bezier_weights_equal_the_plain_bernstein_product(counts, monkeypatch):
     plain = np.einsum("ni,nj,nk->nijk", *(b(c, uvw[:, a]) for a, c in enumerate(counts))).reshape(len(uvw), -1)
     assert W.flags.c_contiguous and W.shape == plain.shape
     np.testing.assert_allclose(W, plain, rtol=0, atol=1e-14)
-    # A matrix large enough to have its pages touched first (512 MB and up) is the same matrix.
+    # numpy's build, with or without its pages touched first (512 MB and up), is the same matrix,
+    # bit for bit, as the compiled kernel's (one thread per million weights: two here at g >= 105)
+    monkeypatch.setenv("PSE_NATIVE", "0")
+    np.testing.assert_array_equal(basis.tensor_weights(bases, uvw), W)
     monkeypatch.setattr(basis, "PREFAULT_BYTES", 0)
     np.testing.assert_array_equal(basis.tensor_weights(bases, uvw), W)
+    monkeypatch.delenv("PSE_NATIVE")
     np.testing.assert_allclose(W.sum(axis=1), 1.0, atol=1e-13)
     # and the same functions as the B-spline design matrix of one span
     for a, c in enumerate(counts):

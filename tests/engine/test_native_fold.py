@@ -101,7 +101,7 @@ def test_no_library_or_a_broken_one_falls_back_to_numpy_and_says_why(monkeypatch
     assert native.fold_kernel() is None and native.describe() == "numpy (PSE_NATIVE=0)"
     monkeypatch.delenv("PSE_NATIVE")
     monkeypatch.setattr(native, "LIB_DIR", tmp_path)
-    assert native.fold_kernel() is None and native.describe().startswith("numpy (no compiled fold for")
+    assert native.fold_kernel() is None and native.describe().startswith("numpy (no compiled kernels for")
     if native.PLATFORM:
         ext = native._EXT[native.PLATFORM.split("-")[0]]
         (tmp_path / native.PLATFORM).mkdir()
