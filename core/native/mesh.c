@@ -5,7 +5,7 @@
  * same products (no fused multiply-adds), so its sums are bit-identical to the numpy path's.
  *
  * pse_orient_pairs, pse_orient_walk:
- * numpy pairs the half-edges by sorting all of them (about 4M for a 1M-vertex part) and walks the
+ * numpy pairs the half-edges by sorting all of them (about 6M for a 1M-vertex part) and walks the
  * faces with scipy's graph routines; this buckets the half-edges by their lower vertex (a counting
  * sort), pairs them inside each small bucket and walks the faces breadth first. For a mesh whose
  * components are orientable every count is the numpy path's (tested against it and against a plain
@@ -22,6 +22,19 @@
 #define EXPORT __attribute__((visibility("default")))
 #endif
 
+/* Heapsort's sift-down of x[root] in the heap x[0..n). */
+static void sift_down(int64_t *x, int64_t root, int64_t n)
+{
+    for (;;) {
+        int64_t child = 2 * root + 1;
+        if (child >= n) return;
+        if (child + 1 < n && x[child] < x[child + 1]) child++;
+        if (x[root] >= x[child]) return;
+        const int64_t t = x[root]; x[root] = x[child]; x[child] = t;
+        root = child;
+    }
+}
+
 /* Sort x[0..n) ascending: insertion sort for the usual few, heapsort beyond. */
 static void sort_entries(int64_t *x, int64_t n)
 {
@@ -34,34 +47,18 @@ static void sort_entries(int64_t *x, int64_t n)
         }
         return;
     }
-    for (int64_t start = n / 2 - 1; start >= 0; start--) {
-        for (int64_t root = start;;) {
-            int64_t child = 2 * root + 1;
-            if (child >= n) break;
-            if (child + 1 < n && x[child] < x[child + 1]) child++;
-            if (x[root] >= x[child]) break;
-            const int64_t t = x[root]; x[root] = x[child]; x[child] = t;
-            root = child;
-        }
-    }
+    for (int64_t start = n / 2 - 1; start >= 0; start--) sift_down(x, start, n);
     for (int64_t end = n - 1; end > 0; end--) {
         const int64_t t = x[0]; x[0] = x[end]; x[end] = t;
-        for (int64_t root = 0;;) {
-            int64_t child = 2 * root + 1;
-            if (child >= end) break;
-            if (child + 1 < end && x[child] < x[child + 1]) child++;
-            if (x[root] >= x[child]) break;
-            const int64_t t2 = x[root]; x[root] = x[child]; x[child] = t2;
-            root = child;
-        }
+        sift_down(x, 0, end);
     }
 }
 
 /* Version of the calling convention below. */
 EXPORT int64_t pse_orient_version(void) { return 4; }
 
-/* The pairs of an edge's two uses, in the sorted buckets: calls pair(h1, h2, same) for each edge
- * used twice and counts the others. */
+/* Runs BODY for each edge in the sorted buckets, with count (its uses), h1 and h2 (its two
+ * half-edges when count is 2, else h2 = -1) and same (both run the same way). */
 #define FOR_EACH_PAIR(V, bucket, entries, BODY)                                                   \
     for (int64_t v = 0, begin = 0; v < (V); begin = (bucket)[v], v++) {                           \
         const int64_t end = (bucket)[v];                                                          \

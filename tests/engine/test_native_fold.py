@@ -110,3 +110,28 @@ def test_no_library_or_a_broken_one_falls_back_to_numpy_and_says_why(monkeypatch
             (tmp_path / native.PLATFORM / ("pse_native_avx2" + ext)).write_text("not a library")
         assert native.fold_kernel() is None
         assert "does not load" in native.describe()
+
+
+def test_every_platforms_library_is_built_for_its_machine_and_exports_every_kernel():
+    """The libraries this machine cannot run: the right file format and CPU, and every function."""
+    import struct
+    names = [b"pse_fold_tile", b"pse_orient_pairs", b"pse_orient_walk", b"pse_area_normals",
+             b"pse_unit_normals", b"pse_tensor3", b"pse_fold_version", b"pse_orient_version",
+             b"pse_area_version", b"pse_tensor_version"]
+    found = {}
+    for path in sorted(native.LIB_DIR.glob("*/pse_native*")):
+        data = path.read_bytes()
+        plat = path.parent.name
+        if plat.startswith("linux"):
+            assert data[:4] == b"\x7fELF" and struct.unpack("<H", data[18:20])[0] == 62      # x86-64
+        elif plat.startswith("windows"):
+            pe = struct.unpack("<I", data[60:64])[0]
+            assert data[:2] == b"MZ" and data[pe:pe + 4] == b"PE\0\0"
+            assert struct.unpack("<H", data[pe + 4:pe + 6])[0] == 0x8664                       # x86-64
+        else:
+            magic, cpu = struct.unpack("<Ii", data[:8])
+            assert magic == 0xFEEDFACF and cpu == {"macos-arm64": 0x0100000C, "macos-x64": 0x01000007}[plat]
+        assert all(n in data for n in names), (path, [n for n in names if n not in data])
+        found.setdefault(plat, []).append(path.name)
+    assert sorted(found) == ["linux-x64", "macos-arm64", "macos-x64", "windows-x64"], found
+    assert all(len(v) == (1 if k == "macos-arm64" else 2) for k, v in found.items()), found

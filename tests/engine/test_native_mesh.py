@@ -1,4 +1,4 @@
-"""The compiled orientation check (core/native/orient.c) against the numpy / scipy path and a plain
+"""The compiled mesh kernels (core/native/mesh.c) against the numpy / scipy path and a plain
 walk over the faces: the same counts on triangles, quads and mixed polygons, with flipped faces,
 boundaries, non-manifold edges, several components, repeated corners and a vertex of high degree."""
 
