@@ -63,7 +63,7 @@ def triangulate(faces, n_vertices: int | None = None) -> tuple[np.ndarray, np.nd
         else:
             fan = [np.stack([arr[:, 0], arr[:, i], arr[:, i + 1]], axis=1) for i in range(1, k - 1)]
             tris = np.stack(fan, axis=1).reshape(-1, 3)
-        owner = np.repeat(np.arange(len(arr)), k - 2)
+        owner = np.arange(len(arr)) if k == 3 else np.repeat(np.arange(len(arr)), k - 2)
         if k > 3 and np.any(arr[:, 3:] < 0):
             # -1 pads mixed polygon sizes (the results bundle's faces): drop the padding's triangles
             keep = np.all(tris >= 0, axis=1)
@@ -232,9 +232,10 @@ def orientation_report(faces, n_vertices: int) -> OrientationReport:
     if kernel is not None and isinstance(faces, np.ndarray) and faces.ndim == 2 and len(faces) \
             and faces.size < 2**30 and n_vertices < 2**30 and faces.min() >= 0:
         # one polygon size, no padding: the kernel reads the array as it is
+        _check_indices(int(faces.max()), n_vertices)
         flat = faces.astype(np.int32).ravel()
         return _orientation_native(kernel, flat, np.arange(0, flat.size + 1, faces.shape[1], dtype=np.int32),
-                                   n_vertices)
+                                   n_vertices, size=faces.shape[1], checked=True)
     if isinstance(faces, np.ndarray) and faces.ndim == 2 and np.any(faces < 0):
         faces = [f[f >= 0] for f in faces.astype(np.int64)]    # -1 padding of mixed polygon sizes
     if isinstance(faces, np.ndarray) and faces.ndim == 2:
@@ -309,19 +310,26 @@ def orientation_report(faces, n_vertices: int) -> OrientationReport:
                              boundary, non_manifold, orientable)
 
 
-def _orientation_native(lib, flat, starts, n_vertices) -> OrientationReport:
+def _check_indices(largest: int, n_vertices: int, smallest: int = 0) -> None:
+    if smallest < 0 or largest >= n_vertices:
+        raise ValueError(f"face indices must lie in 0..{n_vertices - 1}, found {smallest}..{largest}")
+
+
+def _orientation_native(lib, flat, starts, n_vertices, size: int = 0, checked: bool = False) -> OrientationReport:
     """:func:`orientation_report` by the compiled kernels (core/native/mesh.c) in linear time, the
     same counts for meshes whose components are orientable: ``flat`` (H,) int32 corners, ``starts``
-    (F + 1,) int32 offsets of the faces. The walk over the faces runs only for an inconsistent mesh."""
-    lo, hi = (int(flat.min()), int(flat.max())) if len(flat) else (0, 0)
-    if lo < 0 or hi >= n_vertices:
-        raise ValueError(f"face indices must lie in 0..{n_vertices - 1}, found {lo}..{hi}")
+    (F + 1,) int32 offsets of the faces, ``size`` their one size (0: sizes differ; the kernels then
+    keep each half-edge's face; ``checked``: the indices are known to lie in 0..V - 1). The walk over
+    the faces runs only for an inconsistent mesh."""
+    if not checked and len(flat):
+        _check_indices(int(flat.max()), n_vertices, int(flat.min()))
     F, H = len(starts) - 1, len(flat)
-    owner = np.empty(H, dtype=np.int32)
+    owner = np.empty(H if size == 0 else 0, dtype=np.int32)
     entries = np.empty(H, dtype=np.int64)
     bucket = np.zeros(n_vertices + 1, dtype=np.int32)
     counts = np.zeros(4, dtype=np.int64)
-    lib.pse_orient_pairs(F, n_vertices, flat.ctypes.data, starts.ctypes.data, owner.ctypes.data,
+    owner_p = owner.ctypes.data if size == 0 else None
+    lib.pse_orient_pairs(F, n_vertices, size, flat.ctypes.data, starts.ctypes.data, owner_p,
                          entries.ctypes.data, bucket.ctypes.data, counts.ctypes.data)
     inconsistent, boundary, non_manifold, _ = (int(x) for x in counts)
     flipped, orientable = 0, True
@@ -330,7 +338,7 @@ def _orientation_native(lib, flat, starts, n_vertices) -> OrientationReport:
         queue = np.empty(F, dtype=np.int32)
         parity = np.full(F, -1, dtype=np.int32)
         walk = np.zeros(3, dtype=np.int64)
-        lib.pse_orient_walk(F, n_vertices, starts.ctypes.data, owner.ctypes.data, entries.ctypes.data,
+        lib.pse_orient_walk(F, n_vertices, size, starts.ctypes.data, owner_p, entries.ctypes.data,
                             bucket.ctypes.data, adj.ctypes.data, queue.ctypes.data, parity.ctypes.data,
                             walk.ctypes.data)
         flipped, orientable = int(walk[0]), bool(walk[1])

@@ -24,7 +24,7 @@ __all__ = ["PLATFORM", "fold_kernel", "orient_kernel", "area_kernel", "tensor_ke
 
 #: The versions of the calling conventions this module speaks (``pse_*_version``).
 FOLD_VERSION = 2
-ORIENT_VERSION = 4
+ORIENT_VERSION = 5
 AREA_VERSION = 2
 TENSOR_VERSION = 1
 LIB_DIR = Path(__file__).resolve().parent / "lib"
@@ -89,9 +89,9 @@ def load(path: Path):
     lib.pse_fold_tile.restype = None
     lib.pse_fold_tile.argtypes = [_PTR, _I64, _I64, _I64] + [_PTR] * 7 + [_I64]
     lib.pse_orient_pairs.restype = None
-    lib.pse_orient_pairs.argtypes = [_I64, _I64] + [_PTR] * 6
+    lib.pse_orient_pairs.argtypes = [_I64, _I64, _I64] + [_PTR] * 6
     lib.pse_orient_walk.restype = None
-    lib.pse_orient_walk.argtypes = [_I64, _I64] + [_PTR] * 8
+    lib.pse_orient_walk.argtypes = [_I64, _I64, _I64] + [_PTR] * 8
     lib.pse_area_normals.restype = None
     lib.pse_area_normals.argtypes = [_I64] + [_PTR] * 6 + [_I64, ctypes.c_double, _PTR]
     lib.pse_unit_normals.restype = None

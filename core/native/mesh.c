@@ -55,7 +55,7 @@ static void sort_entries(int64_t *x, int64_t n)
 }
 
 /* Version of the calling convention below. */
-EXPORT int64_t pse_orient_version(void) { return 4; }
+EXPORT int64_t pse_orient_version(void) { return 5; }
 
 /* Runs BODY for each edge in the sorted buckets, with count (its uses), h1 and h2 (its two
  * half-edges when count is 2, else h2 = -1) and same (both run the same way). */
@@ -74,6 +74,13 @@ EXPORT int64_t pse_orient_version(void) { return 4; }
         }                                                                                         \
     }
 
+/* The face of half-edge h: h / k for faces of one size k (3 and 4 divide by a constant), else
+ * owner[h]. */
+static inline int32_t face_of(int32_t h, int64_t k, const int32_t *owner)
+{
+    return k == 3 ? h / 3 : k == 4 ? h >> 2 : k > 0 ? (int32_t)(h / k) : owner[h];
+}
+
 /* Orientation counts, first part: pair the half-edges of F faces given as polygons (corners
  * flat[starts[f] .. starts[f + 1])) and count. Indices are int32 (half the memory to touch; the
  * caller checks H and V < 2^30). A mesh with no inconsistent edge is done here (nothing flipped,
@@ -81,14 +88,15 @@ EXPORT int64_t pse_orient_version(void) { return 4; }
  *
  * flat (H)            vertex of each corner, 0 <= flat[h] < V (checked by the caller)
  * starts (F + 1)      offsets of the faces in flat, starts[F] = H
- * owner (H), int32    out: the face of each half-edge
+ * k                   the faces' one size, or 0 when they differ
+ * owner (H), int32    out (k = 0 only, else unused and may be NULL): the face of each half-edge
  * entries (H), int64  out: per half-edge (upper end << 32) | (h << 1) | (starts at the lower end),
  *                     bucketed by the lower end and sorted, so that a bucket pairs without gathers
  * bucket (V + 1)      int32, zeroed by the caller (a clearing loop here would become a call to
  *                     the C library's memset); out: where each vertex's bucket ends
  * out (4), int64      inconsistent edges, boundary edges, non-manifold edges, pairs
  */
-EXPORT void pse_orient_pairs(int64_t F, int64_t V, const int32_t *flat, const int32_t *starts,
+EXPORT void pse_orient_pairs(int64_t F, int64_t V, int64_t k, const int32_t *flat, const int32_t *starts,
                              int32_t *owner, int64_t *entries, int32_t *bucket, int64_t *out)
 {
     /* Each half-edge h runs from flat[h] to the face's next corner; bucket it by its lower end. */
@@ -96,7 +104,7 @@ EXPORT void pse_orient_pairs(int64_t F, int64_t V, const int32_t *flat, const in
         const int32_t s = starts[f], e = starts[f + 1];
         for (int32_t h = s; h < e; h++) {
             const int32_t a = flat[h], b = flat[h + 1 < e ? h + 1 : s];
-            owner[h] = f;
+            if (k == 0) owner[h] = f;
             bucket[(a < b ? a : b) + 1]++;
         }
     }
@@ -116,7 +124,7 @@ EXPORT void pse_orient_pairs(int64_t F, int64_t V, const int32_t *flat, const in
     FOR_EACH_PAIR(V, bucket, entries,
         if (count == 1) boundary++;
         else if (count > 2) non_manifold++;
-        else if (owner[h1] != owner[h2]) { inconsistent += same; pairs++; }
+        else if (face_of(h1, k, owner) != face_of(h2, k, owner)) { inconsistent += same; pairs++; }
     )
     out[0] = inconsistent; out[1] = boundary; out[2] = non_manifold; out[3] = pairs;
 }
@@ -129,14 +137,18 @@ EXPORT void pse_orient_pairs(int64_t F, int64_t V, const int32_t *flat, const in
  * queue, parity (F)   int32; parity filled with -1 by the caller (unvisited; then 0 or 1)
  * out (3), int64      flipped faces, orientable (1 / 0), connected components
  */
-EXPORT void pse_orient_walk(int64_t F, int64_t V, const int32_t *starts, const int32_t *owner,
+EXPORT void pse_orient_walk(int64_t F, int64_t V, int64_t k, const int32_t *starts, const int32_t *owner,
                             const int64_t *entries, const int32_t *bucket, int32_t *adj, int32_t *queue,
                             int32_t *parity, int64_t *out)
 {
     FOR_EACH_PAIR(V, bucket, entries,
-        if (count == 2 && owner[h1] != owner[h2]) {
-            adj[h1] = 2 * owner[h2] + same;      /* each half-edge holds its neighbour face */
-            adj[h2] = 2 * owner[h1] + same;
+        if (count == 2) {
+            const int32_t f1 = face_of(h1, k, owner);
+            const int32_t f2 = face_of(h2, k, owner);
+            if (f1 != f2) {
+                adj[h1] = 2 * f2 + same;         /* each half-edge holds its neighbour face */
+                adj[h2] = 2 * f1 + same;
+            }
         }
     )
     int64_t flipped = 0, components = 0, orientable = 1;
