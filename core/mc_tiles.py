@@ -61,9 +61,9 @@ def worker_count(n_blocks: int) -> int:
     return max(1, min(int(n), n_blocks))
 
 
-#: Vertices per tile of a dense W: a 1024 x 512 float32 tile (2 MB) is still in the core's L2 cache
-#: when the fold reads it after the product (1M vertices, g = 24: 7% faster than 2048, which was best
-#: for numpy's four passes). A sparse W keeps 2048: each sparse product has a fixed cost.
+#: Vertices per tile of a dense W: with the compiled fold, 512 was the fastest width measured (1M
+#: vertices, g = 24: 7 % faster than 2048, which was best for numpy's four passes; 384 and 768 within
+#: 3 %). A sparse W keeps 2048: each sparse product has a fixed cost.
 DENSE_BLOCK = 512
 SPARSE_BLOCK = 2048
 

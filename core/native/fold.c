@@ -1,7 +1,7 @@
 /* One fused pass over a deviation tile: the Monte Carlo's exact reductions (core/tile_kernel.py).
  *
  * numpy needs four passes over a tile (max and min down the samples, max and min across the
- * vertices), each a full read of a tile larger than a core's L2 cache. This reads it once, with
+ * vertices), each a full read of the tile. This reads it once, with
  * explicit SIMD (AVX-512, AVX2, SSE or NEON, whichever the build targets). Every result is a max, a
  * min or an integer count, so it is bit-identical to the numpy path for finite input, whatever the
  * order of operations.
