@@ -2,9 +2,10 @@
 meshed to 1,000,000 and 2,000,000 vertices (binary STL), g = 24, Q = 10,000, K = 50.
 
 Measured: wall time and the peak RSS of the whole run (a child process: resource RUSAGE_CHILDREN),
-the study's own timings (summary.json), and, for scale, Blender's share that no study setting can
-remove: the imported part alone and its K shape keys (K x V x 12 bytes). Targets: 1.5 GB at 1M,
-3 GB at 2M.
+the study's own timings (summary.json), and Blender's floor, which no study setting can remove: a
+child that imports the same STL, adds K shape keys and saves a copy of the file, as the run does.
+Saving evaluates the scene, and Blender's evaluated copy of the part's shape keys is a second
+K x V x 12 bytes. Targets: 1.5 GB at 1M, 3 GB at 2M; the run's peak is also given against the floor.
 """
 
 import json
@@ -45,6 +46,23 @@ def run_child(args, cwd):
     return seconds, rss
 
 
+BLENDER_FLOOR = """
+import os, sys, tempfile
+os.environ["BLENDER_USER_RESOURCES"] = tempfile.mkdtemp()
+import bpy, numpy as np
+bpy.ops.wm.read_homefile(use_empty=True)
+bpy.ops.wm.stl_import(filepath=sys.argv[1])
+part = bpy.context.selected_objects[0]
+co = np.empty(len(part.data.vertices) * 3, dtype=np.float32)
+part.data.vertices.foreach_get("co", co)
+part.shape_key_add(name="Basis")
+for k in range(int(sys.argv[2])):
+    part.shape_key_add(name=f"k{k}", from_mix=False).data.foreach_set("co", co)
+bpy.ops.wm.save_as_mainfile(filepath=sys.argv[3], copy=True, compress=True)
+os._exit(0)
+"""
+
+
 def main():
     from core import hinge_plate
 
@@ -57,10 +75,12 @@ def main():
                    str(ROOT / "presets" / "hinge_plate_six_sigma.toml"), "--mesh", "part.stl", "--no-render",
                    "--samples", "10000", "--variants", "50", "--allow-large", "--quiet"]
             seconds, rss = run_child([*cli, "--out", "study"], tmp)
+            _, floor = run_child([sys.executable, "-c", BLENDER_FLOOR, "part.stl", "50", "floor.blend"], tmp)
             summary = json.loads((Path(tmp) / "study" / "summary.json").read_text())
             blend_mb = (Path(tmp) / "study" / "study.blend").stat().st_size / 2**20
         V = len(part.vertices)
         runs.append({"case": name, "vertices": V, "wall_s": seconds, "peak_rss_mb": rss,
+                     "blender_floor_rss_mb": floor, "peak_over_blender_floor": rss / floor,
                      "target_peak_rss_mb": 1536 if name == "1M" else 3072,
                      "study_timings_s": summary["timings_s"], "study_blend_mb": blend_mb,
                      "shape_keys_mb": 50 * V * 12 / 2**20, "messages": summary["messages"]})

@@ -33,7 +33,7 @@ __all__ += ["Sampler", "correlation_matrix", "monte_carlo", "MonteCarloResult", 
             "calibration_factor", "variance_shares", "StudyConfig", "run_study", "load_study",
             "StudyResult", "StudyBundle"]
 
-from . import budget, decks, distributed, export, fitting, learning, measures, meshfiles, operations, output, reference, sweep, threads
+from . import budget, decks, distributed, export, fitting, learning, measures, memory, meshfiles, operations, output, reference, sweep, threads
 from .fitting import fit_measured, FitResult
 
-__all__ += ["budget", "decks", "distributed", "export", "fitting", "learning", "threads", "measures", "meshfiles", "operations", "output", "reference", "sweep", "fit_measured", "FitResult"]
+__all__ += ["budget", "decks", "distributed", "export", "fitting", "learning", "memory", "threads", "measures", "meshfiles", "operations", "output", "reference", "sweep", "fit_measured", "FitResult"]

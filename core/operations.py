@@ -142,11 +142,22 @@ def outside_zones(U, radii, amplitude, envelope) -> list:
     return sorted(out, key=lambda v: -(v["ratio"] or np.inf))
 
 
-def label_variants(W, normals, patterns: dict, displacements) -> dict:
+def label_variants(W, normals, patterns: dict, displacements, chunk_bytes: int | None = None) -> dict:
     """How much of each variant's normal deviation the patterns explain.
 
     Least squares of each variant's deviation field on the patterns' fields
-    (the *shape*, not the control displacements).
+    (the *shape*, not the control displacements), from the normal equations
+    summed over blocks of vertices: nothing of size V x K is held (at a million
+    vertices the whole fields would take 300 MB).
+
+    Parameters
+    ----------
+    W : ndarray or sparse (V, g)
+    normals : ndarray (V, 3)
+    patterns : dict of name -> ndarray (g, 3), mm
+    displacements : ndarray (K, g, 3), mm
+    chunk_bytes : int, optional
+        Size of one block's fields (default ``budget.CHUNK_BYTES``).
 
     Returns
     -------
@@ -154,18 +165,25 @@ def label_variants(W, normals, patterns: dict, displacements) -> dict:
     ``shares`` (K, P) of the deviation variance attributed to each pattern
     (they sum to ``explained``), and ``explained`` (K,) = R^2.
     """
+    from .budget import CHUNK_BYTES
+
     N = np.asarray(normals, dtype=float)
     names = list(patterns)
-
-    def field(dP):
-        return np.einsum("vc,vc->v", np.asarray(W @ dP), N)
-
-    B = np.stack([field(patterns[n]) for n in names], axis=1)            # (V, P)
-    D = np.stack([field(dP) for dP in np.asarray(displacements)], axis=1)  # (V, K)
-    coef, *_ = np.linalg.lstsq(B, D, rcond=None)                        # (P, K)
-    fitted = B @ coef
-    total = np.sum(D**2, axis=0)
-    explained = np.where(total > 0, 1.0 - np.sum((D - fitted) ** 2, axis=0) / np.maximum(total, 1e-300), 0.0)
-    energy = (coef**2) * np.sum(B**2, axis=0)[:, None]                  # (P, K)
+    fields = np.stack([patterns[n] for n in names] + list(np.asarray(displacements, dtype=float)))  # (P+K, g, 3)
+    P, K = len(names), len(fields) - len(names)
+    V, g = W.shape
+    dP = fields.transpose(1, 0, 2).reshape(g, -1)                      # (g, (P+K) * 3)
+    step = max(1, int(chunk_bytes or CHUNK_BYTES) // (8 * 4 * len(fields)))
+    gram = np.zeros((P + K, P + K))
+    for lo in range(0, V, step):
+        sl = slice(lo, min(V, lo + step))
+        F = np.einsum("vfc,vc->vf", np.asarray(W[sl] @ dP).reshape(sl.stop - lo, -1, 3), N[sl])  # (n, P+K)
+        gram += F.T @ F
+    BtB, BtD, total = gram[:P, :P], gram[:P, P:], np.diag(gram)[P:]
+    # The minimum-norm solution of the normal equations is that of the least squares (pinv(B) D).
+    coef, *_ = np.linalg.lstsq(BtB, BtD, rcond=None)                   # (P, K)
+    residual = np.maximum(total - 2 * np.sum(coef * BtD, axis=0) + np.sum(coef * (BtB @ coef), axis=0), 0.0)
+    explained = np.where(total > 0, 1.0 - residual / np.maximum(total, 1e-300), 0.0)
+    energy = (coef**2) * np.diag(BtB)[:, None]                          # (P, K)
     shares = energy / np.maximum(energy.sum(axis=0, keepdims=True), 1e-300) * np.clip(explained, 0, 1)
     return {"names": names, "coefficients": coef.T, "shares": shares.T, "explained": explained}

@@ -119,13 +119,18 @@ class Reference:
         return a
 
     def restrained_displacements(self, W, displacements) -> np.ndarray:
-        """Restrained displacement fields of variants, ``u - sum_c S_c (m_c . u(p_c))``, (K, V, 3), mm."""
+        """Restrained displacement fields of variants, ``u - sum_c S_c (m_c . u(p_c))``, (K, V, 3), mm.
+
+        ``W`` (V, g) dense or sparse (never densified), ``displacements`` (K, g, 3) mm."""
         D = np.asarray(displacements, dtype=float)
-        U = np.einsum("vj,kjc->kvc", W.toarray() if sp.issparse(W) else np.asarray(W), D)
+        U = np.empty((len(D), W.shape[0], 3))
+        for k, d in enumerate(D):
+            U[k] = W @ d
         if self.sensitivity is None:
             return U
         moves = np.einsum("njc,kjc->kn", self.theta, D)                 # m_c . u(p_c) per variant
-        return U - np.einsum("kn,nvc->kvc", moves, self.sensitivity)
+        U -= np.einsum("kn,nvc->kvc", moves, self.sensitivity)
+        return U
 
     def deviations(self, W, normals, points, displacements, block: int = 8192) -> np.ndarray:
         """Deviations ``d = sum_J a_sJ . dP_J`` of variants, shape (V, K), mm.

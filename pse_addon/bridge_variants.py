@@ -26,9 +26,11 @@ def write_variants(part, lattice, env, W, displacements_mm, mm_per_unit, scene, 
     W : ndarray or sparse (V, g)
         Envelope weights of the part's vertices.
     displacements_mm : ndarray (K, g, 3)
-    restrained_mm : ndarray (K, V, 3), optional
-        The variants' restrained displacement fields (compliant studies): a second set of keys
-        ``PSE_R_####`` on their own track, shown by default (see :func:`show_state`).
+    restrained_mm : callable, optional
+        ``restrained_mm(variants)`` gives the restrained displacement fields (k, V, 3), mm, of the
+        variants in the slice ``variants`` (compliant studies; asked a few variants at a time, never
+        all K at once): a second set of keys ``PSE_R_####`` on their own track, shown by default
+        (see :func:`show_state`).
     """
     remove_variants(part)
     K = len(displacements_mm)
@@ -54,10 +56,13 @@ def write_variants(part, lattice, env, W, displacements_mm, mm_per_unit, scene, 
             kb.data.foreach_set("co", co.ravel())
     _key_frames(key, names.action_name(part.name), K)
     if restrained_mm is not None:
-        for q in range(K):
-            kb = part.shape_key_add(name=names.RESTRAINED_KEY.format(q + 1), from_mix=False)
-            kb.relative_key = basis
-            kb.data.foreach_set("co", (rest + restrained_mm[q] / mm_per_unit).astype(np.float32).ravel())
+        for sl in core.budget.variant_chunks(n, K, per_vertex=3):
+            fields = restrained_mm(sl)
+            for i, q in enumerate(range(sl.start, sl.stop)):
+                kb = part.shape_key_add(name=names.RESTRAINED_KEY.format(q + 1), from_mix=False)
+                kb.relative_key = basis
+                np.add(rest, fields[i] / mm_per_unit, out=co, casting="unsafe")
+                kb.data.foreach_set("co", co.ravel())
         _key_frames(key, names.action_name(part.name) + "_restrained", K, names.RESTRAINED_KEY,
                     names.NLA_TRACK_RESTRAINED)
         show_state(part, "RESTRAINED")

@@ -222,13 +222,17 @@ def _run(args, t0) -> int:
             extras["sweep_plot"] = report.sweep_plot(extras["sweep"], tmp / "sweep.png")
         say("  report")
         report.write_report(tmp / "report.html", bundle.summary, bundle, images, extras)
-        scene.frame_set(1)
+        s = bundle.summary
+        del result, bundle, extras               # saving evaluates the scene (a copy of every shape key):
+        core.memory.release_free_memory()        # the study's arrays are written, let that copy have room
+        # The file opens on variant 1. Not frame_set: evaluating the scene would copy every shape key
+        # (Blender's evaluated copy of the part's Key, 600 MB at a million vertices and K = 50).
+        scene.frame_current = 1
         with contextlib.redirect_stdout(io.StringIO()) if not args.verbose else contextlib.nullcontext():
             bpy.ops.wm.save_as_mainfile(filepath=str(tmp / "study.blend"), copy=True, check_existing=False,
                                         compress=True)
         for leftover in tmp.glob("*.blend1"):
             leftover.unlink()
-    s = bundle.summary
     y = s["yield"]
     say(f"part-level yield {100 * y['value']:.2f}% (95% CI {100 * y['ci95'][0]:.2f}-{100 * y['ci95'][1]:.2f}%), "
         f"radii {s['zones']['radius_mm']['min']:.3f}-{s['zones']['radius_mm']['max']:.3f} mm", result=True)

@@ -142,8 +142,10 @@ def compute_study(inputs: StudyInputs, progress=None):
     callback that raises :class:`Cancelled` stops it; the scene is untouched either way."""
     g = inputs.geo
     with core.threads.limited(inputs.threads):
-        return core.run_study(inputs.cfg, g.vertices, g.faces, g.groups, progress=progress,
-                              allow_large=inputs.allow_large, mates=inputs.mates, compliant=inputs.compliant)
+        result = core.run_study(inputs.cfg, g.vertices, g.faces, g.groups, progress=progress,
+                                allow_large=inputs.allow_large, mates=inputs.mates, compliant=inputs.compliant)
+    core.memory.release_free_memory()        # the Monte Carlo's freed tiles, before Blender's shape keys
+    return result
 
 
 def generate_variants(context, part, cfg, progress=None, allow_large=False, mates=None, compliant=None,
@@ -169,8 +171,10 @@ def apply_study(context, part, inputs: StudyInputs, result, exaggerate="auto"):
     ratios, max_dev = variant_ratios(result.reference.deviations, W, result, every=not computed_display)
     restrained = free_ratios = None
     if result.reference.sensitivity is not None:
-        restrained = result.reference.restrained_displacements(W, result.displacements)           # (K, V, 3)
+        def restrained(variants):                                     # (k, V, 3) mm, a few at a time
+            return result.reference.restrained_displacements(W, result.displacements[variants])
         free_ratios, _ = variant_ratios(_free_deviations, W, result)
+    core.memory.release_free_memory()        # the deviation chunks, before the shape keys
     # Scene writes from here on.
     stash.remember(part, context.scene)
     config_store.store(part, cfg)

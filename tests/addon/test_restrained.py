@@ -28,9 +28,11 @@ def ccx():
         pytest.skip(str(exc))
 
 
-def test_the_timeline_plays_the_restrained_or_the_free_shapes(part, demo_geometry, ccx):
+def test_the_timeline_plays_the_restrained_or_the_free_shapes(part, demo_geometry, ccx, monkeypatch):
     assert bpy.ops.pse.preset_apply(filepath=str(PRESET)) == {"FINISHED"}
     part.pse.samples, part.pse.variants = 300, 3
+    # Two variants' fields at a time: the restrained keys come in two chunks (1-2, 3), as at a million vertices.
+    monkeypatch.setattr(core.budget, "CHUNK_BYTES", 8 * len(part.data.vertices) * 3 * 2)
     assert bpy.ops.pse.variants_generate() == {"FINISHED"}
     part.pse.exaggeration = 1.0
     keys = [k.name for k in part.data.shape_keys.key_blocks]
@@ -46,7 +48,7 @@ def test_the_timeline_plays_the_restrained_or_the_free_shapes(part, demo_geometr
     ref = core.reference.restrained(env, fixture, S, N)
     held = ref.restrained_displacements(W, res["displacements"])
     assert part.pse.timeline_state == "RESTRAINED"
-    for f in (1, 3):
+    for f in (1, 2, 3):
         co, col = evaluated(part, f)
         np.testing.assert_allclose(co, V + held[f - 1], atol=2e-4)
         d = np.einsum("vc,vc->v", held[f - 1], N)

@@ -123,6 +123,25 @@ def test_labels_recover_the_pattern_mix(setup):
     np.testing.assert_allclose(lab["shares"].sum(axis=1), np.clip(lab["explained"], 0, 1), atol=1e-9)
 
 
+
+def test_labels_summed_over_vertex_blocks_equal_a_plain_least_squares(setup):
+    """The labels come from normal equations summed block by block (no V x K fields): the same
+    coefficients and R^2 as lstsq on the whole fields, for one block or many."""
+    part, X, N, env, W, zones, dP = setup
+    pats = {k: pattern(env, k) for k in PATTERNS}
+    rng = np.random.default_rng(3)
+    D = np.concatenate([dP[None], rng.normal(0, 0.1, (3, env.g, 3)), 0.4 * pats["twist"][None]])
+    B = np.stack([np.sum((W @ pats[k]) * N, axis=1) for k in PATTERNS], axis=1)
+    F = np.stack([np.sum((W @ d) * N, axis=1) for d in D], axis=1)
+    coef, *_ = np.linalg.lstsq(B, F, rcond=None)
+    r2 = 1 - np.sum((F - B @ coef) ** 2, axis=0) / np.sum(F**2, axis=0)
+    for chunk in (None, 7 * 8 * 4 * (len(PATTERNS) + len(D))):        # one block; blocks of 7 vertices
+        lab = label_variants(W, N, pats, D, chunk_bytes=chunk)
+        np.testing.assert_allclose(lab["coefficients"], coef.T, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(lab["explained"], r2, atol=1e-10)
+    assert lab["explained"][-1] == pytest.approx(1.0, abs=1e-10)
+
+
 def test_resolution_sweep_finer_envelopes_represent_the_reference_better():
     from core.sweep import default_envelopes, reference_deformation, resolution_sweep
     part = hinge_plate(spacing=3.0)
