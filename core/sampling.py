@@ -83,6 +83,17 @@ def chi3_ppf(p, upper, x0=None, iterations=60):
     return x
 
 
+def _squared_norms(Z) -> np.ndarray:
+    """``(x x + y y) + z z`` over the last axis (3), summed in that order on every machine (einsum's
+    order depends on its SIMD width), as the compiled rejection pass sums: a point on the sphere is
+    in or out the same way everywhere."""
+    x, y, z = Z[..., 0], Z[..., 1], Z[..., 2]
+    r2 = x * x
+    r2 += y * y
+    r2 += z * z
+    return r2
+
+
 def correlation_matrix(control_points, length) -> np.ndarray | None:
     """Squared-exponential correlation between control points.
 
@@ -177,6 +188,7 @@ class Sampler:
         # Rejection for the truncated Gaussian while it accepts often (chi3 CDF at eta; 0.97 at 3).
         self._reject = self._L is None and self.distribution == "gaussian" and self.truncate and \
             float(chi3_cdf(self.eta)) > 0.2
+        self._sigma = np.ascontiguousarray(self.radii / self.eta)
         self.drawn = 0
 
     @property
@@ -201,27 +213,47 @@ class Sampler:
         """The random stream of block ``b`` (samples ``b * block_size`` .. ``(b + 1) * block_size - 1``)."""
         return np.random.Generator(np.random.PCG64(np.random.SeedSequence(self.seed, spawn_key=(int(b),))))
 
-    def block(self, b: int) -> np.ndarray:
-        """Displacements (block_size, g, 3) of block ``b``, mm (pseudo-random methods)."""
+    def block(self, b: int, out: np.ndarray | None = None) -> np.ndarray:
+        """Displacements (block_size, g, 3) of block ``b``, mm (pseudo-random methods); written into
+        ``out`` (C-contiguous float64 of that shape) where given and the sampler truncates by rejection."""
         if self.method == "sobol":
             raise ValueError("Sobol points are one sequence: draw them in order")
         rng = self.stream(b)
-        Z = rng.standard_normal((self.block_size, self.g, 3))
+        shape = (self.block_size, self.g, 3)
         if self._reject:
-            # Exact truncation by rejection: redraw each point whose |Z_J| leaves the ball, from
-            # the block's own stream (deterministic for the block, about 3 % of draws at eta = 3).
-            limit = self.eta ** 2
-            q, j = np.nonzero(np.einsum("qjc,qjc->qj", Z, Z) > limit)
-            while len(q):
-                new = rng.standard_normal((len(q), 3))
-                Z[q, j] = new
-                keep = np.einsum("nc,nc->n", new, new) > limit
-                q, j = q[keep], j[keep]
-            Z *= self.sigma[None, :, None]
-            return Z
+            Z = np.empty(shape) if out is None else out
+            rng.standard_normal(out=Z)
+            return self._truncate(rng, Z)
+        Z = rng.standard_normal(shape)
         if self._L is not None:
             Z = np.einsum("jk,qkc->qjc", self._L, Z)
         return self._shape(Z)
+
+    def _truncate(self, rng, Z: np.ndarray) -> np.ndarray:
+        """Exact truncation by rejection, in place: each point whose ``|Z_J|`` leaves the ball is drawn
+        again from the block's own stream (deterministic for the block, about 3 % of draws at eta = 3),
+        then every point is scaled by its sigma. The compiled pass (``native.reject_kernel``) finds
+        the points and scales in one read of the block; numpy's three passes give the same bits."""
+        from . import native
+
+        limit = self.eta ** 2
+        sigma = self._sigma
+        kernel = native.reject_kernel()
+        if kernel is not None:
+            n = Z.shape[0]
+            flat = np.empty(n * self.g, dtype=np.int64)
+            count = kernel(n, self.g, Z.ctypes.data, sigma.ctypes.data, limit, flat.ctypes.data)
+            q, j = np.divmod(flat[:count], self.g)
+        else:
+            q, j = np.nonzero(_squared_norms(Z) > limit)
+        while len(q):
+            new = rng.standard_normal((len(q), 3))
+            Z[q, j] = new * sigma[j, None] if kernel is not None else new
+            keep = _squared_norms(new) > limit
+            q, j = q[keep], j[keep]
+        if kernel is None:
+            Z *= sigma[None, :, None]
+        return Z
 
     def draw(self, q: int) -> np.ndarray:
         """Next ``q`` displacement sets, shape (q, g, 3), mm (an array of your own)."""
@@ -252,6 +284,10 @@ class Sampler:
         while done < q:
             i = self.drawn + done
             b, start = divmod(i, self.block_size)
+            if self._reject and start == 0 and q - done >= self.block_size and self._cache[0] != b:
+                self.block(b, out=out[done:done + self.block_size])     # a whole block: no copy
+                done += self.block_size
+                continue
             if self._cache[0] != b:
                 self._cache = (b, self.block(b))
                 self._cache[1].flags.writeable = False

@@ -1,10 +1,11 @@
 """Build the compiled kernels for every platform of the extension: ``make native``.
 
 Cross-compiles ``core/native/fold.c`` (the Monte Carlo's tile fold), ``basis.c`` (the dense Bezier
-weights) and ``mesh.c`` (the mesh's
-orientation check) into one library per instruction set with zig's C compiler (the ``ziglang`` wheel from PyPI, in
-``requirements.txt``) into ``core/native/lib/<platform>/``. The libraries link no C runtime and
-import nothing, so one build serves every machine of a platform. Up-to-date libraries are kept.
+weights), ``mesh.c`` (the mesh's area vectors and orientation check) and ``sampling.c`` (the truncated
+Gaussian's rejection pass) into one library per instruction set with zig's C compiler (the
+``ziglang`` wheel from PyPI, in ``requirements.txt``) into ``core/native/lib/<platform>/``. The
+libraries link no C runtime and import nothing, so one build serves every machine of a platform.
+Up-to-date libraries are kept.
 
 =============  ==========================  ==========================================
 platform       library                     instruction set
@@ -25,7 +26,7 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-SOURCES = [ROOT / "core" / "native" / name for name in ("fold.c", "mesh.c", "basis.c")]
+SOURCES = [ROOT / "core" / "native" / name for name in ("fold.c", "mesh.c", "basis.c", "sampling.c")]
 LIB = ROOT / "core" / "native" / "lib"
 X64 = ["-mcpu=x86_64_v2"]
 AVX2 = X64 + ["-mavx2"]

@@ -1,13 +1,13 @@
 """The compiled kernels (``fold.c``: the Monte Carlo's tile fold; ``basis.c``: the dense Bezier
-weights; ``mesh.c``: the mesh's area vectors and orientation check), where a library was built for
-this machine.
+weights; ``mesh.c``: the mesh's area vectors and orientation check; ``sampling.c``: the truncated
+Gaussian's rejection pass), where a library was built for this machine.
 
 The libraries live in ``lib/<platform>/``, one set per platform of the extension (``make native``,
 ``tools/build_native.py``): ``pse_native.<ext>`` for x86-64-v2 (SSE4.2, what Blender 4.2+ needs)
 or Apple silicon, and on x86-64 ``pse_native_avx2.<ext>``, taken when the CPU has AVX2. Nothing
 here is required: without a library, or with ``PSE_NATIVE=0`` in the environment, numpy and scipy
-compute the same results (bit for bit for the fold, the weights and the area sums, the same counts
-for the orientation).
+compute the same results (bit for bit for the fold, the weights, the area sums and the samples, the
+same counts for the orientation).
 """
 
 from __future__ import annotations
@@ -19,14 +19,15 @@ import platform
 import sys
 from pathlib import Path
 
-__all__ = ["PLATFORM", "fold_kernel", "orient_kernel", "area_kernel", "tensor_kernel", "describe", "library_path",
-           "libraries"]
+__all__ = ["PLATFORM", "fold_kernel", "orient_kernel", "area_kernel", "tensor_kernel", "reject_kernel", "describe",
+           "library_path", "libraries"]
 
 #: The versions of the calling conventions this module speaks (``pse_*_version``).
 FOLD_VERSION = 2
 ORIENT_VERSION = 5
 AREA_VERSION = 2
 TENSOR_VERSION = 1
+REJECT_VERSION = 1
 LIB_DIR = Path(__file__).resolve().parent / "lib"
 _EXT = {"linux": ".so", "windows": ".dll", "macos": ".dylib"}
 _I64, _PTR = ctypes.c_int64, ctypes.c_void_p
@@ -81,7 +82,8 @@ def load(path: Path):
     speaks another version."""
     lib = ctypes.CDLL(str(path))
     for name, want in (("pse_fold_version", FOLD_VERSION), ("pse_orient_version", ORIENT_VERSION),
-                       ("pse_area_version", AREA_VERSION), ("pse_tensor_version", TENSOR_VERSION)):
+                       ("pse_area_version", AREA_VERSION), ("pse_tensor_version", TENSOR_VERSION),
+                       ("pse_reject_version", REJECT_VERSION)):
         f = getattr(lib, name)
         f.restype, f.argtypes = _I64, []
         if f() != want:
@@ -98,6 +100,8 @@ def load(path: Path):
     lib.pse_unit_normals.argtypes = [_I64] + [_PTR] * 3
     lib.pse_tensor3.restype = None
     lib.pse_tensor3.argtypes = [_I64] * 5 + [_PTR] * 5
+    lib.pse_reject_scale.restype = _I64
+    lib.pse_reject_scale.argtypes = [_I64, _I64, _PTR, _PTR, ctypes.c_double, _PTR]
     return lib
 
 
@@ -137,6 +141,13 @@ def tensor_kernel():
     """``pse_tensor3`` as a ctypes function (it releases the GIL), or None: numpy then builds W."""
     lib = _library()
     return None if lib is None else lib.pse_tensor3
+
+
+def reject_kernel():
+    """``pse_reject_scale`` as a ctypes function, or None: numpy then finds the points outside the
+    ball and scales the block."""
+    lib = _library()
+    return None if lib is None else lib.pse_reject_scale
 
 
 def describe() -> str:

@@ -117,7 +117,7 @@ def test_every_platforms_library_is_built_for_its_machine_and_exports_every_kern
     import struct
     names = [b"pse_fold_tile", b"pse_orient_pairs", b"pse_orient_walk", b"pse_area_normals",
              b"pse_unit_normals", b"pse_tensor3", b"pse_fold_version", b"pse_orient_version",
-             b"pse_area_version", b"pse_tensor_version"]
+             b"pse_area_version", b"pse_tensor_version", b"pse_reject_scale", b"pse_reject_version"]
     found = {}
     for path in sorted(native.LIB_DIR.glob("*/pse_native*")):
         data = path.read_bytes()

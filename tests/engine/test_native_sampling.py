@@ -1,0 +1,62 @@
+"""The compiled rejection pass of the truncated Gaussian (core/native/sampling.c) against a plain
+computation and against numpy's path: the same flagged points and the same samples, bit for bit,
+whatever the chunking."""
+
+import numpy as np
+import pytest
+
+from core import native
+from core.sampling import Sampler, _squared_norms
+
+pytestmark = pytest.mark.skipif(native.reject_kernel() is None, reason="no compiled kernels for this machine")
+
+
+def test_the_pass_flags_the_points_outside_the_ball_and_scales_every_point():
+    rng = np.random.default_rng(5)
+    n, g, limit = 300, 17, 2.5 ** 2
+    Z = rng.standard_normal((n, g, 3))
+    Z[0, 0] = [2.5, 0.0, 0.0]                          # on the sphere: |Z|^2 == limit is inside
+    Z[1, 3] = [2.5, 0.0, 1e-6]                         # just outside
+    Z[2, :] = 0.0                                      # the centre
+    # Points on the sphere where the order of the sum decides: (x x + y y) + z z is the one.
+    P = rng.standard_normal((4000, 3))
+    P *= 2.5 / np.linalg.norm(P, axis=1, keepdims=True)
+    x, y, z = P.T
+    P = P[((x * x + y * y) + z * z > limit) != (x * x + (y * y + z * z) > limit)][:2 * g]
+    assert len(P) == 2 * g
+    Z[3:5] = P.reshape(2, g, 3)
+    sigma = rng.uniform(0.0, 1.0, g)
+    sigma[4] = 0.0                                     # a frozen point
+    r2 = (Z[..., 0] * Z[..., 0] + Z[..., 1] * Z[..., 1]) + Z[..., 2] * Z[..., 2]
+    want_idx = np.flatnonzero(r2 > limit)
+    want = Z * sigma[None, :, None]
+    by_numpy = np.flatnonzero(_squared_norms(Z) > limit)                     # numpy's path sums the same way
+    flat = np.empty(n * g, dtype=np.int64)
+    count = native.reject_kernel()(n, g, Z.ctypes.data, sigma.ctypes.data, limit, flat.ctypes.data)
+    np.testing.assert_array_equal(flat[:count], want_idx)
+    np.testing.assert_array_equal(flat[:count], by_numpy)
+    assert 1 * g + 3 in set(flat[:count]) and 0 not in set(flat[:count])
+    assert np.array_equal(Z, want)                     # bit for bit: one rounding per product
+
+
+@pytest.mark.parametrize("eta", [1.3, 2.0, 3.0])
+def test_samples_are_numpys_bit_for_bit_whatever_the_chunking(eta, monkeypatch):
+    radii = np.linspace(0.0, 2.0, 40)                  # the first point frozen
+    runs = {}
+    for path in ("native", "numpy"):
+        if path == "numpy":
+            monkeypatch.setenv("PSE_NATIVE", "0")
+        s = Sampler(radii, eta=eta, truncate=True, seed=11)
+        assert s._reject
+        whole = s.draw(3000)                           # whole blocks straight into the output
+        s2 = Sampler(radii, eta=eta, truncate=True, seed=11)
+        pieces = np.concatenate([s2.draw(k) for k in (1, 700, 1024, 300, 975)])
+        s3 = Sampler(radii, eta=eta, truncate=True, seed=11)
+        blocks = np.concatenate([s3.block(b) for b in range(3)])[:3000]
+        assert np.array_equal(whole, pieces) and np.array_equal(whole, blocks)
+        runs[path] = whole
+        monkeypatch.delenv("PSE_NATIVE", raising=False)
+    assert np.array_equal(runs["native"], runs["numpy"])
+    X = runs["native"]
+    assert np.all(np.linalg.norm(X, axis=2) <= radii[None, :] * (1 + 1e-12))   # every sample in its ball
+    assert np.all(X[:, 0] == 0.0)
