@@ -21,7 +21,7 @@ import scipy.sparse as sp
 from scipy import stats
 
 from . import native
-from .mc_tiles import TilePlan, Totals, vertex_groups, worker_count
+from .mc_tiles import TilePlan, Totals, worker_count
 
 __all__ = ["MonteCarloResult", "monte_carlo", "clopper_pearson", "variance_shares", "row_shares",
            "calibration_factor", "riskiest_vertices"]
@@ -211,9 +211,8 @@ def monte_carlo(W, normals, limits, sampler, samples: int, keep: int = 0, chunk:
     cov_x = s2 / Q - np.outer(mean_x, mean_x)
     if Q > 1:
         cov_x *= Q / (Q - 1)
-    dev_mean = _rowwise_mean(W, N, mean_x) if ref is None else np.concatenate(
-        [np.einsum("sjc,jc->s", ref.rows(W[lo:hi], N[lo:hi], points[lo:hi], slice(lo, hi)), mean_x.reshape(-1, 3))
-         for lo, hi, _ in vertex_groups(plan.blocks)])
+    dev_mean = _rowwise_mean(W, N, mean_x) if ref is None else \
+        ref.deviations(W, N, points, mean_x.reshape(1, g, 3))[:, 0]
     dev_var = plan.variance(cov_x)
     dev_std = np.sqrt(np.maximum(dev_var, 0.0))
     dev_min = vmin.astype(float) / scale

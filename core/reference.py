@@ -97,8 +97,8 @@ class Reference:
         Wd = W.toarray() if sp.issparse(W) else np.asarray(W, dtype=float)
         N = np.asarray(normals, dtype=float)
         a = Wd[:, :, None] * N[:, None, :]
-        if self.theta is not None:
-            a -= np.einsum("sa,ajc->sjc", self._basis(points, N, index), self.theta)
+        if self.theta is not None:                 # one GEMM (h, n) x (n, g 3), not einsum's loops
+            a -= (self._basis(points, N, index) @ self.theta.reshape(len(self.theta), -1)).reshape(a.shape)
         return a
 
     def point_rows(self, W, points, directions, vertices=None) -> np.ndarray:
@@ -132,20 +132,21 @@ class Reference:
         U -= np.einsum("kn,nvc->kvc", moves, self.sensitivity)
         return U
 
-    def deviations(self, W, normals, points, displacements, block: int = 8192) -> np.ndarray:
+    def deviations(self, W, normals, points, displacements) -> np.ndarray:
         """Deviations ``d = sum_J a_sJ . dP_J`` of variants, shape (V, K), mm.
 
-        ``displacements`` (K, g, 3); computed in blocks of vertices."""
+        ``displacements`` (K, g, 3); ``points`` all V vertices in order. Without forming the rows:
+        ``d = N . (W dP) - basis (theta . dP)``, the free deviation less the removed motion's
+        (rigid, or the fixture's response), each (V, K)."""
+        from .tolerance import deviations
+
         D = np.asarray(displacements, dtype=float)
+        free = deviations(W, normals, D)
         if self.theta is None:
-            from .tolerance import deviations
-            return deviations(W, normals, D)
-        V = W.shape[0]
-        out = np.empty((V, len(D)))
-        for lo in range(0, V, block):
-            hi = min(V, lo + block)
-            out[lo:hi] = np.einsum("sjc,kjc->sk", self.rows(W[lo:hi], normals[lo:hi], points[lo:hi], slice(lo, hi)), D)
-        return out
+            return free
+        moves = self.theta.reshape(len(self.theta), -1) @ D.reshape(len(D), -1).T        # (n, K)
+        free -= self._basis(points, np.asarray(normals, dtype=float), None) @ moves
+        return free
 
     def magnitudes(self, W, normals, points, block: int = 8192) -> np.ndarray:
         """``B_sJ = |a_sJ|`` of every vertex, shape (V, g) (blocks of ``block`` vertices)."""

@@ -188,7 +188,6 @@ class Sampler:
         # Rejection for the truncated Gaussian while it accepts often (chi3 CDF at eta; 0.97 at 3).
         self._reject = self._L is None and self.distribution == "gaussian" and self.truncate and \
             float(chi3_cdf(self.eta)) > 0.2
-        self._sigma = np.ascontiguousarray(self.radii / self.eta)
         self.drawn = 0
 
     @property
@@ -237,20 +236,18 @@ class Sampler:
         from . import native
 
         limit = self.eta ** 2
-        sigma = self._sigma
+        sigma = np.ascontiguousarray(self.sigma)
         kernel = native.reject_kernel()
+        points = Z.reshape(-1, 3)                       # point q g + j of the block
         if kernel is not None:
-            n = Z.shape[0]
-            flat = np.empty(n * self.g, dtype=np.int64)
-            count = kernel(n, self.g, Z.ctypes.data, sigma.ctypes.data, limit, flat.ctypes.data)
-            q, j = np.divmod(flat[:count], self.g)
+            flat = np.empty(len(points), dtype=np.int64)
+            idx = flat[:kernel(Z.shape[0], self.g, Z.ctypes.data, sigma.ctypes.data, limit, flat.ctypes.data)]
         else:
-            q, j = np.nonzero(_squared_norms(Z) > limit)
-        while len(q):
-            new = rng.standard_normal((len(q), 3))
-            Z[q, j] = new * sigma[j, None] if kernel is not None else new
-            keep = _squared_norms(new) > limit
-            q, j = q[keep], j[keep]
+            idx = np.flatnonzero(_squared_norms(Z) > limit)
+        while len(idx):
+            new = rng.standard_normal((len(idx), 3))
+            points[idx] = new * sigma[idx % self.g, None] if kernel is not None else new
+            idx = idx[_squared_norms(new) > limit]
         if kernel is None:
             Z *= sigma[None, :, None]
         return Z

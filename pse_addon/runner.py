@@ -171,8 +171,7 @@ def apply_study(context, part, inputs: StudyInputs, result, exaggerate="auto"):
     ratios, max_dev = variant_ratios(result.reference.deviations, W, result, every=not computed_display)
     restrained = free_ratios = None
     if result.reference.sensitivity is not None:
-        def restrained(variants):                                     # (k, V, 3) mm, a few at a time
-            return result.reference.restrained_displacements(W, result.displacements[variants])
+        restrained = _restrained_fields(result)
         free_ratios, _ = variant_ratios(_free_deviations, W, result)
     core.memory.release_free_memory()        # the deviation chunks, before the shape keys
     # Scene writes from here on.
@@ -243,6 +242,14 @@ def _influence_groups(part, W, counts, notes) -> None:
         bridge_mesh.write_influence_groups(part, W, counts)
     elif len(notes) > before:
         bridge_mesh.remove_influence_groups(part)
+
+
+def _restrained_fields(result):
+    """``fields(variants)``: the restrained displacement fields (k, V, 3) mm of the variants in the
+    slice, for :func:`bridge_variants.write_variants` (a few at a time, never all K)."""
+    def fields(variants):
+        return result.reference.restrained_displacements(result.weights, result.displacements[variants])
+    return fields
 
 
 def _free_deviations(W, normals, vertices, displacements):

@@ -98,6 +98,31 @@ def test_reference_rows_equal_the_first_principles_construction(plate, mode):
     np.testing.assert_allclose(ref.rows(env.weights(X), N, X), independent_rows(mode, env, X, N, locs), atol=1e-10)
 
 
+@pytest.mark.parametrize("mode", ["best_fit", "locators", "restrained"])
+def test_deviations_without_rows_equal_the_rows_applied(plate, mode):
+    """``deviations`` (free deviation less the removed motion's, never forming the rows) against
+    the rows contracted with the moves, for rigid references and a restrained one (synthetic fixture
+    fields: any S gives the same identity)."""
+    from core.reference import restrained
+    part, N = plate
+    X = part.vertices
+    env = Envelope.around(X, (2, 3, 4), padding=0.02)
+    W = env.weights(X)
+    if mode == "restrained":
+        fixture = [{"point": X[i], "direction": np.array(d, float), "vertex": i, "name": f"f{i}", "kind": "locator",
+                    "snap_mm": 0.0} for i, d in zip((0, 40, 400), ([0, 0, 1], [0, 0, 1], [1, 0, 0]))]
+        S = np.random.default_rng(4).normal(size=(len(fixture), len(X), 3))
+        ref = restrained(env, fixture, S, N)
+    else:
+        ref = reference_of(mode, env, X, N, part)
+    D = np.random.default_rng(5).normal(scale=0.3, size=(4, env.g, 3))
+    want = np.einsum("sjc,kjc->sk", ref.rows(W, N, X), D)
+    np.testing.assert_allclose(ref.deviations(W, N, X, D), want, rtol=0, atol=1e-11)
+    if mode == "restrained":                       # the normal part of the restrained fields, too
+        U = ref.restrained_displacements(W, D)
+        np.testing.assert_allclose(np.einsum("kvc,vc->vk", U, N), want, rtol=0, atol=1e-11)
+
+
 def test_the_locator_points_of_every_variant_sit_on_their_nominal_positions(plate):
     part, N = plate
     X = part.vertices
