@@ -80,6 +80,7 @@ def test_end_to_end_without_render_and_consistent_outputs(stl_run, small_part):
     keys = [k.name for k in obj.data.shape_keys.key_blocks if k.name.startswith("PSE_")]
     assert keys == [f"PSE_{i:04d}" for i in range(1, 6)]
     assert bpy.context.scene.frame_start == 1 and bpy.context.scene.frame_end == 5
+    assert bpy.context.scene.frame_current == 1                     # it opens on variant 1
 
 
 def test_metres_file_gives_the_same_radii_in_mm(stl_run, small_part):
