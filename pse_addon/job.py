@@ -222,12 +222,13 @@ def _run(args, t0) -> int:
             extras["sweep_plot"] = report.sweep_plot(extras["sweep"], tmp / "sweep.png")
         say("  report")
         report.write_report(tmp / "report.html", bundle.summary, bundle, images, extras)
+        # Saving evaluates the scene, and Blender's evaluated copy of the part's shape keys is as large
+        # as the keys (0.6 GB at a million vertices and K = 50): the study's arrays, all written by
+        # now, are dropped first to leave that copy room.
         s = bundle.summary
-        del result, bundle, extras               # saving evaluates the scene (a copy of every shape key):
-        core.memory.release_free_memory()        # the study's arrays are written, let that copy have room
-        # The file opens on variant 1. Not frame_set: evaluating the scene would copy every shape key
-        # (Blender's evaluated copy of the part's Key, 600 MB at a million vertices and K = 50).
-        scene.frame_current = 1
+        del result, bundle, extras
+        core.memory.release_free_memory()
+        scene.frame_current = 1                  # the file opens on variant 1 (the save evaluates it)
         with contextlib.redirect_stdout(io.StringIO()) if not args.verbose else contextlib.nullcontext():
             bpy.ops.wm.save_as_mainfile(filepath=str(tmp / "study.blend"), copy=True, check_existing=False,
                                         compress=True)
