@@ -17,6 +17,7 @@ import warnings
 
 import numpy as np
 
+from .budget import variant_chunks
 from .envelope import Envelope
 from .fitting import fit_measured
 from .sampling import Sampler
@@ -119,14 +120,15 @@ def resolution_sweep(points, normals, tolerance, envelopes=None, mode="worst_cas
             warnings.simplefilter("always")
             zones = solve_radii(env, X, N, tolerance, mode=mode, eta=eta, max_radius=max_radius, weights=W)
         D = Sampler(zones.radii, eta=eta, truncate=(mode == "worst_case"), seed=seed).draw(samples)
-        d = deviations(W, N, D)
+        squares = sum(float(np.sum(deviations(W, N, D[sl]) ** 2))        # (V, k) at a time, never (V, samples)
+                      for sl in variant_chunks(len(X), len(D)))
         fit = fit_measured(env, X, N, X + ref, np.full(env.g, 1e9), W, correspondence="vertices")
         r = zones.radii[~zones.frozen]
         rows.append({"label": label, "role": spec.get("role", "sweep"), "counts": list(counts), "basis": basis,
                      "degree": list(env.degrees),
                      "g": env.g, "radius_min_mm": float(r.min()), "radius_mean_mm": float(r.mean()),
                      "radius_max_mm": float(r.max()),
-                     "rms_variation_mm": float(np.sqrt(np.mean(d**2))),
+                     "rms_variation_mm": float(np.sqrt(squares / max(1, len(X) * len(D)))),
                      "reference_fit_rms_mm": fit.free_rms_mm,
                      "reference_rms_mm": float(np.sqrt(np.mean(np.sum(ref**2, axis=1)))),
                      "capped": int(zones.capped.sum()), "uninfluenced": int(zones.uninfluenced.sum()),

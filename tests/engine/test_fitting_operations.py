@@ -158,3 +158,23 @@ def test_resolution_sweep_finer_envelopes_represent_the_reference_better():
     assert all(r["reference_fit_rms_mm"] < r["reference_rms_mm"] for r in rows)
     assert all(r["rms_variation_mm"] > 0 and r["radius_min_mm"] > 0 for r in rows)
     assert rows[-1]["uninfluenced"] >= 0 and np.isfinite(ref).all()
+
+
+def test_the_sweeps_variation_rms_is_the_samples_rms_whatever_the_chunks(monkeypatch):
+    """rms_variation_mm, summed a few samples at a time, against every sample's deviations at once."""
+    from core import budget
+    from core.sweep import resolution_sweep
+    part = hinge_plate(spacing=4.0)
+    X = part.vertices
+    N = vertex_normals(X, part.faces)
+    spec = {"label": "b 3x3x2", "counts": (3, 3, 2), "basis": "bezier"}
+    env = Envelope.around(X, counts=(3, 3, 2), padding=0.02)
+    W = env.weights(X)
+    radii = solve_radii(env, X, N, 1.0, max_radius=10.0, weights=W).radii
+    D = Sampler(radii, eta=3.0, truncate=True, seed=0).draw(50)
+    d = np.einsum("qvc,vc->vq", np.einsum("vj,qjc->qvc", W, D), N)
+    want = np.sqrt(np.mean(d**2))
+    monkeypatch.setattr(budget, "CHUNK_BYTES", 8 * len(X) * 7)          # seven samples per chunk
+    row, = resolution_sweep(X, N, 1.0, envelopes=[spec], samples=50)
+    assert row["rms_variation_mm"] == pytest.approx(want, rel=1e-12)
+
