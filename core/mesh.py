@@ -131,7 +131,7 @@ def _area_sums(v, tris, owner, n_faces, small2=None):
             return faces, acc, None, None
         used = np.zeros(len(v), dtype=bool)
         used[idx] = True
-        return faces, acc, used, int(np.count_nonzero(_squared_norms(faces) <= small2))
+        return faces, acc, used, int(np.count_nonzero(squared_norms(faces) <= small2))
     v = np.ascontiguousarray(v, dtype=np.float64)
     tris = np.ascontiguousarray(tris, dtype=np.int64)
     # Fan triangulation gives every face at least one triangle, in order: as many triangles as
@@ -149,9 +149,10 @@ def _area_sums(v, tris, owner, n_faces, small2=None):
     return faces, acc, used.view(bool), int(degenerate[0])
 
 
-def _squared_norms(x) -> np.ndarray:
-    """``(x0 x0 + x1 x1) + x2 x2`` of the rows of ``x`` (n, 3), in the compiled kernels' order."""
-    x0, x1, x2 = x[:, 0], x[:, 1], x[:, 2]
+def squared_norms(x) -> np.ndarray:
+    """``(x0 x0 + x1 x1) + x2 x2`` over the last axis of ``x`` (..., 3), in the compiled kernels'
+    order on every machine (einsum's order depends on its SIMD width)."""
+    x0, x1, x2 = x[..., 0], x[..., 1], x[..., 2]
     return (x0 * x0 + x1 * x1) + x2 * x2
 
 
@@ -165,7 +166,7 @@ def _unit_normals(acc):
         acc = np.ascontiguousarray(acc, dtype=np.float64)
         lib.pse_unit_normals(len(acc), acc.ctypes.data, out.ctypes.data, ok.ctypes.data)
         return out, ok.view(bool)
-    norm = np.sqrt(_squared_norms(acc))
+    norm = np.sqrt(squared_norms(acc))
     largest = float(np.max(norm)) if len(norm) else 0.0
     ok = norm > 1e-12 * max(largest, 1e-300)
     np.divide(acc, norm[:, None], out=out, where=ok[:, None])
@@ -176,7 +177,7 @@ def face_areas(vertices, faces) -> np.ndarray:
     """Face areas, shape (F,), mm^2 (zero for degenerate faces)."""
     v = np.asarray(vertices, dtype=float)
     tris, owner = triangulate(faces, len(v))
-    return np.sqrt(_squared_norms(_area_sums(v, tris, owner, len(faces))[0]))
+    return np.sqrt(squared_norms(_area_sums(v, tris, owner, len(faces))[0]))
 
 
 def vertex_normals(vertices, faces) -> np.ndarray:

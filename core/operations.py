@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import budget
+
 __all__ = ["PATTERNS", "pattern", "max_amplitude", "limit_amplitude", "operation_variants", "label_variants",
            "outside_zones"]
 
@@ -165,15 +167,13 @@ def label_variants(W, normals, patterns: dict, displacements, chunk_bytes: int |
     ``shares`` (K, P) of the deviation variance attributed to each pattern
     (they sum to ``explained``), and ``explained`` (K,) = R^2.
     """
-    from .budget import CHUNK_BYTES
-
     N = np.asarray(normals, dtype=float)
     names = list(patterns)
     fields = np.stack([patterns[n] for n in names] + list(np.asarray(displacements, dtype=float)))  # (P+K, g, 3)
     P, K = len(names), len(fields) - len(names)
     V, g = W.shape
     dP = fields.transpose(1, 0, 2).reshape(g, -1)                      # (g, (P+K) * 3)
-    step = max(1, int(chunk_bytes or CHUNK_BYTES) // (8 * 4 * len(fields)))
+    step = max(1, int(chunk_bytes or budget.CHUNK_BYTES) // (8 * 4 * len(fields)))
     gram = np.zeros((P + K, P + K))
     for lo in range(0, V, step):
         sl = slice(lo, min(V, lo + step))

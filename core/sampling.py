@@ -38,6 +38,8 @@ import numpy as np
 from scipy import special, stats
 from scipy.stats import qmc
 
+from .mesh import squared_norms
+
 __all__ = ["Sampler", "correlation_matrix", "chi3_cdf", "chi3_ppf", "METHODS", "DISTRIBUTIONS", "BLOCK", "block_size"]
 
 METHODS = ("gaussian", "uniform", "sobol")
@@ -81,17 +83,6 @@ def chi3_ppf(p, upper, x0=None, iterations=60):
         if done:
             break
     return x
-
-
-def _squared_norms(Z) -> np.ndarray:
-    """``(x x + y y) + z z`` over the last axis (3), summed in that order on every machine (einsum's
-    order depends on its SIMD width), as the compiled rejection pass sums: a point on the sphere is
-    in or out the same way everywhere."""
-    x, y, z = Z[..., 0], Z[..., 1], Z[..., 2]
-    r2 = x * x
-    r2 += y * y
-    r2 += z * z
-    return r2
 
 
 def correlation_matrix(control_points, length) -> np.ndarray | None:
@@ -243,11 +234,11 @@ class Sampler:
             flat = np.empty(len(points), dtype=np.int64)
             idx = flat[:kernel(Z.shape[0], self.g, Z.ctypes.data, sigma.ctypes.data, limit, flat.ctypes.data)]
         else:
-            idx = np.flatnonzero(_squared_norms(Z) > limit)
+            idx = np.flatnonzero(squared_norms(Z) > limit)
         while len(idx):
             new = rng.standard_normal((len(idx), 3))
             points[idx] = new * sigma[idx % self.g, None] if kernel is not None else new
-            idx = idx[_squared_norms(new) > limit]
+            idx = idx[squared_norms(new) > limit]
         if kernel is None:
             Z *= sigma[None, :, None]
         return Z

@@ -119,10 +119,14 @@ def _library():
         return None
 
 
+def _function(name: str):
+    lib = _library()
+    return None if lib is None else getattr(lib, name)
+
+
 def fold_kernel():
     """``pse_fold_tile`` as a ctypes function (it releases the GIL), or None: numpy then folds."""
-    lib = _library()
-    return None if lib is None else lib.pse_fold_tile
+    return _function("pse_fold_tile")
 
 
 def orient_kernel():
@@ -139,15 +143,13 @@ def area_kernel():
 
 def tensor_kernel():
     """``pse_tensor3`` as a ctypes function (it releases the GIL), or None: numpy then builds W."""
-    lib = _library()
-    return None if lib is None else lib.pse_tensor3
+    return _function("pse_tensor3")
 
 
 def reject_kernel():
     """``pse_reject_scale`` as a ctypes function, or None: numpy then finds the points outside the
     ball and scales the block."""
-    lib = _library()
-    return None if lib is None else lib.pse_reject_scale
+    return _function("pse_reject_scale")
 
 
 def describe() -> str:

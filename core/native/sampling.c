@@ -1,7 +1,7 @@
 /* The truncated Gaussian's rejection pass (core/sampling.py, Sampler.block): in one pass over a
  * block of standard normals, find the points whose 3-vector leaves the ball |Z_J|^2 > limit and
  * scale every point by its sigma_J (numpy needs three passes: the squared norms, their indices and
- * the product). The norm is summed (x x + y y) + z z, as sampling._squared_norms sums it, and each
+ * the product). The norm is summed (x x + y y) + z z, as mesh.squared_norms sums it, and each
  * product is one rounding, so the flagged points and the scaled values are numpy's bit for bit.
  */
 #include <stdint.h>

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from core import native
-from core.sampling import Sampler, _squared_norms
+from core.mesh import squared_norms
+from core.sampling import Sampler
 
 pytestmark = pytest.mark.skipif(native.reject_kernel() is None, reason="no compiled kernels for this machine")
 
@@ -30,7 +31,7 @@ def test_the_pass_flags_the_points_outside_the_ball_and_scales_every_point():
     r2 = (Z[..., 0] * Z[..., 0] + Z[..., 1] * Z[..., 1]) + Z[..., 2] * Z[..., 2]
     want_idx = np.flatnonzero(r2 > limit)
     want = Z * sigma[None, :, None]
-    by_numpy = np.flatnonzero(_squared_norms(Z) > limit)                     # numpy's path sums the same way
+    by_numpy = np.flatnonzero(squared_norms(Z) > limit)                     # numpy's path sums the same way
     flat = np.empty(n * g, dtype=np.int64)
     count = native.reject_kernel()(n, g, Z.ctypes.data, sigma.ctypes.data, limit, flat.ctypes.data)
     np.testing.assert_array_equal(flat[:count], want_idx)
