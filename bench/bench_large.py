@@ -3,9 +3,9 @@ meshed to 1,000,000 and 2,000,000 vertices (binary STL), g = 24, Q = 10,000, K =
 
 Measured: wall time and the peak RSS of the whole run (a child process: resource RUSAGE_CHILDREN),
 the study's own timings (summary.json), and Blender's floor, which no study setting can remove: a
-child that imports the same STL, adds K shape keys and saves a copy of the file, as the run does.
-Saving evaluates the scene, and Blender's evaluated copy of the part's shape keys is a second
-K x V x 12 bytes. Targets: 1.5 GB at 1M, 3 GB at 2M; the run's peak is also given against the floor.
+child that imports the same STL, adds K shape keys (K x V x 12 bytes) and saves a copy of the file
+the way the run does, without evaluating the scene (pse_addon/saving.py). Targets: 1.5 GB at 1M,
+3 GB at 2M; the run's peak is also given against the floor.
 """
 
 import json
@@ -58,7 +58,11 @@ part.data.vertices.foreach_get("co", co)
 part.shape_key_add(name="Basis")
 for k in range(int(sys.argv[2])):
     part.shape_key_add(name=f"k{k}", from_mix=False).data.foreach_set("co", co)
-bpy.ops.wm.save_as_mainfile(filepath=sys.argv[3], copy=True, compress=True)
+import importlib.util
+spec = importlib.util.spec_from_file_location("saving", sys.argv[4])
+saving = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(saving)
+saving.save_copy_unevaluated(sys.argv[3])                  # as the run saves
 os._exit(0)
 """
 
@@ -75,7 +79,8 @@ def main():
                    str(ROOT / "presets" / "hinge_plate_six_sigma.toml"), "--mesh", "part.stl", "--no-render",
                    "--samples", "10000", "--variants", "50", "--allow-large", "--quiet"]
             seconds, rss = run_child([*cli, "--out", "study"], tmp)
-            _, floor = run_child([sys.executable, "-c", BLENDER_FLOOR, "part.stl", "50", "floor.blend"], tmp)
+            _, floor = run_child([sys.executable, "-c", BLENDER_FLOOR, "part.stl", "50", "floor.blend",
+                                  str(ROOT / "pse_addon" / "saving.py")], tmp)
             summary = json.loads((Path(tmp) / "study" / "summary.json").read_text())
             blend_mb = (Path(tmp) / "study" / "study.blend").stat().st_size / 2**20
         V = len(part.vertices)

@@ -14,12 +14,15 @@ from .bridge_mesh import collection_of
 
 def boundary_edges(me) -> np.ndarray:
     """Edges (E, 2) of ``me`` used by exactly one face: the part's outline and its holes."""
-    edge_of_loop = np.empty(len(me.loops), dtype=np.int64)
+    # int32, Blender's own index type: foreach_get then copies without a conversion buffer (at a
+    # million vertices the int64 arrays and their buffers were 0.2 GB).
+    edge_of_loop = np.empty(len(me.loops), dtype=np.int32)
     me.loops.foreach_get("edge_index", edge_of_loop)
-    faces_per_edge = np.bincount(edge_of_loop, minlength=len(me.edges))
-    ends = np.empty(len(me.edges) * 2, dtype=np.int64)
+    once = np.bincount(edge_of_loop, minlength=len(me.edges)) == 1
+    del edge_of_loop
+    ends = np.empty(len(me.edges) * 2, dtype=np.int32)
     me.edges.foreach_get("vertices", ends)
-    return ends.reshape(-1, 2)[faces_per_edge == 1]
+    return ends.reshape(-1, 2)[once].astype(np.int64)
 
 
 def write_ghost(part, show: bool = True):

@@ -24,7 +24,7 @@ def write_variants(part, lattice, env, W, displacements_mm, mm_per_unit, scene, 
     Parameters
     ----------
     W : ndarray or sparse (V, g)
-        Envelope weights of the part's vertices.
+        Envelope weights of the part's vertices, float64 or float32 (the keys are float32 either way).
     displacements_mm : ndarray (K, g, 3)
     restrained_mm : callable, optional
         ``restrained_mm(variants)`` gives the restrained displacement fields (k, V, 3), mm, of the
@@ -44,11 +44,20 @@ def write_variants(part, lattice, env, W, displacements_mm, mm_per_unit, scene, 
     rest = rest.reshape(-1, 3)
     # A few variants' offsets per product, (V, g) @ (g, k * 3): never all K at once in float64
     # (at a million vertices and K = 50 that would be 1.2 GB).
-    dP_all = np.asarray(displacements_mm, dtype=float) / mm_per_unit
+    # In W's precision: a float32 W times float64 moves would be upcast whole (V x g) first.
+    dP_all = (np.asarray(displacements_mm, dtype=float) / mm_per_unit).astype(W.dtype, copy=False)
     co = np.empty((n, 3), dtype=np.float32)
-    for sl in core.budget.variant_chunks(n, K, per_vertex=3):
+    chunks = core.budget.variant_chunks(n, K, per_vertex=3)
+    # One buffer for every chunk's offsets: a new array per chunk left a hole in the heap beside each
+    # key Blender allocated in it (0.3 GB at a million vertices and K = 50).
+    dense = isinstance(W, np.ndarray)
+    buf = np.empty(n * 3 * (chunks[0].stop - chunks[0].start), dtype=dP_all.dtype) if dense and K else None
+    for sl in chunks:
         dP = dP_all[sl].transpose(1, 0, 2).reshape(env.g, -1)
-        offsets = np.asarray(W @ dP).reshape(n, -1, 3)
+        if dense:
+            offsets = np.matmul(W, dP, out=buf[:n * dP.shape[1]].reshape(n, -1)).reshape(n, -1, 3)
+        else:
+            offsets = np.asarray(W @ dP).reshape(n, -1, 3)
         for i, q in enumerate(range(sl.start, sl.stop)):
             kb = part.shape_key_add(name=names.SHAPE_KEY.format(q + 1), from_mix=False)
             kb.relative_key = basis

@@ -18,11 +18,16 @@ SEQUENTIAL = [(0.0, (0.18, 0.09, 0.33, 1.0)), (0.25, (0.13, 0.37, 0.56, 1.0)),
 
 
 def apply(stops, x) -> np.ndarray:
-    """Colours (N, 4) of values ``x`` in [0, 1] (clipped), linear between stops."""
+    """Colours (N, 4), float32 (what Blender stores), of values ``x`` in [0, 1] (clipped), linear
+    between stops. Each channel goes straight into the output: a stack of four float64 channels was
+    0.1 GB at a million vertices."""
     x = np.clip(np.nan_to_num(np.asarray(x, dtype=float), nan=0.0), 0.0, 1.0)
     pos = np.array([p for p, _ in stops])
     col = np.array([c for _, c in stops])
-    return np.stack([np.interp(x, pos, col[:, i]) for i in range(4)], axis=-1)
+    out = np.empty(x.shape + (4,), dtype=np.float32)
+    for i in range(4):
+        out[..., i] = np.interp(x, pos, col[:, i])
+    return out
 
 
 def deviation_colors(ratio) -> np.ndarray:

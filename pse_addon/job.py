@@ -22,7 +22,7 @@ from pathlib import Path
 import bpy
 
 from .. import core
-from . import bridge_mesh, cae, importers, job_tools, render, report, runner, units
+from . import bridge_mesh, cae, importers, job_tools, render, report, runner, saving, units
 
 from .job_output import _OUTPUT, EXIT_INTERNAL, EXIT_OK, EXIT_USAGE, _Bar, say
 
@@ -204,34 +204,35 @@ def _run(args, t0) -> int:
         mates = _load_mates(cfg, args, scene)
         compliant = {"ccx": args.ccx, "keep": tmp / "ccx",
                      "deck_material": cae.deck_material(args.mesh) if args.mesh else None}
-        result, notes = runner.generate_variants(bpy.context, part, cfg, progress, allow_large=args.allow_large,
-                                                 mates=mates, compliant=compliant, exaggerate=exaggerate,
-                                                 threads=args.threads)
+        inputs = runner.study_inputs(bpy.context, part, cfg, allow_large=args.allow_large, mates=mates,
+                                     compliant=compliant, threads=args.threads)
+        result = runner.compute_study(inputs, progress)
+        labels = _pattern_labels(result)         # the last use of the weights here: apply_study drops them
+        result, notes = runner.apply_study(bpy.context, part, inputs, result, exaggerate, release_weights=True)
         say(f"  display: deformation x {result.display['exaggeration']:g}"
             f"{' (auto)' if exaggerate == 'auto' else ''}")
         bundle = result.bundle()
         _record_deck(args, part, scene, bundle, tmp)
         bundle.write_files(tmp)
+        core.memory.release_free_memory()        # the bundle's buffers, before the report's plots
         images = {}
         if not args.no_render:
             images = _render(args, scene, part, result, tmp)
-        extras = {"labels": _pattern_labels(result)}
+        extras = {"labels": labels}
         if args.sweep:
             say("  resolution sweep")
             extras["sweep"] = _sweep_rows(cfg, result.vertices, result.normals, result.limits)
             extras["sweep_plot"] = report.sweep_plot(extras["sweep"], tmp / "sweep.png")
         say("  report")
         report.write_report(tmp / "report.html", bundle.summary, bundle, images, extras)
-        # Saving evaluates the scene, and Blender's evaluated copy of the part's shape keys is as large
-        # as the keys (0.6 GB at a million vertices and K = 50): the study's arrays, all written by
-        # now, are dropped first to leave that copy room.
+        # The study's arrays, all written by now, are dropped before Blender writes the file; the
+        # save does not evaluate the scene, which would copy every shape key (see saving.py).
         s = bundle.summary
         del result, bundle, extras
         core.memory.release_free_memory()
-        scene.frame_current = 1                  # the file opens on variant 1 (the save evaluates it)
+        scene.frame_current = 1                  # the file opens on variant 1
         with contextlib.redirect_stdout(io.StringIO()) if not args.verbose else contextlib.nullcontext():
-            bpy.ops.wm.save_as_mainfile(filepath=str(tmp / "study.blend"), copy=True, check_existing=False,
-                                        compress=True)
+            saving.save_copy_unevaluated(tmp / "study.blend")
         for leftover in tmp.glob("*.blend1"):
             leftover.unlink()
     y = s["yield"]

@@ -159,8 +159,13 @@ def generate_variants(context, part, cfg, progress=None, allow_large=False, mate
     return apply_study(context, part, inputs, result, exaggerate)
 
 
-def apply_study(context, part, inputs: StudyInputs, result, exaggerate="auto"):
-    """Write a computed study into the scene (main thread). Returns (result, notes)."""
+def apply_study(context, part, inputs: StudyInputs, result, exaggerate="auto", release_weights=False):
+    """Write a computed study into the scene (main thread). Returns (result, notes).
+
+    ``release_weights``: drop the study's W (V x g float64, 0.2 GB at a million vertices, g = 24;
+    ``result.weights`` becomes None) and write the shape keys from a float32 copy, so that W is not
+    held beside the keys and the heat maps (the command line, which needs W no further). A
+    restrained study keeps it: its bundle's restrained deviations are made from W."""
     geo, cfg = inputs.geo, inputs.cfg
     W = result.weights
     lim = result.limits
@@ -183,7 +188,15 @@ def apply_study(context, part, inputs: StudyInputs, result, exaggerate="auto"):
     bridge_zones.write_zones(part, env.control_points(), result.radii, result.zones.frozen, mm)
     notes = []
     _influence_groups(part, W, env.counts, notes)
+    if release_weights and result.reference.sensitivity is None:
+        # The keys are float32: a float32 W gives them the same coordinates (its rounding, 6e-8 of a
+        # move, lies far below a float32 coordinate's) in half the memory while they are written.
+        W = W.astype(np.float32)
+        result.weights = None
+        core.memory.release_free_memory()
     bridge_variants.write_variants(part, lattice, env, W, result.displacements, mm, context.scene, restrained)
+    del W
+    core.memory.release_free_memory()        # the keys' offsets, before the heat maps
     _write_markers(part, cfg, result, mm)
     bridge_ghost.write_ghost(part, part.pse.show_ghost)
     mc = result.mc
@@ -212,6 +225,7 @@ def apply_study(context, part, inputs: StudyInputs, result, exaggerate="auto"):
     s.has_zones = s.has_variants = True
     s.heatmap = "DEVIATION"
     _vertex_color_shading(context)
+    core.memory.release_free_memory()        # the ghost's and the heat maps' transients
     return result, geo.notes + result.messages + notes
 
 

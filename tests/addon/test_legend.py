@@ -153,3 +153,17 @@ def test_a_users_object_named_like_the_camera_is_left_alone(scene, part):
     again = render.setup_turntable(scene, part, frames=2, resolution=(64, 48))   # its own: replaced
     assert again.name == render.CAMERA and "my_camera" in bpy.data.objects
     assert sum(1 for o in bpy.data.objects if o.name.startswith(render.CAMERA)) == 1
+
+
+def test_colour_map_is_the_piecewise_linear_ramp_in_float32():
+    x = np.array([-0.5, 0.0, 0.1, 0.25, 0.3, 0.49, 0.5, 0.77, 1.0, 1.7, np.nan])
+    got = colormaps.apply(colormaps.DIVERGING, x)
+    assert got.dtype == np.float32 and got.shape == (len(x), 4)
+    expect = []
+    for v in np.clip(np.nan_to_num(x, nan=0.0), 0.0, 1.0):   # plain formula: the stop pair around v
+        (p0, c0), (p1, c1) = next((a, b) for a, b in zip(colormaps.DIVERGING, colormaps.DIVERGING[1:])
+                                  if a[0] <= v <= b[0])
+        w = (v - p0) / (p1 - p0)
+        expect.append((1 - w) * np.array(c0) + w * np.array(c1))
+    np.testing.assert_allclose(got, expect, rtol=0, atol=1e-7)
+    assert colormaps.apply(colormaps.SEQUENTIAL, np.zeros((2, 3))).shape == (2, 3, 4)
