@@ -3,7 +3,8 @@
 #                   build the extension zips, run every test on 5.0 and the add-on tests on 4.2 and 4.5
 #   make demo       set up .venv and run the main study on the built-in demo part into out/demo/
 #   make extension  download the scipy wheels and build the per-platform zips into dist/
-#   make native     compile the Monte Carlo's tile fold (core/native/fold.c) for every platform
+#   make native     compile the kernels in core/native/ (the Monte Carlo's tiles, W, the mesh checks,
+#                   the sampler) for every platform
 #   make bench      run the benchmarks in bench/ (results as JSON in bench/results/)
 PYTHON ?= python3.11
 VENV   := .venv

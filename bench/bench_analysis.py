@@ -7,8 +7,10 @@ measured in the same process and interleaved with the analysis (best of three ea
 (b) tiles of 1024 samples x 2048 vertices or x the analysis's block (512), one thread per core,
 products only. Like the floor, which is given A, the analysis is given its tile plan (the scaled
 blocks of A), as a study builds it once for all its analyses; the plan's build is timed apart and the
-ratio with it is written too. The same analysis with numpy's four-pass fold (``PSE_NATIVE=0``) is
-timed beside it. Target: the analysis within 1.2x of the floor. Peak RSS is read per case (each
+ratio with it is written too. The analysis takes the fused kernel where it runs (the tiles computed
+and folded in registers, ``core/native/gemm_fold.c``); beside it are timed the same analysis with
+numpy's GEMM and the compiled one-pass fold (the fused kernel held out), and with numpy's GEMM and
+its four-pass fold (``PSE_NATIVE=0``). Target: the analysis within 1.2x of the floor. Peak RSS is read per case (each
 runs in a fresh process) and must stay flat in Q.
 """
 
@@ -58,7 +60,7 @@ def floor_tiles(A, X, workers, chunk=1024, block=2048):
 
 
 def child(case: str, Q: int) -> dict:
-    from core import Envelope, Tolerance, deformation_matrix, solve_radii, threads
+    from core import Envelope, Tolerance, deformation_matrix, solve_radii, threads, tile_kernel
     from core.analysis import monte_carlo
     from core.mc_tiles import DENSE_BLOCK, TilePlan, worker_count
     from core.sampling import Sampler
@@ -76,7 +78,7 @@ def child(case: str, Q: int) -> dict:
     X = np.ascontiguousarray(Sampler(radii, truncate=False, seed=0).draw(Q).reshape(Q, -1), dtype=np.float32)
     workers = worker_count(10**6)
     rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    t_whole = t_tiles = t_tiles_block = best = t_plan = t_numpy = float("inf")
+    t_whole = t_tiles = t_tiles_block = best = t_plan = t_numpy = t_unfused = float("inf")
     main_case = Q == 10_000
     for _ in range(3):                      # interleaved, best of three: the machine is noisy
         t_whole = min(t_whole, floor_whole(A, X))
@@ -90,21 +92,36 @@ def child(case: str, Q: int) -> dict:
         mc = monte_carlo(W, N, lim, Sampler(radii, truncate=False, seed=0), Q, keep=50, plan=plan)
         best = min(best, time.perf_counter() - t0)
         if main_case:
+            setting = os.environ.get("PSE_NATIVE")
             os.environ["PSE_NATIVE"] = "0"
             t0 = time.perf_counter()
             mc_numpy = monte_carlo(W, N, lim, Sampler(radii, truncate=False, seed=0), Q, keep=50, plan=plan)
             t_numpy = min(t_numpy, time.perf_counter() - t0)
-            del os.environ["PSE_NATIVE"]
+            if setting is None:
+                del os.environ["PSE_NATIVE"]
+            else:
+                os.environ["PSE_NATIVE"] = setting
+            fused_max, tile_kernel.FUSED_MAX_K = tile_kernel.FUSED_MAX_K, 0
+            t0 = time.perf_counter()
+            mc_unfused = monte_carlo(W, N, lim, Sampler(radii, truncate=False, seed=0), Q, keep=50, plan=plan)
+            t_unfused = min(t_unfused, time.perf_counter() - t0)
+            tile_kernel.FUSED_MAX_K = fused_max
             assert mc_numpy.compute["fold"].startswith("numpy") and mc.compute["fold"].startswith("native")
-            assert (mc_numpy.rho == mc.rho).all() and (mc_numpy.dev_max == mc.dev_max).all()
-            del mc_numpy
+            assert mc_unfused.compute["tiles"] == "numpy's GEMM, then the fold"
+            # the one-pass fold gives numpy's bits; the fused tiles sum in their own order
+            assert (mc_numpy.rho == mc_unfused.rho).all() and (mc_numpy.dev_max == mc_unfused.dev_max).all()
+            assert np.allclose(mc.rho, mc_numpy.rho, rtol=1e-5, atol=0)
+            del mc_numpy, mc_unfused
     floor = min(t_whole, t_tiles, t_tiles_block)
     return {"case": case, "Q": Q, "V": V_count, "g": env.g, "threads": workers, "fold": mc.compute["fold"],
+            "tiles": mc.compute["tiles"],
             "analysis_s": best, "plan_s": t_plan, "floor_gemm_s": floor, "floor_whole_gemm_s": t_whole,
             "floor_tiled_gemm_s": t_tiles, f"floor_tiled_{DENSE_BLOCK}_gemm_s": t_tiles_block,
             "analysis_over_floor": best / floor, "analysis_with_plan_over_floor": (best + t_plan) / floor,
             "analysis_numpy_fold_s": t_numpy if main_case else None,
             "numpy_fold_over_floor": t_numpy / floor if main_case else None, "target_ratio": 1.2,
+            "analysis_unfused_s": t_unfused if main_case else None,
+            "unfused_over_floor": t_unfused / floor if main_case else None,
             "yield": mc.yield_, "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
             "rss_before_analysis_mb": rss_before, "blas_threads": threads.blas_threads()}
 
@@ -113,11 +130,17 @@ def main():
     if len(sys.argv) > 2 and sys.argv[1] == "--child":
         print(json.dumps(child(sys.argv[2], int(sys.argv[3]))))
         return
+    from core import native
     runs = []
-    for case, Q in (("100k_g64", 10_000), ("1M_g24", 10_000), ("100k_g64", 2_000), ("100k_g64", 30_000)):
-        out = subprocess.run([sys.executable, __file__, "--child", case, str(Q)],
+    cases = [("100k_g64", 10_000, None), ("1M_g24", 10_000, None), ("100k_g64", 2_000, None),
+             ("100k_g64", 30_000, None)]
+    if native._has_avx512():
+        # What a CPU without AVX-512 gets (most desktops): numpy's BLAS and the kernels held to AVX2.
+        cases.append(("1M_g24", 10_000, {"OPENBLAS_CORETYPE": "Haswell", "PSE_NATIVE": "avx2"}))
+    for case, Q, env in cases:
+        out = subprocess.run([sys.executable, __file__, "--child", case, str(Q)], env={**os.environ, **(env or {})},
                              capture_output=True, text=True, check=True)
-        runs.append(json.loads(out.stdout.strip().splitlines()[-1]))
+        runs.append({**json.loads(out.stdout.strip().splitlines()[-1]), "env": env})
         print(runs[-1], flush=True)
     rss = {r["Q"]: r["peak_rss_mb"] - r["rss_before_analysis_mb"] for r in runs if r["case"] == "100k_g64"}
     write("analysis", {"runs": runs, "analysis_rss_growth_2k_to_30k_mb": rss[30_000] - rss[2_000]})

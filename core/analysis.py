@@ -195,7 +195,8 @@ def monte_carlo(W, normals, limits, sampler, samples: int, keep: int = 0, chunk:
             done += q
 
     if scheduler is None:
-        compute = {"scheduler": None, "threads": worker_count(len(plan.blocks)), "fold": native.describe()}
+        compute = {"scheduler": None, "threads": worker_count(len(plan.blocks)), "fold": native.describe(),
+                   "tiles": plan.tiles()}
         with plan.running(chunk) as run:
             for start, X32 in chunks():
                 rho[start:start + len(X32)] = run(X32, totals)

@@ -9,6 +9,8 @@ single-process run's, whatever the number of workers or the order tasks finish i
 
 The workers' code is :mod:`core.tile_kernel`, sent by value: they need numpy and scipy, not this
 package (its import name differs between the command line, Blender and a plain ``import core``).
+The compiled libraries go with the plan (:mod:`core.native.loader`, by value, and their bytes): a
+worker without this package opens the one its CPU runs, so its results are the client's bits.
 """
 
 from __future__ import annotations
@@ -17,7 +19,8 @@ import itertools
 
 import numpy as np
 
-from . import tile_kernel
+from . import native, tile_kernel
+from .native import loader
 from .mc_tiles import TilePlan, Totals
 
 __all__ = ["SchedulerError", "reduce_on_cluster", "client_for", "check_address"]
@@ -94,16 +97,23 @@ def reduce_on_cluster(address, plan: TilePlan, chunks, samples: int, rho: np.nda
     client = client_for(address)
     n_workers = len(client.scheduler_info()["workers"])
     cloudpickle.register_pickle_by_value(tile_kernel)
+    cloudpickle.register_pickle_by_value(loader)
     # dask tries the standard pickle first, which would name our module for the worker to import; a
     # lambda cannot be pickled so, and cloudpickle then sends it and the kernel by value.
     task = lambda plan_data, X32, chunk, kernel=tile_kernel.reduce_group: kernel(plan_data, X32, chunk)  # noqa: E731
     # The blocks go to every worker once per plan (a study's analyses share one plan); the future
     # lives with the plan, and the workers drop the data when the plan is gone.
+    # With them go the compiled libraries: a worker that cannot import this package opens them
+    # instead of computing with numpy, so its tiles are the client's bits (tile_kernel.worker_library).
+    # (The installer in a lambda, as the task below: pickle would name its module.)
+    libraries = (lambda packed, install=loader.install: install(packed), native.packed())  # noqa: E731
     sent = plan.__dict__.setdefault("_scattered", {})
     plan_future = sent.get(address)
     if plan_future is None or plan_future.status != "finished":
-        plan_future = sent[address] = client.scatter([plan.data], broadcast=True, hash=False)[0]  # list: one future
-    folds = sorted(set(client.run(lambda kernel=tile_kernel.worker_fold: kernel()).values()))
+        shipped = {**plan.data, "native": libraries}
+        plan_future = sent[address] = client.scatter([shipped], broadcast=True, hash=False)[0]  # list: one future
+    folds = sorted(set(client.run(lambda libs, kernel=tile_kernel.worker_fold: kernel({"native": libs}),
+                                  libraries).values()))
     pending = {}
     done_samples = tasks = 0
     chunk = None

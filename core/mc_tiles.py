@@ -128,9 +128,10 @@ class TilePlan:
         """A reducer ``run(X32, totals) -> rho`` with its threads and tile buffers set up once.
 
         The samples are taken ``chunk`` at a time. Each worker thread owns every w-th vertex block:
-        it multiplies its tile and reduces it while the tile is still in its core's cache (numpy
-        releases the GIL in both); BLAS runs one thread per worker, so the cores share products and
-        reductions alike.
+        the compiled fused kernel computes its tile and folds it in registers
+        (:mod:`core.tile_kernel`), or numpy multiplies the tile and the fold reduces it while it is
+        still in the core's cache (both release the GIL); BLAS runs one thread per worker, so the
+        cores share products and reductions alike.
         """
         chunk = max(1, int(chunk))
         n_blocks = len(self.blocks)
@@ -139,10 +140,14 @@ class TilePlan:
 
         data = self.data
         arrays = None
-        kernel = native.fold_kernel()
+        kernel, fused = native.fold_kernel(), native.gemm_fold_kernel()
+        if not tile_kernel.uses_fused(data, fused):
+            fused = None
+        works = [None if fused is None else tile_kernel.fused_work(fused, chunk, 3 * self.g) for _ in range(workers)]
 
         def tiles(w, X):
-            return tile_kernel.rho_of_blocks(data, X, arrays, bufs[w], first=w, step=workers, kernel=kernel)
+            return tile_kernel.rho_of_blocks(data, X, arrays, bufs[w], first=w, step=workers, kernel=kernel,
+                                             fused=fused, work=works[w])
 
         with ExitStack() as stack:
             pool = None
@@ -161,6 +166,13 @@ class TilePlan:
                 return rho
 
             yield run
+
+    def tiles(self) -> str:
+        """How this process computes the dense tiles: ``fused (pse_gemm_fold)`` or ``numpy's GEMM,
+        then the fold``."""
+        fused = native.gemm_fold_kernel()
+        dense = any(not sp.issparse(A) for A in self.A_blocks)
+        return "fused (pse_gemm_fold)" if dense and tile_kernel.uses_fused(self.data, fused) else "numpy's GEMM, then the fold"
 
     def variance(self, cov_x: np.ndarray) -> np.ndarray:
         """``a_v^T C a_v`` per vertex (V,), mm^2, from the float32 blocks (relative precision ~1e-6)."""

@@ -1,6 +1,7 @@
 """Build the compiled kernels for every platform of the extension: ``make native``.
 
-Cross-compiles ``core/native/fold.c`` (the Monte Carlo's tile fold), ``basis.c`` (the dense Bezier
+Cross-compiles ``core/native/gemm_fold.c`` (the Monte Carlo's tiles, computed and folded in
+registers), ``fold.c`` (the fold of a tile in memory), ``basis.c`` (the dense Bezier
 weights), ``mesh.c`` (the mesh's area vectors and orientation check) and ``sampling.c`` (the truncated
 Gaussian's rejection pass) into one library per instruction set with zig's C compiler (the
 ``ziglang`` wheel from PyPI, in ``requirements.txt``) into ``core/native/lib/<platform>/``. The
@@ -11,9 +12,12 @@ Up-to-date libraries are kept.
 platform       library                     instruction set
 =============  ==========================  ==========================================
 linux-x64      pse_native.so               x86-64-v2 (SSE4.2, Blender 4.2's minimum)
-               pse_native_avx2.so          x86-64-v2 + AVX2 (taken when the CPU has it)
-windows-x64    pse_native.dll, _avx2.dll   the same
-macos-x64      pse_native.dylib, _avx2     the same
+               pse_native_avx2.so          x86-64-v2 + AVX2 + FMA (taken when the CPU has them)
+               pse_native_avx512.so        the same + AVX-512F (taken before AVX2 when it runs)
+windows-x64    pse_native.dll, _avx2.dll,  the same
+               _avx512.dll
+macos-x64      pse_native.dylib, _avx2,    the same
+               _avx512
 macos-arm64    pse_native.dylib            Apple M1 (NEON)
 =============  ==========================  ==========================================
 """
@@ -26,24 +30,29 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-SOURCES = [ROOT / "core" / "native" / name for name in ("fold.c", "mesh.c", "basis.c", "sampling.c")]
+SOURCES = [ROOT / "core" / "native" / name for name in ("fold.c", "gemm_fold.c", "mesh.c", "basis.c", "sampling.c")]
+HEADERS = [ROOT / "core" / "native" / "simd.h"]
 LIB = ROOT / "core" / "native" / "lib"
 X64 = ["-mcpu=x86_64_v2"]
-AVX2 = X64 + ["-mavx2"]
+AVX2 = X64 + ["-mavx2", "-mfma"]
+AVX512 = AVX2 + ["-mavx512f"]
 #: (platform, zig target, file name, flags). Every target's link refuses an undefined symbol (Windows
 #: and macOS by default, Linux by -z defs): a loop the compiler turned into memset would otherwise
 #: only fail when loaded.
 TARGETS = [
     ("linux-x64", "x86_64-linux-gnu", "pse_native.so", X64 + ["-fPIC", "-Wl,-z,defs"]),
     ("linux-x64", "x86_64-linux-gnu", "pse_native_avx2.so", AVX2 + ["-fPIC", "-Wl,-z,defs"]),
+    ("linux-x64", "x86_64-linux-gnu", "pse_native_avx512.so", AVX512 + ["-fPIC", "-Wl,-z,defs"]),
     ("windows-x64", "x86_64-windows-gnu", "pse_native.dll", X64),
     ("windows-x64", "x86_64-windows-gnu", "pse_native_avx2.dll", AVX2),
+    ("windows-x64", "x86_64-windows-gnu", "pse_native_avx512.dll", AVX512),
     ("macos-x64", "x86_64-macos", "pse_native.dylib", X64),
     ("macos-x64", "x86_64-macos", "pse_native_avx2.dylib", AVX2),
+    ("macos-x64", "x86_64-macos", "pse_native_avx512.dylib", AVX512),
     ("macos-arm64", "aarch64-macos", "pse_native.dylib", ["-mcpu=apple_m1"]),
 ]
-# No fast-math and no fused multiply-adds: the products must round as numpy's do (the fold's
-# results are bit-identical).
+# No fast-math and no fused multiply-adds the code does not ask for: the products must round as
+# numpy's do (the fold's results are bit-identical); gemm_fold.c's intrinsics fuse on purpose.
 # No errno either: square roots are then the instruction, correctly rounded as numpy's.
 COMMON = ["-O3", "-shared", "-nostdlib", "-fno-sanitize=all", "-ffp-contract=off", "-fno-math-errno"]
 
@@ -53,7 +62,7 @@ def outputs() -> list[Path]:
 
 
 def up_to_date() -> bool:
-    newest = max([p.stat().st_mtime for p in SOURCES] + [Path(__file__).stat().st_mtime])
+    newest = max([p.stat().st_mtime for p in SOURCES + HEADERS] + [Path(__file__).stat().st_mtime])
     return all(p.is_file() and p.stat().st_mtime >= newest for p in outputs())
 
 

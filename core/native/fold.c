@@ -10,75 +10,18 @@
  * of the extension by tools/build_native.py. Compiled without fast-math: the products d * w round
  * in IEEE single precision, as numpy's do.
  */
-#include <stdint.h>
-#define __MM_MALLOC_H /* immintrin.h without its malloc helpers: there is no C library here */
+#include "simd.h"
 
 #if defined(_WIN32)
-#define EXPORT __declspec(dllexport)
 /* linked without a C runtime: the DLL's entry point (for the whole library) does nothing */
 int __stdcall DllMainCRTStartup(void *module, unsigned long reason, void *reserved)
 {
     (void)module; (void)reason; (void)reserved;
     return 1;
 }
-#else
-#define EXPORT __attribute__((visibility("default")))
 #endif
 
-#define BIG 3.402823466e38f
-#if defined(__AVX512F__)
-#include <immintrin.h>
-typedef __m512 vf;
-#define VW 16
-#define VLOAD _mm512_loadu_ps
-#define VSTORE _mm512_storeu_ps
-#define VMAX _mm512_max_ps
-#define VMIN _mm512_min_ps
-#define VMUL _mm512_mul_ps
-#define VSET _mm512_set1_ps
-#elif defined(__AVX2__)
-#include <immintrin.h>
-typedef __m256 vf;
-#define VW 8
-#define VLOAD _mm256_loadu_ps
-#define VSTORE _mm256_storeu_ps
-#define VMAX _mm256_max_ps
-#define VMIN _mm256_min_ps
-#define VMUL _mm256_mul_ps
-#define VSET _mm256_set1_ps
-#elif defined(__SSE2__)
-#include <immintrin.h>
-typedef __m128 vf;
-#define VW 4
-#define VLOAD _mm_loadu_ps
-#define VSTORE _mm_storeu_ps
-#define VMAX _mm_max_ps
-#define VMIN _mm_min_ps
-#define VMUL _mm_mul_ps
-#define VSET _mm_set1_ps
-#elif defined(__ARM_NEON)
-#include <arm_neon.h>
-typedef float32x4_t vf;
-#define VW 4
-#define VLOAD vld1q_f32
-#define VSTORE vst1q_f32
-#define VMAX vmaxq_f32
-#define VMIN vminq_f32
-#define VMUL vmulq_f32
-#define VSET vdupq_n_f32
-#else /* plain C */
-typedef float vf;
-#define VW 1
-static inline vf VLOAD(const float *p) { return *p; }
-static inline void VSTORE(float *p, vf v) { *p = v; }
-static inline vf VMAX(vf a, vf b) { return a > b ? a : b; }
-static inline vf VMIN(vf a, vf b) { return a < b ? a : b; }
-static inline vf VMUL(vf a, vf b) { return a * b; }
-static inline vf VSET(float a) { return a; }
-#endif
 #define ROWS 4 /* samples per step: vmax, vmin and the weights are loaded once for four rows */
-static inline float mx(float a, float b) { return a > b ? a : b; }
-static inline float mn(float a, float b) { return a < b ? a : b; }
 static inline float hmax(vf v) { float t[VW]; VSTORE(t, v); float m = t[0]; for (int l = 1; l < VW; l++) m = mx(m, t[l]); return m; }
 static inline float hmin(vf v) { float t[VW]; VSTORE(t, v); float m = t[0]; for (int l = 1; l < VW; l++) m = mn(m, t[l]); return m; }
 

@@ -51,7 +51,6 @@ def test_zips_hold_only_what_the_extension_needs():
         assert any(w.startswith("meshio-") for w in wheels)
         # the compiled tile fold of every platform (tiny; only wheels are split by platform)
         libs = sorted(n for n in names if n.startswith("core/native/lib/"))
-        assert libs == ["core/native/lib/linux-x64/pse_native.so", "core/native/lib/linux-x64/pse_native_avx2.so",
-                        "core/native/lib/macos-arm64/pse_native.dylib", "core/native/lib/macos-x64/pse_native.dylib",
-                        "core/native/lib/macos-x64/pse_native_avx2.dylib", "core/native/lib/windows-x64/pse_native.dll",
-                        "core/native/lib/windows-x64/pse_native_avx2.dll"], (z.name, libs)
+        x64 = [f"core/native/lib/{plat}/pse_native{wide}.{ext}" for plat, ext in
+               (("linux-x64", "so"), ("macos-x64", "dylib"), ("windows-x64", "dll")) for wide in ("", "_avx2", "_avx512")]
+        assert libs == sorted(x64 + ["core/native/lib/macos-arm64/pse_native.dylib"]), (z.name, libs)

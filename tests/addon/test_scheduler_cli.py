@@ -74,6 +74,9 @@ def test_run_on_the_cluster_equals_the_local_run(cluster, tmp_path):
     b = json.loads((tmp_path / "remote" / "summary.json").read_text())
     assert b["compute"]["scheduler"] == cluster and b["compute"]["workers"] == 1
     assert a["compute"]["scheduler"] is None
+    # the worker cannot import this package: it runs the libraries the client sent, the same bits
+    if a["compute"]["fold"].startswith("native ("):
+        assert b["compute"]["fold"] == [a["compute"]["fold"][:-1] + ", sent by the client)"], b["compute"]["fold"]
     for key in ("yield", "rho", "deviation_mm", "risk", "eta_table", "zones"):
         assert a[key] == b[key], key
     za, zb = np.load(tmp_path / "local" / "study.npz"), np.load(tmp_path / "remote" / "study.npz")
