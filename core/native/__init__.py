@@ -42,8 +42,10 @@ def library_path() -> Path | None:
     return loader.choose(LIB_DIR, PLATFORM)
 
 
+@functools.lru_cache(maxsize=None)
 def packed() -> dict:
-    """Every platform's libraries as bytes, for machines without this package (:func:`loader.install`)."""
+    """Every platform's libraries as bytes, for machines without this package (:func:`loader.install`);
+    read once a process (a study sends them with each of its Monte Carlos)."""
     return loader.pack(LIB_DIR)
 
 

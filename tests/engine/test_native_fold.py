@@ -281,8 +281,7 @@ def test_the_fused_tiles_give_the_same_bits_for_any_chunks_blocks_and_threads(li
     if library == native.library_path():
         plan, _ = plan_for(V, np.random.default_rng(3), False, "block", g=g)
         for workers in (1, 2):
-            totals = tile_kernel.empty_totals(V)
-            t = Totals(*totals)
+            t = Totals.empty(V)
             with plan.running(chunk=20, workers=workers) as run:
                 rho = run(X, t)
             assert np.array_equal(rho, rho0) and all(np.array_equal(a, b) for a, b in zip(t.arrays(), tot0))
