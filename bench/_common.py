@@ -26,6 +26,20 @@ def best_time(fn, repeat=7, number=1) -> float:
     return best
 
 
+def best_times(fns: dict, rounds=15, number=1) -> dict:
+    """Best wall time of each ``fn()`` of ``fns`` ({name: fn}), seconds per call, timed in turn
+    round after round (interleaved, so that a slow spell of this noisy machine falls on all of them
+    rather than on one)."""
+    best = dict.fromkeys(fns, float("inf"))
+    for _ in range(rounds):
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            for _ in range(number):
+                fn()
+            best[name] = min(best[name], (time.perf_counter() - t0) / number)
+    return best
+
+
 def write(name: str, data: dict) -> Path:
     """Write ``bench/results/<name>.json`` and print it."""
     import numpy as np

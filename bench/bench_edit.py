@@ -1,6 +1,6 @@
 """Edit Control Net, live update (issue 12, part 5): a 100,000-vertex part with g = 64 (4 x 4 x 4
 Bezier), one lattice point moved per update, against the bare ``W @ dP`` of the same shapes (the
-floor, same run).
+floor, same run, interleaved).
 
 Measured: the update itself (lattice points -> dP -> the edited shape key, deviations, rho, the heat
 map colours and the zone spheres) and the round trip a script sees (``co_deform``, then a depsgraph
@@ -16,7 +16,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "addon"))
 import blender_env  # noqa: E402  (isolated user folder, then bpy)
 
-from _common import best_time, write  # noqa: E402
+from _common import best_times, write  # noqa: E402
 
 
 def main():
@@ -55,9 +55,8 @@ def main():
     round_trip()
     W = session.weights
     dP = rng.normal(scale=0.3, size=(g, 3))
-    floor = best_time(lambda: W @ dP, repeat=15)
-    t_update = best_time(update_only, repeat=15)
-    t_trip = best_time(round_trip, repeat=15)
+    t = best_times({"floor": lambda: W @ dP, "update": update_only, "trip": round_trip}, rounds=15)
+    floor, t_update, t_trip = t["floor"], t["update"], t["trip"]
     assert session.displacements is not None
     bpy.ops.pse.edit_end(keep=False)
     write("edit_net", {"vertices": len(geo.vertices), "g": g, "floor_W_at_dP_s": floor,

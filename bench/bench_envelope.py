@@ -16,7 +16,7 @@ import time
 import numpy as np
 from scipy import special
 
-from _common import best_time, write
+from _common import best_times, write
 from core.envelope import Envelope
 
 CASES = [(100_000, (4, 3, 2)), (100_000, (4, 4, 4)), (100_000, (8, 8, 8)),
@@ -86,8 +86,8 @@ def main():
     env = Envelope.around(pts, counts=(4, 4, 4), padding=0.02)
     W = env.weights(pts)
     dP = rng.normal(size=(env.g, 3))
-    t_bare = best_time(lambda: W @ dP, repeat=15, number=5)
-    t_variant = best_time(lambda: env.deform(pts, dP, weights=W), repeat=15, number=5)
+    t = best_times({"bare": lambda: W @ dP, "variant": lambda: env.deform(pts, dP, weights=W)}, rounds=15, number=5)
+    t_bare, t_variant = t["bare"], t["variant"]
     write("envelope", {"runs": runs, "variant": {"points": 100_000, "g": 64, "bare_product_s": t_bare,
                                                  "variant_s": t_variant, "variant_over_bare": t_variant / t_bare,
                                                  "target_variant_over_bare": 1.2}})

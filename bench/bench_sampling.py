@@ -1,12 +1,13 @@
 """Sampling cost (issue 17, item 1): exact truncated-Gaussian displacements (rejection, the default
 without correlation) and the copula path (quantiles of the chi distribution, used with spatial
-correlation), against a plain standard-normal draw of the same shape (the floor, same run).
+correlation), against a plain standard-normal draw of the same shape (the floor, same run, interleaved,
+best of 21).
 Q = 10,000, g = 64. Target: truncated sampling within 1.3x of the plain draw.
 """
 
 import numpy as np
 
-from _common import best_time, write
+from _common import best_time, best_times, write
 
 
 def main():
@@ -35,9 +36,9 @@ def main():
         Sampler(radii, eta=3.0, truncate=True, seed=1, correlation=C).draw(Q)
 
     assert not quantile._reject
-    floor = best_time(plain, repeat=7)
-    t_rej = best_time(truncated, repeat=7)
-    t_chunks = best_time(truncated_chunks, repeat=7) * Q / (1024 * (Q // 1024 + 1))
+    t = best_times({"plain": plain, "truncated": truncated, "chunks": truncated_chunks}, rounds=21)
+    floor, t_rej = t["plain"], t["truncated"]
+    t_chunks = t["chunks"] * Q / (1024 * (Q // 1024 + 1))
     t_q = best_time(quantiles, repeat=5)
     write("sampling", {"g": g, "Q": Q, "floor_standard_normal_s": floor, "truncated_rejection_s": t_rej,
                        "rejection_over_floor": t_rej / floor, "rejection_in_chunks_over_floor": t_chunks / floor,

@@ -211,36 +211,43 @@ class Sampler:
         rng = self.stream(b)
         shape = (self.block_size, self.g, 3)
         if self._reject:
-            Z = np.empty(shape) if out is None else out
-            rng.standard_normal(out=Z)
-            return self._truncate(rng, Z)
+            return self._truncated(rng, np.empty(shape) if out is None else out)
         Z = rng.standard_normal(shape)
         if self._L is not None:
             Z = np.einsum("jk,qkc->qjc", self._L, Z)
         return self._shape(Z)
 
-    def _truncate(self, rng, Z: np.ndarray) -> np.ndarray:
-        """Exact truncation by rejection, in place: each point whose ``|Z_J|`` leaves the ball is drawn
-        again from the block's own stream (deterministic for the block, about 3 % of draws at eta = 3),
-        then every point is scaled by its sigma. The compiled pass (``native.reject_kernel``) finds
-        the points and scales in one read of the block; numpy's three passes give the same bits."""
+    def _truncated(self, rng, Z: np.ndarray) -> np.ndarray:
+        """A block of the truncated Gaussian drawn into ``Z`` (C-contiguous (n, g, 3)) by exact
+        rejection: standard normals, then each point whose ``|Z_J|`` leaves the ball is drawn again
+        from the block's own stream (deterministic for the block, about 3 % of draws at eta = 3), and
+        every point is scaled by its sigma.
+
+        The compiled passes (``native.reject_kernel``) find the points and scale in one read of the
+        block, then put each round of redraws in place; numpy's passes give the same bits.
+        """
         from . import native
 
         limit = self.eta ** 2
-        sigma = np.ascontiguousarray(self.sigma)
-        kernel = native.reject_kernel()
-        points = Z.reshape(-1, 3)                       # point q g + j of the block
-        if kernel is not None:
-            flat = np.empty(len(points), dtype=np.int64)
-            idx = flat[:kernel(Z.shape[0], self.g, Z.ctypes.data, sigma.ctypes.data, limit, flat.ctypes.data)]
-        else:
+        lib = native.reject_kernel()
+        if lib is None:
+            rng.standard_normal(out=Z)
+            points = Z.reshape(-1, 3)                   # point q g + j of the block
             idx = np.flatnonzero(squared_norms(Z) > limit)
-        while len(idx):
-            new = rng.standard_normal((len(idx), 3))
-            points[idx] = new * sigma[idx % self.g, None] if kernel is not None else new
-            idx = idx[squared_norms(new) > limit]
-        if kernel is None:
-            Z *= sigma[None, :, None]
+            while len(idx):
+                new = rng.standard_normal((len(idx), 3))
+                points[idx] = new
+                idx = idx[squared_norms(new) > limit]
+            Z *= self.sigma[None, :, None]
+            return Z
+        sigma3 = np.ascontiguousarray(np.repeat(self.sigma, 3))
+        idx = np.empty(Z.shape[0] * self.g, dtype=np.int64)
+        rng.standard_normal(out=Z)
+        count = lib.pse_reject_scale(Z.shape[0], self.g, Z.ctypes.data, sigma3.ctypes.data, limit, idx.ctypes.data)
+        while count:
+            new = rng.standard_normal((count, 3))
+            count = lib.pse_reject_replace(count, idx.ctypes.data, new.ctypes.data, Z.ctypes.data, self.g,
+                                           sigma3.ctypes.data, limit)
         return Z
 
     def draw(self, q: int) -> np.ndarray:

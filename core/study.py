@@ -27,6 +27,7 @@ from .budget import Estimate, estimate_study
 from .exact import applies as exact_applies, binomial_check, gaussian_statistics
 from .measures import contributors as measure_contributors, measure_statistics, resolve_measures
 from .mesh import check_mesh, size_warning
+from .native import loader as native_loader
 from .parts import BUILTIN_MATES
 from .calculix import Material, influence_coefficients, resolve_fixture
 from .reference import Reference, best_fit as best_fit_reference, locators as locator_reference
@@ -83,8 +84,10 @@ def run_study(config: StudyConfig, vertices, faces, groups=None, progress=None,
     ------
     ValueError
         Bad mesh (empty, NaN, no faces, vertices without a normal), unknown
-        groups, bad settings, or a study above the size limits.
+        groups, bad settings (also an unknown ``PSE_NATIVE``), or a study above
+        the size limits.
     """
+    native_loader.setting()                  # an unknown PSE_NATIVE is refused before any work
     report = progress or (lambda phase, fraction, detail=None: None)
     timings = {}
     t_all = time.perf_counter()

@@ -7,7 +7,7 @@
    ``core/``, ``pse_addon/``, ``presets/``, the wheels) and write the staged
    manifest with its ``wheels`` and ``platforms`` lists.
    Every zip carries the compiled kernels of every platform (``core/native/lib``, built by
-   ``tools/build_native.py``; 115 KB compressed in all): only wheels are split by platform.
+   ``tools/build_native.py``; 122 KB compressed in all): only wheels are split by platform.
 3. Build one zip per platform with Blender's own builder
    (``blender_ext.py build --split-platforms``) into ``dist/`` and validate them.
 """

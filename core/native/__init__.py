@@ -60,7 +60,14 @@ _disabled = loader.disabled
 
 
 def _library():
-    path = None if _disabled() else library_path()
+    """The library to use, or None (numpy): chosen once a process for each ``PSE_NATIVE`` value
+    (the choice reads the file system, 30-90 us, and the sampler asks once a block)."""
+    return _chosen(LIB_DIR, loader.setting())
+
+
+@functools.lru_cache(maxsize=None)
+def _chosen(lib_dir: Path, setting: str):
+    path = None if setting == "off" else loader.choose(lib_dir, PLATFORM)
     if path is None:
         return None
     try:
@@ -104,9 +111,10 @@ def tensor_kernel():
 
 
 def reject_kernel():
-    """``pse_reject_scale`` as a ctypes function, or None: numpy then finds the points outside the
-    ball and scales the block."""
-    return _function("pse_reject_scale")
+    """The library with ``pse_reject_scale`` (the pass that finds the points outside the ball and
+    scales the block) and ``pse_reject_replace`` (a round of redraws put in place), or None: numpy
+    then does both."""
+    return _library()
 
 
 def describe() -> str:

@@ -15,7 +15,7 @@ from pathlib import Path
 
 #: The versions of the calling conventions spoken here (``pse_*_version``).
 VERSIONS = {"pse_fold_version": 2, "pse_orient_version": 5, "pse_area_version": 2, "pse_tensor_version": 1,
-            "pse_reject_version": 1, "pse_gemm_fold_version": 1}
+            "pse_reject_version": 2, "pse_gemm_fold_version": 1}
 EXT = {"linux": ".so", "windows": ".dll", "macos": ".dylib"}
 _I64, _PTR = ctypes.c_int64, ctypes.c_void_p
 
@@ -58,16 +58,38 @@ def runs_here(path: Path) -> bool:
     return "avx2" not in path.name or has_avx2()
 
 
+#: What ``PSE_NATIVE`` may say: numpy only, the widest build this CPU runs, or a narrower one.
+SETTINGS = {"0": "off", "no": "off", "off": "off", "false": "off",
+            "": "any", "1": "any", "yes": "any", "on": "any", "true": "any", "auto": "any", "avx512": "any",
+            "avx2": "avx2", "baseline": "baseline"}
+
+
+def setting() -> str:
+    """``PSE_NATIVE`` read: ``off``, ``any`` (the default), ``avx2`` or ``baseline``.
+
+    Raises
+    ------
+    ValueError
+        For any other value (a setting the user gave is never taken as another).
+    """
+    value = os.environ.get("PSE_NATIVE", "1").strip().lower()
+    if value not in SETTINGS:
+        raise ValueError(f"PSE_NATIVE={os.environ['PSE_NATIVE']!r} is not a setting: use 0 (numpy and scipy only), "
+                         "1 (the widest compiled kernels this CPU runs, the default), avx2 or baseline "
+                         "(x86-64: hold them to that build)")
+    return SETTINGS[value]
+
+
 def disabled() -> bool:
     """``PSE_NATIVE=0`` (or no, off, false): numpy and scipy compute everything."""
-    return os.environ.get("PSE_NATIVE", "1").strip().lower() in ("0", "no", "off", "false")
+    return setting() == "off"
 
 
 def cap() -> str:
     """The widest instruction set ``PSE_NATIVE`` allows: ``baseline`` or ``avx2`` hold the x86-64
-    libraries to that one (to compare them, or to see what a narrower CPU gets); else any."""
-    value = os.environ.get("PSE_NATIVE", "1").strip().lower()
-    return value if value in ("baseline", "avx2") else "any"
+    libraries to that one (to compare them, or to see what a narrower CPU gets); else ``any``."""
+    widest = setting()
+    return "any" if widest == "off" else widest
 
 
 def choose(lib_dir: Path, plat: str | None) -> Path | None:
@@ -115,6 +137,8 @@ def open_library(path: Path):
     lib.pse_tensor3.argtypes = [_I64] * 5 + [_PTR] * 5
     lib.pse_reject_scale.restype = _I64
     lib.pse_reject_scale.argtypes = [_I64, _I64, _PTR, _PTR, ctypes.c_double, _PTR]
+    lib.pse_reject_replace.restype = _I64
+    lib.pse_reject_replace.argtypes = [_I64, _PTR, _PTR, _PTR, _I64, _PTR, ctypes.c_double]
     return lib
 
 

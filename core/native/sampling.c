@@ -1,8 +1,10 @@
-/* The truncated Gaussian's rejection pass (core/sampling.py, Sampler.block): in one pass over a
+/* The truncated Gaussian's rejection (core/sampling.py, Sampler._truncate): in one pass over a
  * block of standard normals, find the points whose 3-vector leaves the ball |Z_J|^2 > limit and
  * scale every point by its sigma_J (numpy needs three passes: the squared norms, their indices and
- * the product). The norm is summed (x x + y y) + z z, as mesh.squared_norms sums it, and each
- * product is one rounding, so the flagged points and the scaled values are numpy's bit for bit.
+ * the product); then, for each round of fresh draws, put them in place of the points still
+ * outside, scaled, and keep those that are outside again (numpy needs five small passes a round).
+ * The norm is summed (x x + y y) + z z, as mesh.squared_norms sums it, and each product is one
+ * rounding, so the flagged points and the scaled values are numpy's bit for bit.
  */
 #include <stdint.h>
 
@@ -13,27 +15,49 @@
 #endif
 
 /* Version of the calling convention below. */
-EXPORT int64_t pse_reject_version(void) { return 1; }
+EXPORT int64_t pse_reject_version(void) { return 2; }
 
-/* Z: n points of g control points (n x g x 3, row-major float64), scaled in place by sigma (g).
- * out: the flat indices q g + j of the points with |Z_qj|^2 > limit (before scaling), in
- * increasing order; room for n g. Returns how many there are. */
-EXPORT int64_t pse_reject_scale(int64_t n, int64_t g, double *Z, const double *sigma, double limit,
+/* Z: n points of g control points (n x g x 3, row-major float64), scaled in place by sigma3 (3 g:
+ * each sigma_J three times). out: the flat indices q g + j of the points with |Z_qj|^2 > limit
+ * (before scaling), in increasing order; room for n g. Returns how many there are. */
+EXPORT int64_t pse_reject_scale(int64_t n, int64_t g, double *Z, const double *sigma3, double limit,
                                 int64_t *out)
 {
     int64_t count = 0;
     for (int64_t q = 0; q < n; q++) {
         double *row = Z + q * g * 3;
         for (int64_t j = 0; j < g; j++) {
-            double *p = row + j * 3;
-            const double x = p[0], y = p[1], z = p[2], s = sigma[j];
-            const double r2 = (x * x + y * y) + z * z;
+            const double x = row[3 * j], y = row[3 * j + 1], z = row[3 * j + 2];
             out[count] = q * g + j;
-            count += r2 > limit;               /* branch-free: the index is kept only when it counts */
-            p[0] = x * s;
-            p[1] = y * s;
-            p[2] = z * s;
+            count += (x * x + y * y) + z * z > limit;   /* branch-free: kept only when it counts */
         }
+        /* A plain product over the row, in 128-bit vectors at most: the 512-bit ones would put
+         * the core in its lower-clock AVX-512 state between the normal draws (measured on a Xeon:
+         * a block's draws and pass took 5.3 ms with them, 3.9 ms without; the draws alone 3.2). */
+#if defined(__clang__)
+#pragma clang loop vectorize_width(2) interleave_count(2)
+#endif
+        for (int64_t t = 0; t < 3 * g; t++)
+            row[t] *= sigma3[t];
+    }
+    return count;
+}
+
+/* One round of redraws: the m points idx (flat indices q g + j into Z, as pse_reject_scale gives
+ * them) take the fresh standard normals (m x 3) scaled by sigma3; the indices of those whose fresh
+ * vector is outside the ball again are moved to the front of idx, in order. Returns how many. */
+EXPORT int64_t pse_reject_replace(int64_t m, int64_t *idx, const double *fresh, double *Z, int64_t g,
+                                  const double *sigma3, double limit)
+{
+    int64_t count = 0;
+    for (int64_t i = 0; i < m; i++) {
+        const int64_t p = idx[i], j = p % g;
+        const double x = fresh[3 * i], y = fresh[3 * i + 1], z = fresh[3 * i + 2];
+        Z[3 * p] = x * sigma3[3 * j];
+        Z[3 * p + 1] = y * sigma3[3 * j + 1];
+        Z[3 * p + 2] = z * sigma3[3 * j + 2];
+        idx[count] = p;
+        count += (x * x + y * y) + z * z > limit;
     }
     return count;
 }

@@ -44,6 +44,12 @@ def test_pse_native_holds_the_x64_libraries_to_a_narrower_instruction_set(monkey
     assert native.library_path() == widest
     monkeypatch.setenv("PSE_NATIVE", "0")
     assert native.gemm_fold_kernel() is None and native.fold_kernel() is None
+    for unknown in ("avx-2", "avx512f", "fast"):          # never taken as another setting
+        monkeypatch.setenv("PSE_NATIVE", unknown)
+        with pytest.raises(ValueError, match=f"PSE_NATIVE='{unknown}' is not a setting"):
+            native.fold_kernel()
+        with pytest.raises(ValueError, match="is not a setting"):
+            native.loader.install({})
 
 
 def plan_for(V, rng, symmetric, required, g=8, vertex_block=96):
@@ -150,10 +156,12 @@ def test_no_library_or_a_broken_one_falls_back_to_numpy_and_says_why(monkeypatch
     assert native.fold_kernel() is None and native.describe().startswith("numpy (no compiled kernels for")
     if native.PLATFORM:
         ext = native._EXT[native.PLATFORM.split("-")[0]]
-        (tmp_path / native.PLATFORM).mkdir()
-        (tmp_path / native.PLATFORM / ("pse_native" + ext)).write_text("not a library")
+        broken = tmp_path / "broken"                   # the choice is made once a process per folder
+        monkeypatch.setattr(native, "LIB_DIR", broken)
+        (broken / native.PLATFORM).mkdir(parents=True)
+        (broken / native.PLATFORM / ("pse_native" + ext)).write_text("not a library")
         for wide in ("avx2", "avx512"):
-            (tmp_path / native.PLATFORM / (f"pse_native_{wide}" + ext)).write_text("not a library")
+            (broken / native.PLATFORM / (f"pse_native_{wide}" + ext)).write_text("not a library")
         assert native.fold_kernel() is None
         assert "does not load" in native.describe()
 
@@ -163,7 +171,7 @@ def test_every_platforms_library_is_built_for_its_machine_and_exports_every_kern
     import struct
     names = [b"pse_fold_tile", b"pse_orient_pairs", b"pse_orient_walk", b"pse_area_normals",
              b"pse_unit_normals", b"pse_tensor3", b"pse_fold_version", b"pse_orient_version",
-             b"pse_area_version", b"pse_tensor_version", b"pse_reject_scale", b"pse_reject_version",
+             b"pse_area_version", b"pse_tensor_version", b"pse_reject_scale", b"pse_reject_replace", b"pse_reject_version",
              b"pse_gemm_fold", b"pse_gemm_fold_work", b"pse_gemm_fold_version"]
     found = {}
     for path in sorted(native.LIB_DIR.glob("*/pse_native*")):

@@ -33,11 +33,36 @@ def test_the_pass_flags_the_points_outside_the_ball_and_scales_every_point():
     want = Z * sigma[None, :, None]
     by_numpy = np.flatnonzero(squared_norms(Z) > limit)                     # numpy's path sums the same way
     flat = np.empty(n * g, dtype=np.int64)
-    count = native.reject_kernel()(n, g, Z.ctypes.data, sigma.ctypes.data, limit, flat.ctypes.data)
+    sigma3 = np.repeat(sigma, 3)
+    lib = native.reject_kernel()
+    count = lib.pse_reject_scale(n, g, Z.ctypes.data, sigma3.ctypes.data, limit, flat.ctypes.data)
     np.testing.assert_array_equal(flat[:count], want_idx)
     np.testing.assert_array_equal(flat[:count], by_numpy)
     assert 1 * g + 3 in set(flat[:count]) and 0 not in set(flat[:count])
     assert np.array_equal(Z, want)                     # bit for bit: one rounding per product
+
+
+def test_a_round_of_redraws_takes_the_fresh_points_scaled_and_keeps_those_outside_again():
+    rng = np.random.default_rng(8)
+    n, g, limit = 50, 7, 1.5 ** 2
+    Z = rng.standard_normal((n, g, 3))
+    before = Z.copy()
+    idx = np.sort(rng.choice(n * g, size=60, replace=False)).astype(np.int64)
+    fresh = rng.standard_normal((60, 3)) * 1.2
+    fresh[0] = [1.5, 0.0, 0.0]                         # on the sphere: inside
+    fresh[1] = [0.0, 1.5, 1e-6]                        # just outside
+    sigma = rng.uniform(0.1, 1.0, g)
+    # the plain computation: every listed point replaced by its fresh vector times its sigma
+    want = before.reshape(-1, 3).copy()
+    want[idx] = fresh * sigma[idx % g, None]
+    x, y, z = fresh.T
+    want_idx = idx[(x * x + y * y) + z * z > limit]
+    work = idx.copy()
+    count = native.reject_kernel().pse_reject_replace(len(work), work.ctypes.data, fresh.ctypes.data, Z.ctypes.data,
+                                                      g, np.repeat(sigma, 3).ctypes.data, limit)
+    np.testing.assert_array_equal(work[:count], want_idx)
+    assert idx[1] in set(work[:count]) and idx[0] not in set(work[:count])
+    assert np.array_equal(Z.reshape(-1, 3), want)      # bit for bit; the points not listed untouched
 
 
 @pytest.mark.parametrize("eta", [1.3, 2.0, 3.0])

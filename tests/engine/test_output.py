@@ -154,6 +154,11 @@ def test_the_engine_command_line_keeps_the_same_rules(tmp_path):
     (mine / "keep.txt").write_text("x")
     out = run("--out", str(mine), "--samples", "50", "--variants", "1")
     assert out.returncode == 2 and "folder of other files" in out.stderr and listing(mine) == ["keep.txt"]
+    # a setting the tool does not know is refused before any work, not taken as the default
+    out = run("--out", str(tmp_path / "fast"), "--samples", "50", "--variants", "1",
+              env={**os.environ, "PSE_NATIVE": "fastest"})
+    assert out.returncode == 2 and "PSE_NATIVE='fastest' is not a setting" in out.stderr, out.stderr
+    assert "Traceback" not in out.stderr and not (tmp_path / "fast").exists()
     out = run("--out", str(tmp_path / "bf"), "--samples", "50", "--variants", "1", "--reference", "best_fit")
     assert out.returncode == 0, out.stderr
     assert json.loads((tmp_path / "bf" / "summary.json").read_text())["reference"]["mode"] == "best_fit"
