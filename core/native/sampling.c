@@ -1,4 +1,4 @@
-/* The truncated Gaussian's rejection (core/sampling.py, Sampler._truncate): in one pass over a
+/* The truncated Gaussian's rejection (core/sampling.py, Sampler._truncated): in one pass over a
  * block of standard normals, find the points whose 3-vector leaves the ball |Z_J|^2 > limit and
  * scale every point by its sigma_J (numpy needs three passes: the squared norms, their indices and
  * the product); then, for each round of fresh draws, put them in place of the points still
@@ -33,7 +33,8 @@ EXPORT int64_t pse_reject_scale(int64_t n, int64_t g, double *Z, const double *s
         }
         /* A plain product over the row, in 128-bit vectors at most: the 512-bit ones would put
          * the core in its lower-clock AVX-512 state between the normal draws (measured on a Xeon:
-         * a block's draws and pass took 5.3 ms with them, 3.9 ms without; the draws alone 3.2). */
+         * a block's draws and passes took 0.7-1.0 ms more than its draws alone without them,
+         * 1.5 ms with them). */
 #if defined(__clang__)
 #pragma clang loop vectorize_width(2) interleave_count(2)
 #endif
