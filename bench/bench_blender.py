@@ -1,6 +1,7 @@
 """Blender: 100 variants of a 100,000-vertex part written as shape keys, lattice
-keys and timeline keyframes, against the bare ``foreach_set`` of the same
-arrays into existing shape keys (the floor, same run).
+keys and timeline keyframes, against the Blender calls the job cannot avoid (the floor, same run,
+interleaved): adding 100 shape keys and writing the same coordinates, precomputed, into them with
+``ShapeKey.points.foreach_set`` (raw access; ``ShapeKey.data`` goes item by item, 25x slower).
 
 Target (DESIGN.md section 5): under 3 s, and within 3.5x of the floor.
 """
@@ -14,7 +15,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "addon"))
 import blender_env  # noqa: E402  (isolated user folder, then bpy)
 
-from _common import write  # noqa: E402
+from _common import best_time, best_times, write  # noqa: E402
 
 K = 100
 
@@ -40,28 +41,30 @@ def main():
     def ours():
         bv.write_variants(obj, lattice, env, W, dP, 1.0, scene)
 
-    ours()  # warm up (first allocation of key blocks)
-    t_ours = []
-    for _ in range(3):
-        t0 = time.perf_counter()
-        ours()
-        t_ours.append(time.perf_counter() - t0)
-    # Floor: the same coordinates, precomputed, written into the existing keys.
     V = len(part.vertices)
     arrays = [(part.vertices + np.asarray(W @ dP[q])).astype(np.float32).ravel() for q in range(K)]
-    blocks = [kb for kb in obj.data.shape_keys.key_blocks if kb.name.startswith("PSE_")]
-    t_floor = []
-    for _ in range(3):
-        t0 = time.perf_counter()
-        for kb, a in zip(blocks, arrays):
-            kb.data.foreach_set("co", a)
-        t_floor.append(time.perf_counter() - t0)
-    best, floor = min(t_ours), min(t_floor)
-    write("blender_variants", {"vertices": V, "variants": K, "g": env.g, "write_s": best,
-                               "floor_foreach_set_s": floor, "over_floor": best / floor,
+
+    def floor():
+        """The Blender calls the job cannot do without: add the keys, write the precomputed arrays."""
+        bv.remove_variants(obj)
+        bv.ensure_basis(obj)
+        for q, a in enumerate(arrays):
+            obj.shape_key_add(name=f"PSE_{q + 1:04d}", from_mix=False).points.foreach_set("co", a)
+
+    def bare_write():                      # into the existing keys: what the floor was until 2026-12-18
+        for kb, a in zip([kb for kb in obj.data.shape_keys.key_blocks if kb.name.startswith("PSE_")], arrays):
+            kb.points.foreach_set("co", a)
+
+    ours()  # warm up (first allocation of key blocks)
+    floor()
+    t = best_times({"ours": ours, "floor": floor}, rounds=5)
+    ours()
+    t_bare = best_time(bare_write, repeat=3)
+    write("blender_variants", {"vertices": V, "variants": K, "g": env.g, "write_s": t["ours"],
+                               "floor_add_and_write_s": t["floor"], "over_floor": t["ours"] / t["floor"],
+                               "bare_write_into_existing_keys_s": t_bare,
                                "target_s": 3.0, "target_over_floor": 3.5,
                                "blender": ".".join(map(str, bpy.app.version))})
-
 
 if __name__ == "__main__":
     main()

@@ -1,10 +1,11 @@
 """Edit Control Net, live update (issue 12, part 5): a 100,000-vertex part with g = 64 (4 x 4 x 4
 Bezier), one lattice point moved per update, against the bare ``W @ dP`` of the same shapes (the
-floor, same run, interleaved).
+floor, same run, interleaved: the faster of W by rows and W by columns, the session's layout).
 
 Measured: the update itself (lattice points -> dP -> the edited shape key, deviations, rho, the heat
-map colours and the zone spheres) and the round trip a script sees (``co_deform``, then a depsgraph
-update that runs the handler, and the one that re-evaluates the part with its heat-map modifier). Target: the round trip within 50 ms.
+map colours and the zone spheres; one moved point adds one column of W) and the round trip a script
+sees (``co_deform``, then a depsgraph update that runs the handler, and the one that re-evaluates
+the part with its heat-map modifier). Target: the round trip within 50 ms.
 """
 
 import sys
@@ -53,13 +54,18 @@ def main():
         edit_net.update(part)
 
     round_trip()
-    W = session.weights
+    W = session.weights                      # stored by columns (Fortran order)
+    Wc = np.ascontiguousarray(W)             # the same by rows
     dP = rng.normal(scale=0.3, size=(g, 3))
-    t = best_times({"floor": lambda: W @ dP, "update": update_only, "trip": round_trip}, rounds=15)
-    floor, t_update, t_trip = t["floor"], t["update"], t["trip"]
+    out, outT = np.empty((W.shape[0], 3)), np.empty((3, W.shape[0]))
+    # The floor: the faster bare product, by rows or by columns (the session's layout).
+    t = best_times({"rows": lambda: np.matmul(Wc, dP, out=out), "columns": lambda: np.matmul(dP.T, W.T, out=outT),
+                    "update": update_only, "trip": round_trip}, rounds=15)
+    floor, t_update, t_trip = min(t["rows"], t["columns"]), t["update"], t["trip"]
     assert session.displacements is not None
     bpy.ops.pse.edit_end(keep=False)
     write("edit_net", {"vertices": len(geo.vertices), "g": g, "floor_W_at_dP_s": floor,
+                       "W_at_dP_rows_s": t["rows"], "W_at_dP_columns_s": t["columns"],
                        "update_s": t_update, "update_over_floor": t_update / floor,
                        "round_trip_s": t_trip, "round_trip_over_floor": t_trip / floor, "target_round_trip_s": 0.05,
                        "weights_dtype": str(W.dtype), "blender": ".".join(map(str, bpy.app.version))})

@@ -57,7 +57,7 @@ co = np.empty(len(part.data.vertices) * 3, dtype=np.float32)
 part.data.vertices.foreach_get("co", co)
 part.shape_key_add(name="Basis")
 for k in range(int(sys.argv[2])):
-    part.shape_key_add(name=f"k{k}", from_mix=False).data.foreach_set("co", co)
+    part.shape_key_add(name=f"k{k}", from_mix=False).points.foreach_set("co", co)
 import importlib.util
 spec = importlib.util.spec_from_file_location("saving", sys.argv[4])
 saving = importlib.util.module_from_spec(spec)

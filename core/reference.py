@@ -148,6 +148,42 @@ class Reference:
         free -= self._basis(points, np.asarray(normals, dtype=float), None) @ moves
         return free
 
+    def correction_basis(self, points, normals) -> np.ndarray | None:
+        """What :meth:`deviation_of` subtracts per unit removed motion, shape (V, n); None for nominal.
+
+        ``points``, ``normals`` (V, 3): all V vertices in order. Computed once, it serves every
+        variant of the same vertices."""
+        if self.theta is None:
+            return None
+        return self._basis(points, np.asarray(normals, dtype=float), None)
+
+    def deviation_of(self, shift, normals, displacements, basis=None, out=None) -> np.ndarray:
+        """One variant's deviations from its free shift, shape (V,), mm.
+
+        Parameters
+        ----------
+        shift : ndarray (V, 3)
+            ``W dP``, the variant's displacement of every vertex, mm (already computed by the caller,
+            which also shows it: forming it again was half of an interactive update).
+        normals : ndarray (V, 3)
+        displacements : ndarray (g, 3)
+            ``dP``, mm.
+        basis : ndarray (V, n), optional
+            :meth:`correction_basis` of the same vertices; required unless the reference is nominal.
+        out : ndarray (V,), optional
+            Where to write the result.
+
+        Equal to ``deviations(W, normals, points, displacements[None])[:, 0]``.
+        """
+        if self.theta is not None and basis is None:
+            raise ValueError("a best-fit, locator or restrained reference needs its correction basis")
+        d = np.einsum("vc,vc->v", np.asarray(shift, dtype=float), np.asarray(normals, dtype=float), out=out)
+        if self.theta is None:
+            return d
+        moves = self.theta.reshape(len(self.theta), -1) @ np.asarray(displacements, dtype=float).ravel()
+        d -= basis @ moves
+        return d
+
     def magnitudes(self, W, normals, points, block: int = 8192) -> np.ndarray:
         """``B_sJ = |a_sJ|`` of every vertex, shape (V, g) (blocks of ``block`` vertices)."""
         V, g = W.shape

@@ -31,7 +31,7 @@ def write_ghost(part, show: bool = True):
     me = part.data
     co = np.empty(len(me.vertices) * 3, dtype=np.float32)
     key = me.shape_keys
-    (key.reference_key.data if key is not None else me.vertices).foreach_get("co", co)
+    (key.reference_key.points if key is not None else me.vertices).foreach_get("co", co)
     co = co.reshape(-1, 3)
     # Only the outline (boundary edges and their vertices) is kept: renders ignore display_type, so
     # Geometry Nodes turns the edges into thin tubes, which a plain Blender renders too.

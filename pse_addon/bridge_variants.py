@@ -40,7 +40,7 @@ def write_variants(part, lattice, env, W, displacements_mm, mm_per_unit, scene, 
     key = me.shape_keys
     basis = key.reference_key
     rest = np.empty(n * 3, dtype=np.float32)
-    basis.data.foreach_get("co", rest)
+    basis.points.foreach_get("co", rest)      # points: raw access, data goes item by item
     rest = rest.reshape(-1, 3)
     # A few variants' offsets per product, (V, g) @ (g, k * 3): never all K at once in float64
     # (at a million vertices and K = 50 that would be 1.2 GB).
@@ -53,16 +53,20 @@ def write_variants(part, lattice, env, W, displacements_mm, mm_per_unit, scene, 
     dense = isinstance(W, np.ndarray)
     buf = np.empty(n * 3 * (chunks[0].stop - chunks[0].start), dtype=dP_all.dtype) if dense and K else None
     for sl in chunks:
-        dP = dP_all[sl].transpose(1, 0, 2).reshape(env.g, -1)
+        # Offsets by coordinate, (k 3, n): row 3 i + c is coordinate c of the chunk's variant i. Each
+        # key is then three adds over n values; over an (n, 3) slice numpy loops over rows of three
+        # (9 ms a key at 100k vertices, against 1.3 ms).
+        dP = dP_all[sl].transpose(0, 2, 1).reshape(-1, env.g)                 # (k 3, g)
         if dense:
-            offsets = np.matmul(W, dP, out=buf[:n * dP.shape[1]].reshape(n, -1)).reshape(n, -1, 3)
+            rows = np.matmul(dP, W.T, out=buf[:n * len(dP)].reshape(len(dP), n))
         else:
-            offsets = np.asarray(W @ dP).reshape(n, -1, 3)
+            rows = np.asarray(W @ dP.T).T                                    # (k 3, n), a view
         for i, q in enumerate(range(sl.start, sl.stop)):
             kb = part.shape_key_add(name=names.SHAPE_KEY.format(q + 1), from_mix=False)
             kb.relative_key = basis
-            np.add(rest, offsets[:, i], out=co, casting="unsafe")
-            kb.data.foreach_set("co", co.ravel())
+            for c in range(3):
+                np.add(rest[:, c], rows[3 * i + c], out=co[:, c], casting="unsafe")
+            kb.points.foreach_set("co", co.ravel())
     _key_frames(key, names.action_name(part.name), K)
     if restrained_mm is not None:
         for sl in core.budget.variant_chunks(n, K, per_vertex=3):
@@ -71,7 +75,7 @@ def write_variants(part, lattice, env, W, displacements_mm, mm_per_unit, scene, 
                 kb = part.shape_key_add(name=names.RESTRAINED_KEY.format(q + 1), from_mix=False)
                 kb.relative_key = basis
                 np.add(rest, fields[i] / mm_per_unit, out=co, casting="unsafe")
-                kb.data.foreach_set("co", co.ravel())
+                kb.points.foreach_set("co", co.ravel())
         _key_frames(key, names.action_name(part.name) + "_restrained", K, names.RESTRAINED_KEY,
                     names.NLA_TRACK_RESTRAINED)
         show_state(part, "RESTRAINED")

@@ -23,7 +23,7 @@ from bpy.app.handlers import persistent
 from mathutils import Matrix
 
 from .. import core
-from . import (bridge_lattice, bridge_mesh, bridge_variants, bridge_zones, colormaps, config_store, heatmap, names,
+from . import (bridge_lattice, bridge_mesh, bridge_variants, bridge_zones, colormaps, config_store, edit_live, names,
                runner, store)
 
 EDIT_KEY = "PSE_edit"                    # the live edit (temporary)
@@ -42,27 +42,24 @@ class Session:
 
     part: str
     lattice: str
-    vertices: np.ndarray        # (V, 3) nominal
-    weights: np.ndarray         # (V, g)
-    normals: np.ndarray         # (V, 3)
-    reference: object           # core.reference.Reference
-    lower: np.ndarray           # (V,)
-    upper: np.ndarray           # (V,)
-    required: np.ndarray        # (V,) bool
+    shape: edit_live.LiveShape  # weights, normals, limits, reference and the update's buffers
     radii: np.ndarray           # (g,)
     frozen: np.ndarray          # (g,) bool
     order: np.ndarray           # (g,) engine index of each lattice point (Blender order)
     rest: np.ndarray            # (g, 3) lattice-space rest positions, Blender order
     axes: np.ndarray            # (3, 3) envelope axes (rows u, v, w)
     size: np.ndarray            # (3,) envelope size, mm
-    mm_per_unit: float
-    basis_co: np.ndarray        # (V, 3) float32, the Basis key, scene units
     saved: dict = field(default_factory=dict)
     displacements: np.ndarray | None = None     # (g, 3) of the last update
     outside: np.ndarray | None = None           # (g,) bool: the points shown outside their zones
     rho: float = 0.0
     inside: bool = True
     seconds: float = 0.0        # the last update's time
+
+    @property
+    def weights(self):
+        """W (V, g) of the part's vertices, stored by columns."""
+        return self.shape.W
 
 
 SESSIONS: dict[str, Session] = {}
@@ -91,7 +88,7 @@ def begin(context, part) -> Session:
     geo = bridge_mesh.read_part(part, context.evaluated_depsgraph_get(), context.scene)
     env = results["envelope"]
     V = geo.vertices
-    W = env.weights(V, outside="clamp")
+    W = edit_live.column_weights(env, V)
     N = runner.safe_normals(geo)
     limits = core.study.resolve_limits(cfg, len(V), geo.groups or {})
     reference = runner.study_reference(cfg, env, W, geo, N)       # a restrained study: the free shape
@@ -100,10 +97,10 @@ def begin(context, part) -> Session:
     bridge_variants.ensure_basis(part)
     key = part.data.shape_keys
     basis = np.empty(len(V) * 3, dtype=np.float32)
-    key.reference_key.data.foreach_get("co", basis)
+    key.reference_key.points.foreach_get("co", basis)      # points: raw access (data goes item by item: 90x slower)
     kb = part.shape_key_add(name=EDIT_KEY, from_mix=False)
     kb.relative_key = key.reference_key
-    kb.data.foreach_set("co", basis)
+    kb.points.foreach_set("co", basis)
     part.active_shape_key_index = list(key.key_blocks).index(kb)
     part.show_only_shape_key = True          # the edit alone, whatever the frame's variant
     bridge_mesh.set_color_attribute(part.data, EDIT_COLOR, colormaps.deviation_colors(np.zeros(len(V))))
@@ -114,10 +111,12 @@ def begin(context, part) -> Session:
         envelope.hide_viewport = True
     rest = np.empty(len(lattice.data.points) * 3, dtype=np.float32)
     lattice.data.points.foreach_get("co_deform", rest)
-    session = Session(part.name, lattice.name, V, W, N, reference, limits.lower, limits.upper, limits.required,
+    shape = edit_live.LiveShape(W, N, V, reference, limits.lower, limits.upper, limits.required,
+                                basis.reshape(-1, 3), geo.mm_per_unit)
+    session = Session(part.name, lattice.name, shape,
                       np.asarray(results["radii"], dtype=float), np.asarray(results["frozen"], dtype=bool),
                       bridge_lattice.blender_order(env.counts), rest.reshape(-1, 3).astype(float),
-                      env.axes, env.size, geo.mm_per_unit, basis.reshape(-1, 3), saved)
+                      env.axes, env.size, saved)
     SESSIONS[part.name] = session
     _select_only(context, lattice)
     part.pse.editing = True
@@ -190,14 +189,10 @@ def update(part, force: bool = False) -> Session | None:
     dP = displacements(session, _lattice_points(lattice))
     if not force and session.displacements is not None and np.array_equal(dP, session.displacements):
         return session
-    shift = session.weights @ dP                                            # (V, 3) mm
+    session.rho = session.shape.move(dP, whole=force)
     kb = part.data.shape_keys.key_blocks.get(EDIT_KEY)
-    kb.data.foreach_set("co", (session.basis_co + shift / session.mm_per_unit).astype(np.float32).ravel())
-    d = session.reference.deviations(session.weights, session.normals, session.vertices, dP[None])[:, 0]
-    ratio = heatmap.deviation_ratio(d, session.lower, session.upper, session.required)
-    session.rho = float(np.max(np.abs(ratio[session.required]))) if session.required.any() else 0.0
-    part.data.color_attributes[EDIT_COLOR].data.foreach_set(
-        "color", colormaps.deviation_colors(ratio).astype(np.float32).ravel())
+    kb.points.foreach_set("co", session.shape.coordinates.ravel())
+    part.data.color_attributes[EDIT_COLOR].data.foreach_set("color", session.shape.colors().ravel())
     moved = np.linalg.norm(dP, axis=1)
     outside = moved > np.where(session.frozen, 0.0, session.radii) * (1 + 1e-9) + 1e-9
     session.inside = not bool(outside.any())
@@ -234,11 +229,11 @@ def end(context, part, keep: bool) -> str | None:
         while KEPT_KEY.format(n) in taken:
             n += 1
         kept = KEPT_KEY.format(n)
-        co = np.empty(len(kb.data) * 3, dtype=np.float32)
-        kb.data.foreach_get("co", co)
+        co = np.empty(len(kb.points) * 3, dtype=np.float32)
+        kb.points.foreach_get("co", co)                 # the key as it is (whatever else edited it)
         new = part.shape_key_add(name=kept, from_mix=False)
         new.relative_key = key.reference_key
-        new.data.foreach_set("co", co)
+        new.points.foreach_set("co", co)
         new.value = 0.0
         edits = json.loads(part.get(EDITS, "{}"))
         edits[kept] = {"rho": session.rho, "inside": session.inside,

@@ -442,8 +442,8 @@ def measured_fit(context, part, measured_obj, noise_mm=0.01, register=False):
     kb = part.shape_key_add(name=names.FIT_KEY, from_mix=False)
     kb.relative_key = key.reference_key
     rest = np.empty(len(geo.vertices) * 3, dtype=np.float32)
-    key.reference_key.data.foreach_get("co", rest)
-    kb.data.foreach_set("co", (rest.reshape(-1, 3) + np.asarray(W @ fit.displacements) / mm).astype(np.float32).ravel())
+    key.reference_key.points.foreach_get("co", rest)
+    kb.points.foreach_set("co", (rest.reshape(-1, 3) + np.asarray(W @ fit.displacements) / mm).astype(np.float32).ravel())
     bridge_mesh.set_float_attribute(part.data, names.FIT_RESIDUAL, fit.residual)
     scale = max(float(np.max(np.abs(fit.residual))), 1e-12)
     from . import colormaps

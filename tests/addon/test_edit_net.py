@@ -148,3 +148,46 @@ def test_grabbing_a_point_in_edit_mode_moves_the_part(part, demo_geometry):
                                atol=2e-4)
     assert bpy.ops.pse.edit_end(keep=True) == {"FINISHED"}     # leaves Edit Mode, keeps the edit
     assert lat_name not in bpy.data.objects and "PSE_edit_001" in part.data.shape_keys.key_blocks
+
+
+@pytest.mark.parametrize("basis, mode", [("bezier", "nominal"), ("bezier", "best_fit"), ("bspline", "nominal"),
+                                         ("bspline", "best_fit")])
+def test_a_live_edit_step_by_step_equals_the_whole_computation(demo_geometry, basis, mode):
+    """A live edit adds the moved points' columns of W to the last shape; after a run of moves of
+    one, a few and many points, and back to rest, its shape, deviations, rho and colours equal
+    those computed from scratch: W dP, the reference's deviations, the heat map's ratio and
+    colour map (dense Bezier and sparse B-spline W; the nominal and a best-fit reference)."""
+    live = ext("pse_addon.edit_live")
+    heatmap = ext("pse_addon.heatmap")
+    colormaps = ext("pse_addon.colormaps")
+    V = demo_geometry.vertices
+    N = core.vertex_normals(V, demo_geometry.faces)
+    kw = {} if basis == "bezier" else dict(degree=2)
+    env = core.Envelope.around(V, (5, 4, 3), basis=basis, padding=0.02, **kw)
+    W = env.weights(V, outside="clamp")
+    required = np.ones(len(V), bool)
+    required[::7] = False
+    lower, upper = np.full(len(V), -0.5), np.full(len(V), 0.8)
+    ref = core.reference.nominal() if mode == "nominal" else core.reference.best_fit(W, N, V, required)
+    mm = 1000.0
+    basis_co = (V / mm).astype(np.float32)
+    shape = live.LiveShape(live.column_weights(env, V), N, V, ref, lower, upper, required, basis_co, mm)
+    rng = np.random.default_rng(7)
+    dP = np.zeros((env.g, 3))
+    steps = [[3], [3], [10, 20], list(range(env.g)), [0], [5, 6, 7]]
+    for k, moved in enumerate(steps):
+        dP[moved] += rng.normal(scale=0.3, size=(len(moved), 3))
+        rho = shape.move(dP)
+        whole = W @ dP
+        np.testing.assert_allclose(shape.shift, whole, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(shape.coordinates, basis_co + whole / mm, rtol=0, atol=1e-6)
+        d = ref.deviations(W, N, V, dP[None])[:, 0]
+        np.testing.assert_allclose(shape.deviation, d, rtol=0, atol=1e-12)
+        ratio = heatmap.deviation_ratio(d, lower, upper, required)
+        np.testing.assert_allclose(shape.ratio, ratio, rtol=1e-12, atol=1e-15)
+        assert rho == pytest.approx(np.abs(ratio[required]).max(), rel=1e-12)
+        np.testing.assert_allclose(shape.colors(), colormaps.deviation_colors(ratio), rtol=0, atol=1e-6)
+    assert shape.full_products == 2          # the first move and the one of every point; the rest by columns
+    dP[:] = 0.0
+    assert shape.move(dP) == 0.0 and not shape.shift.any()           # back at rest: exactly nominal
+    np.testing.assert_array_equal(shape.coordinates, basis_co)

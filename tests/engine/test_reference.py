@@ -118,6 +118,11 @@ def test_deviations_without_rows_equal_the_rows_applied(plate, mode):
     D = np.random.default_rng(5).normal(scale=0.3, size=(4, env.g, 3))
     want = np.einsum("sjc,kjc->sk", ref.rows(W, N, X), D)
     np.testing.assert_allclose(ref.deviations(W, N, X, D), want, rtol=0, atol=1e-11)
+    basis = ref.correction_basis(X, N)                 # one variant from its shift (the live edit's way)
+    for k in range(len(D)):
+        np.testing.assert_allclose(ref.deviation_of(W @ D[k], N, D[k], basis), want[:, k], rtol=0, atol=1e-11)
+    with pytest.raises(ValueError, match="correction basis"):
+        ref.deviation_of(W @ D[0], N, D[0])
     if mode == "restrained":                       # the normal part of the restrained fields, too
         U = ref.restrained_displacements(W, D)
         np.testing.assert_allclose(np.einsum("kvc,vc->vk", U, N), want, rtol=0, atol=1e-11)
