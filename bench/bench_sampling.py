@@ -1,8 +1,12 @@
 """Sampling cost (issue 17, item 1): exact truncated-Gaussian displacements (rejection, the default
 without correlation) and the copula path (quantiles of the chi distribution, used with spatial
-correlation), against a plain standard-normal draw of the same shape (the floor, same run, interleaved,
-best of 21).
+correlation), against a plain standard-normal draw of the same shape (the floor: numpy's
+``standard_normal``, same run, interleaved, best of 21).
 Q = 10,000, g = 64. Target: truncated sampling within 1.3x of the plain draw.
+
+Also timed beside them: the compiled kernel's own plain draw of the same numbers (``pse_normal_fill``:
+what the truncation costs over its generator) and the path before the compiled draw (numpy's draw,
+then the compiled passes), which the sampler still takes where numpy's tables cannot be confirmed.
 """
 
 import numpy as np
@@ -11,6 +15,7 @@ from _common import best_time, best_times, write
 
 
 def main():
+    from core import native, ziggurat
     from core.sampling import Sampler, correlation_matrix
 
     g, Q = 64, 10_000
@@ -35,15 +40,47 @@ def main():
     def quantiles():
         Sampler(radii, eta=3.0, truncate=True, seed=1, correlation=C).draw(Q)
 
+    tables, lib = ziggurat.tables(), native.reject_kernel()
+    words = ziggurat.pcg64_words(np.random.PCG64(3))
+
+    def kernel_plain():                         # the compiled generator alone, into a fresh array
+        out = np.empty((Q, g, 3))
+        lib.pse_normal_fill(out.size, out.ctypes.data, words.copy().ctypes.data, *tables.args())
+
+    def passes():                               # numpy's draw, then the compiled passes over it
+        with _without_tables(ziggurat):
+            Sampler(radii, eta=3.0, truncate=True, seed=1).draw(Q)
+
     assert not quantile._reject
-    t = best_times({"plain": plain, "truncated": truncated, "chunks": truncated_chunks}, rounds=21)
+    cases = {"plain": plain, "truncated": truncated, "chunks": truncated_chunks}
+    if tables is not None:
+        cases |= {"kernel_plain": kernel_plain, "passes": passes}
+    t = best_times(cases, rounds=21)
     floor, t_rej = t["plain"], t["truncated"]
     t_chunks = t["chunks"] * Q / (1024 * (Q // 1024 + 1))
     t_q = best_time(quantiles, repeat=5)
     write("sampling", {"g": g, "Q": Q, "floor_standard_normal_s": floor, "truncated_rejection_s": t_rej,
                        "rejection_over_floor": t_rej / floor, "rejection_in_chunks_over_floor": t_chunks / floor,
                        "truncated_quantiles_s": t_q,
-                       "quantiles_over_floor": t_q / floor, "target_over_floor": 1.3})
+                       "quantiles_over_floor": t_q / floor, "target_over_floor": 1.3,
+                       "compiled_draw": tables is not None, "sampler_path": native.describe(),
+                       **({"kernel_plain_s": t["kernel_plain"], "kernel_plain_over_floor": t["kernel_plain"] / floor,
+                           "rejection_over_kernel_plain": t_rej / t["kernel_plain"],
+                           "numpy_draw_and_passes_over_floor": t["passes"] / floor} if tables is not None else {})})
+
+
+class _without_tables:
+    """The sampler without the compiled draw (numpy's tables taken as unconfirmed) while inside."""
+
+    def __init__(self, module):
+        self.module = module
+
+    def __enter__(self):
+        self.saved = self.module.tables
+        self.module.tables = lambda: None
+
+    def __exit__(self, *exc):
+        self.module.tables = self.saved
 
 
 if __name__ == "__main__":

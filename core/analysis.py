@@ -205,6 +205,7 @@ def monte_carlo(W, normals, limits, sampler, samples: int, keep: int = 0, chunk:
     else:
         from .distributed import reduce_on_cluster
         compute = reduce_on_cluster(scheduler, plan, chunks(), Q, rho, totals, progress)
+    compute["sampling"] = getattr(sampler, "path", type(sampler).__name__)
     vmax, vmin, exceed = totals.vmax, totals.vmin, totals.exceed
     scale = plan.scale
 

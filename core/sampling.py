@@ -19,7 +19,9 @@ in where the normals come from:
      ``N(0, sigma_J^2 I_3)``; when truncated (worst-case zones), the Gaussian
      conditioned on the ball: without correlation by rejection (a point's
      ``Z_J`` with ``|Z_J| > eta`` is drawn again from its block's stream; at
-     eta = 3, 2.9 % are), exact and at the cost of a plain normal draw; with
+     eta = 3, 2.9 % are), exact and at the cost of a plain normal draw (the compiled
+     draw computes numpy's normals, tests and scales them as they are drawn: 0.7-0.9x numpy's
+     plain ``standard_normal`` of the same shape, :mod:`core.ziggurat`); with
      correlation and for Sobol points by the quantile ``sigma_J
      F_chi3^-1(u F_chi3(eta))``, which keeps the copula;
    * ``uniform``: ``r_J u^(1/3)``, uniform in the ball.
@@ -175,6 +177,7 @@ class Sampler:
         if method == "sobol":
             self._engine = qmc.Sobol(d=3 * g, scramble=True, seed=self.seed)
         self._cache = (-1, None)        # (block index, its displacements)
+        self._sigma3 = self._idx = None  # the compiled rejection's sigma per coordinate, index room
         self.block_size = block_size(g)
         # Rejection for the truncated Gaussian while it accepts often (chi3 CDF at eta; 0.97 at 3).
         self._reject = self._L is None and self.distribution == "gaussian" and self.truncate and \
@@ -223,10 +226,12 @@ class Sampler:
         from the block's own stream (deterministic for the block, about 3 % of draws at eta = 3), and
         every point is scaled by its sigma.
 
-        The compiled passes (``native.reject_kernel``) find the points and scale in one read of the
-        block, then put each round of redraws in place; numpy's passes give the same bits.
+        Three paths give the same bits: the compiled draw (``pse_reject_draw``: numpy's normals
+        reproduced, with the tables :mod:`core.ziggurat` reads from numpy, tested and scaled as they
+        are drawn; ``rng``'s own state is then left as it was); numpy's draw and the compiled passes
+        over it (``pse_reject_scale``, ``pse_reject_replace``); numpy alone.
         """
-        from . import native
+        from . import native, ziggurat
 
         limit = self.eta ** 2
         lib = native.reject_kernel()
@@ -240,8 +245,18 @@ class Sampler:
                 idx = idx[squared_norms(new) > limit]
             Z *= self.sigma[None, :, None]
             return Z
-        sigma3 = np.ascontiguousarray(np.repeat(self.sigma, 3))
-        idx = np.empty(Z.shape[0] * self.g, dtype=np.int64)
+        if self._sigma3 is None:
+            self._sigma3 = np.ascontiguousarray(np.repeat(self.sigma, 3))
+        points = Z.shape[0] * self.g
+        if self._idx is None or len(self._idx) < points:
+            self._idx = np.empty(points, dtype=np.int64)
+        sigma3, idx = self._sigma3, self._idx
+        tables = ziggurat.tables()
+        if tables is not None:
+            words = ziggurat.pcg64_words(rng.bit_generator)
+            lib.pse_reject_draw(Z.shape[0], self.g, Z.ctypes.data, sigma3.ctypes.data, limit, words.ctypes.data,
+                                *tables.args(), idx.ctypes.data)
+            return Z
         rng.standard_normal(out=Z)
         count = lib.pse_reject_scale(Z.shape[0], self.g, Z.ctypes.data, sigma3.ctypes.data, limit, idx.ctypes.data)
         while count:
@@ -307,6 +322,18 @@ class Sampler:
             radius = self.sigma[None, :, None] * chi3_ppf(u * chi3_cdf(self.eta), self.eta,
                                                           x0=np.minimum(rho, self.eta))
         return direction * radius
+
+    @property
+    def path(self) -> str:
+        """Which code draws the samples, for the study's record (``compute.sampling``)."""
+        from . import native, ziggurat
+        if not self._reject:
+            return "numpy"
+        if native.reject_kernel() is None:
+            return "numpy (rejection)"
+        if ziggurat.tables() is None:
+            return "numpy's draw, then the compiled rejection passes (pse_reject_scale)"
+        return "compiled draw of numpy's normals (pse_reject_draw)"
 
     def describe(self) -> str:
         base = {"gaussian": f"Gaussian sigma = r/{self.eta:g}", "uniform": "uniform in the ball"}[self.distribution]

@@ -3,7 +3,7 @@
 Cross-compiles ``core/native/gemm_fold.c`` (the Monte Carlo's tiles, computed and folded in
 registers), ``fold.c`` (the fold of a tile in memory), ``basis.c`` (the dense Bezier
 weights), ``mesh.c`` (the mesh's area vectors and orientation check) and ``sampling.c`` (the truncated
-Gaussian's rejection pass) into one library per instruction set with zig's C compiler (the
+Gaussian's draws and rejection passes) into one library per instruction set with zig's C compiler (the
 ``ziglang`` wheel from PyPI, in ``requirements.txt``) into ``core/native/lib/<platform>/``. The
 libraries link no C runtime and import nothing, so one build serves every machine of a platform.
 Up-to-date libraries are kept.

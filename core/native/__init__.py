@@ -1,7 +1,8 @@
 """The compiled kernels (``gemm_fold.c``: the Monte Carlo's deviation tiles, computed and folded in
 registers; ``fold.c``: the fold of a tile in memory; ``basis.c``: the dense Bezier
 weights; ``mesh.c``: the mesh's area vectors and orientation check; ``sampling.c``: the truncated
-Gaussian's rejection pass), where a library was built for this machine.
+Gaussian's draws with numpy's normals, and its rejection passes), where a library was built for this
+machine.
 
 The libraries live in ``lib/<platform>/``, one set per platform of the extension (``make native``,
 ``tools/build_native.py``): ``pse_native.<ext>`` for x86-64-v2 (SSE4.2, what Blender 4.2+ needs)
@@ -111,9 +112,11 @@ def tensor_kernel():
 
 
 def reject_kernel():
-    """The library with ``pse_reject_scale`` (the pass that finds the points outside the ball and
-    scales the block) and ``pse_reject_replace`` (a round of redraws put in place), or None: numpy
-    then does both."""
+    """The library with ``pse_reject_draw`` (a block drawn whole with numpy's normals, given the
+    tables of :func:`core.ziggurat.tables`), ``pse_normal_fill`` (those normals alone),
+    ``pse_reject_scale`` (the pass that finds the points outside the ball and scales a block numpy
+    drew) and ``pse_reject_replace`` (a round of redraws put in place), or None: numpy then does it
+    all."""
     return _library()
 
 

@@ -15,7 +15,7 @@ from pathlib import Path
 
 #: The versions of the calling conventions spoken here (``pse_*_version``).
 VERSIONS = {"pse_fold_version": 2, "pse_orient_version": 5, "pse_area_version": 2, "pse_tensor_version": 1,
-            "pse_reject_version": 2, "pse_gemm_fold_version": 1}
+            "pse_reject_version": 3, "pse_gemm_fold_version": 1}
 EXT = {"linux": ".so", "windows": ".dll", "macos": ".dylib"}
 _I64, _PTR = ctypes.c_int64, ctypes.c_void_p
 
@@ -139,6 +139,10 @@ def open_library(path: Path):
     lib.pse_reject_scale.argtypes = [_I64, _I64, _PTR, _PTR, ctypes.c_double, _PTR]
     lib.pse_reject_replace.restype = _I64
     lib.pse_reject_replace.argtypes = [_I64, _PTR, _PTR, _PTR, _I64, _PTR, ctypes.c_double]
+    lib.pse_normal_fill.restype = None
+    lib.pse_normal_fill.argtypes = [_I64] + [_PTR] * 6
+    lib.pse_reject_draw.restype = _I64
+    lib.pse_reject_draw.argtypes = [_I64, _I64, _PTR, _PTR, ctypes.c_double] + [_PTR] * 6
     return lib
 
 

@@ -38,7 +38,8 @@ def test_one_two_and_four_workers_give_the_single_process_results(part):
             res = run_study(_config(**{"compute.scheduler": addr}), part.vertices, part.faces, part.groups)
             client_for(addr).close()
         fold = res.mc.compute.pop("fold")
-        assert res.mc.compute == {"scheduler": addr, "workers": n, "tasks": 2}
+        assert res.mc.compute == {"scheduler": addr, "workers": n, "tasks": 2,
+                                   "sampling": local.mc.compute["sampling"]}
         # the workers are on this machine, beside this package: they fold as this process does
         assert fold == [local.mc.compute["fold"]], fold
         for name in ARRAYS:

@@ -126,6 +126,8 @@ def test_a_study_monte_carlo_is_the_same_with_and_without_the_compiled_fold(monk
     a, b = _study_runs(monkeypatch, ("1", "0"))
     assert a.compute["fold"].startswith("native") and b.compute["fold"] == "numpy (PSE_NATIVE=0)"
     assert a.compute["tiles"] == b.compute["tiles"] == "numpy's GEMM, then the fold"
+    assert a.compute["sampling"] == "compiled draw of numpy's normals (pse_reject_draw)"
+    assert b.compute["sampling"] == "numpy (rejection)"
     for name in ("rho", "dev_min", "dev_max", "exceed_prob", "dev_mean", "dev_std"):
         assert np.array_equal(getattr(a, name), getattr(b, name), equal_nan=True), name
     assert 0 < a.yield_ < 1
@@ -172,6 +174,7 @@ def test_every_platforms_library_is_built_for_its_machine_and_exports_every_kern
     names = [b"pse_fold_tile", b"pse_orient_pairs", b"pse_orient_walk", b"pse_area_normals",
              b"pse_unit_normals", b"pse_tensor3", b"pse_fold_version", b"pse_orient_version",
              b"pse_area_version", b"pse_tensor_version", b"pse_reject_scale", b"pse_reject_replace", b"pse_reject_version",
+             b"pse_reject_draw", b"pse_normal_fill",
              b"pse_gemm_fold", b"pse_gemm_fold_work", b"pse_gemm_fold_version"]
     found = {}
     for path in sorted(native.LIB_DIR.glob("*/pse_native*")):

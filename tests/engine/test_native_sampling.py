@@ -1,11 +1,12 @@
-"""The compiled rejection pass of the truncated Gaussian (core/native/sampling.c) against a plain
+"""The compiled rejection of the truncated Gaussian (core/native/sampling.c) against a plain
 computation and against numpy's path: the same flagged points and the same samples, bit for bit,
-whatever the chunking."""
+whatever the chunking, on each of the three paths (the compiled draw with numpy's normals
+reproduced, the compiled passes over numpy's draw, numpy alone)."""
 
 import numpy as np
 import pytest
 
-from core import native
+from core import native, ziggurat
 from core.mesh import squared_norms
 from core.sampling import Sampler
 
@@ -69,11 +70,16 @@ def test_a_round_of_redraws_takes_the_fresh_points_scaled_and_keeps_those_outsid
 def test_samples_are_numpys_bit_for_bit_whatever_the_chunking(eta, monkeypatch):
     radii = np.linspace(0.0, 2.0, 40)                  # the first point frozen
     runs = {}
-    for path in ("native", "numpy"):
+    assert ziggurat.tables() is not None               # the compiled draw runs here
+    for path in ("draw", "passes", "numpy"):
+        if path == "passes":
+            monkeypatch.setattr(ziggurat, "tables", lambda: None)
         if path == "numpy":
             monkeypatch.setenv("PSE_NATIVE", "0")
         s = Sampler(radii, eta=eta, truncate=True, seed=11)
-        assert s._reject
+        assert s._reject and s.path == {"draw": "compiled draw of numpy's normals (pse_reject_draw)",
+                                        "passes": "numpy's draw, then the compiled rejection passes (pse_reject_scale)",
+                                        "numpy": "numpy (rejection)"}[path]
         whole = s.draw(3000)                           # whole blocks straight into the output
         s2 = Sampler(radii, eta=eta, truncate=True, seed=11)
         pieces = np.concatenate([s2.draw(k) for k in (1, 700, 1024, 300, 975)])
@@ -81,8 +87,35 @@ def test_samples_are_numpys_bit_for_bit_whatever_the_chunking(eta, monkeypatch):
         blocks = np.concatenate([s3.block(b) for b in range(3)])[:3000]
         assert np.array_equal(whole, pieces) and np.array_equal(whole, blocks)
         runs[path] = whole
-        monkeypatch.delenv("PSE_NATIVE", raising=False)
-    assert np.array_equal(runs["native"], runs["numpy"])
-    X = runs["native"]
+    monkeypatch.undo()
+    assert np.array_equal(runs["draw"].view(np.uint64), runs["numpy"].view(np.uint64))
+    assert np.array_equal(runs["passes"].view(np.uint64), runs["numpy"].view(np.uint64))
+    X = runs["draw"]
     assert np.all(np.linalg.norm(X, axis=2) <= radii[None, :] * (1 + 1e-12))   # every sample in its ball
     assert np.all(X[:, 0] == 0.0)
+
+
+def test_the_compiled_draw_counts_the_redraws_numpy_makes():
+    """One block at eta = 1.3 (64 % of the points outside at first: many rounds), drawn by the
+    kernel and by numpy from the same stream: the same samples and as many redraws."""
+    g, n, eta = 9, 256, 1.3
+    sigma = np.linspace(0.1, 1.0, g)
+    sigma3 = np.repeat(sigma, 3)
+    bg = np.random.PCG64(np.random.SeedSequence(4, spawn_key=(2,)))
+    words = ziggurat.pcg64_words(bg)
+    rng = np.random.Generator(bg)
+    Z = rng.standard_normal((n, g, 3))
+    points, redraws = Z.reshape(-1, 3), 0
+    idx = np.flatnonzero(squared_norms(Z) > eta ** 2)
+    while len(idx):
+        redraws += len(idx)
+        points[idx] = rng.standard_normal((len(idx), 3))
+        idx = idx[squared_norms(points[idx]) > eta ** 2]
+    want = Z * sigma[None, :, None]
+    got = np.empty((n, g, 3))
+    room = np.empty(n * g, dtype=np.int64)
+    count = native.reject_kernel().pse_reject_draw(n, g, got.ctypes.data, sigma3.ctypes.data, eta ** 2,
+                                                   words.ctypes.data, *ziggurat.tables().args(), room.ctypes.data)
+    assert count == redraws > n * g
+    assert np.array_equal(got.view(np.uint64), want.view(np.uint64))
+    assert np.array_equal(words, ziggurat.pcg64_words(bg))      # the stream left where numpy left it
