@@ -175,19 +175,31 @@ class TilePlan:
         return "fused (pse_gemm_fold)" if dense and tile_kernel.uses_fused(self.data, fused) else "numpy's GEMM, then the fold"
 
     def variance(self, cov_x: np.ndarray) -> np.ndarray:
-        """``a_v^T C a_v`` per vertex (V,), mm^2, from the float32 blocks (relative precision ~1e-6)."""
-        C32 = cov_x.astype(np.float32)
-        # Blocks side by side, GROUP vertices a product: per block, the calls cost more than the
-        # arithmetic.
-        step = max(1, GROUP // self.vertex_block)
-        groups = [self.A_blocks[i:i + step] for i in range(0, len(self.A_blocks), step)]
-        workers = worker_count(len(groups))
+        """``a_v^T C a_v`` per vertex (V,), mm^2, from the float32 blocks (relative precision ~1e-6):
+        ``(C A_b) * A_b`` summed over the coordinates, block by block into each worker's buffer (no
+        block copied; BLAS one thread a worker)."""
+        C32 = np.ascontiguousarray(cov_x, dtype=np.float32)
+        out = np.empty(self.V, dtype=np.float32)
+        workers = worker_count(len(self.blocks))
+        K = C32.shape[0]
+
+        def work(w):
+            buf = np.empty((K, self.vertex_block), dtype=np.float32)
+            for b in range(w, len(self.blocks), workers):
+                lo, hi = self.blocks[b]
+                A = self.A_blocks[b]
+                A = A.toarray() if sp.issparse(A) else A
+                R = buf[:, :hi - lo]
+                np.matmul(C32, A, out=R)
+                np.multiply(R, A, out=R)
+                np.sum(R, axis=0, out=out[lo:hi])
+
         if workers == 1:
-            parts = [_quadratic_T(group, C32) for group in groups]
-        else:                                    # the groups in parallel, BLAS one thread each
+            work(0)
+        else:
             with threads.limited(1), ThreadPoolExecutor(workers) as pool:
-                parts = list(pool.map(lambda group: _quadratic_T(group, C32), groups))
-        return np.concatenate(parts) / self.scale**2
+                list(pool.map(work, range(workers)))
+        return out.astype(float) / self.scale**2
 
 
 def _scaled_block_T(W, N, scale, lo, hi):
@@ -225,9 +237,3 @@ def _projected_blocks_T(W, N, scale, blocks, reference, points):
         a = reference.rows(W[lo:hi], N[lo:hi], points[lo:hi], slice(lo, hi)).reshape(hi - lo, -1) * scale[lo:hi, None]
         out += [np.ascontiguousarray(a[b_lo - lo:b_hi - lo].T.astype(np.float32)) for b_lo, b_hi in run]
     return out
-
-
-def _quadratic_T(blocks, C):
-    """``a_s^T C a_s`` for the columns a_s of the ``blocks`` (3g, n_b) side by side."""
-    At = np.hstack([b.toarray() if sp.issparse(b) else b for b in blocks])
-    return np.einsum("in,in->n", C @ At, At).astype(float)

@@ -194,3 +194,28 @@ def test_bad_monte_carlo_input(setup):
         monte_carlo(W, N, lim, s, 0)
     with pytest.raises(ValueError, match="variants kept"):
         monte_carlo(W, N, lim, s, 10, keep=11)
+
+
+@pytest.mark.parametrize("case", ["full", "frozen", "few_samples", "bspline"])
+def test_the_per_vertex_variance_is_the_quadratic_form_of_the_covariance(setup, case):
+    """TilePlan.variance against a^T C a in float64, written out: full covariances, frozen points
+    (zero rows), fewer samples than coordinates (a singular C), dense and sparse W, blocks of 333
+    vertices over two workers."""
+    from core.mc_tiles import TilePlan
+    part, V, N, env, W = setup
+    if case == "bspline":
+        W = Envelope.around(V, counts=(5, 4, 3), padding=0.02, basis="bspline", degree=2).weights(V)
+    g = W.shape[1]
+    lim = Tolerance.symmetric(0.8).resolve(len(V))
+    rng = np.random.default_rng(4)
+    X = rng.standard_normal((12 if case == "few_samples" else 800, g, 3)) * rng.uniform(0.2, 2.0, (1, g, 1))
+    if case == "frozen":
+        X[:, [0, 5, g - 1]] = 0.0
+    X = X.reshape(len(X), -1)
+    C = np.cov(X, rowvar=False)
+    Wd = W.toarray() if hasattr(W, "toarray") else np.asarray(W)
+    A = (Wd[:, :, None] * N[:, None, :]).reshape(len(V), -1)
+    want = np.einsum("vi,ij,vj->v", A, C, A)
+    plan = TilePlan(W, N, lim, vertex_block=333)
+    got = plan.variance(C)
+    np.testing.assert_allclose(got, want, rtol=2e-5, atol=1e-6 * want.max())
