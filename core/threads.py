@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import sys
 
 
 def available() -> bool:
@@ -15,14 +16,27 @@ def available() -> bool:
     return True
 
 
+_controller_cache: list = []      # [(modules loaded when scanned, threadpoolctl.ThreadpoolController)]
+
+
+def _controller():
+    """threadpoolctl's controller of the thread pools loaded in this process. Finding them walks
+    every loaded shared library (7 ms here, and a Monte Carlo asks five times), so the controller
+    is kept until a module is imported (which may load another BLAS)."""
+    from threadpoolctl import ThreadpoolController
+    loaded = len(sys.modules)
+    if not _controller_cache or _controller_cache[0][0] != loaded:
+        _controller_cache[:] = [(loaded, ThreadpoolController())]
+    return _controller_cache[0][1]
+
+
 @contextlib.contextmanager
 def limited(threads: int | None):
     """Run the block with at most ``threads`` BLAS threads (None or 0: as configured)."""
     if not threads or not available():
         yield
         return
-    from threadpoolctl import threadpool_limits
-    with threadpool_limits(limits=int(threads)):
+    with _controller().limit(limits=int(threads)):
         yield
 
 
@@ -30,8 +44,7 @@ def blas_threads() -> int | None:
     """The BLAS thread count in effect now (None without threadpoolctl)."""
     if not available():
         return None
-    from threadpoolctl import threadpool_info
-    counts = [i.get("num_threads") for i in threadpool_info() if i.get("user_api") == "blas"]
+    counts = [i.get("num_threads") for i in _controller().info() if i.get("user_api") == "blas"]
     return max(counts) if counts else None
 
 

@@ -219,3 +219,27 @@ def test_the_per_vertex_variance_is_the_quadratic_form_of_the_covariance(setup, 
     plan = TilePlan(W, N, lim, vertex_block=333)
     got = plan.variance(C)
     np.testing.assert_allclose(got, want, rtol=2e-5, atol=1e-6 * want.max())
+
+
+def test_the_blas_thread_limit_holds_every_pool_and_is_lifted_after():
+    """core.threads against threadpoolctl's own scan: every BLAS pool at the limit inside, back after,
+    and the kept controller found again once a module is imported (it may bring another BLAS)."""
+    import sys
+    import types
+
+    from threadpoolctl import threadpool_info
+
+    from core import threads
+    before = [i["num_threads"] for i in threadpool_info()]
+    with threads.limited(1):
+        assert all(i["num_threads"] == 1 for i in threadpool_info() if i["user_api"] == "blas")
+        assert threads.blas_threads() == 1
+    assert [i["num_threads"] for i in threadpool_info()] == before
+    assert threads.blas_threads() == max(i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas")
+    kept = threads._controller()
+    assert threads._controller() is kept
+    sys.modules["_pse_test_module"] = types.ModuleType("_pse_test_module")
+    try:
+        assert threads._controller() is not kept
+    finally:
+        del sys.modules["_pse_test_module"]
