@@ -222,16 +222,22 @@ def _confirm(t: Tables) -> bool:
     return True
 
 
-@functools.lru_cache(maxsize=None)
 def tables() -> Tables | None:
     """numpy's ziggurat read from numpy's generator and confirmed against it, or None (the compiled
-    draw is then not used)."""
+    draw is then not used): where no compiled kernel loads (or ``PSE_NATIVE=0``), or where the probe
+    or the confirmation fails."""
     from . import native
     if native.reject_kernel() is None:
         return None
+    return _confirmed_tables()
+
+
+@functools.lru_cache(maxsize=None)
+def _confirmed_tables() -> Tables | None:
     fns = libm()
-    probed = _probe_tables()
-    if fns is None or probed is None:
+    try:
+        probed = _probe_tables()
+        t = None if fns is None or probed is None else Tables(*probed, *fns)
+        return t if t is not None and _confirm(t) else None
+    except Exception:           # another numpy's state layout, say: its own draw is then used
         return None
-    t = Tables(*probed, *fns)
-    return t if _confirm(t) else None

@@ -71,3 +71,31 @@ def test_tables_that_are_not_numpys_are_refused():
     assert ziggurat._confirm(ziggurat.Tables(ki, wi, fi, r, inv_r, t.exp, t.log1p))
     assert not ziggurat._confirm(ziggurat.Tables(ki, wide, fi, r, inv_r, t.exp, t.log1p))
     assert not ziggurat._confirm(ziggurat.Tables(ki, wi, fi, np.nextafter(r, 4.0), inv_r, t.exp, t.log1p))
+
+
+def test_without_the_kernel_or_the_tables_numpys_draw_gives_the_same_samples(monkeypatch):
+    """PSE_NATIVE=0 is not remembered as "no tables"; a probe that fails (another numpy's state
+    layout, say) leaves the compiled passes over numpy's draw, with the same samples."""
+    from core.sampling import Sampler
+    radii = np.linspace(0.2, 1.5, 30)
+    want = Sampler(radii, seed=9).draw(1500)
+    monkeypatch.setenv("PSE_NATIVE", "0")
+    assert ziggurat.tables() is None
+    monkeypatch.delenv("PSE_NATIVE")
+    assert ziggurat.tables() is not None
+
+    def broken():
+        raise KeyError("state")
+
+    monkeypatch.setattr(ziggurat, "_probe_tables", broken)
+    ziggurat._confirmed_tables.cache_clear()
+    try:
+        assert ziggurat.tables() is None
+        s = Sampler(radii, seed=9)
+        assert s.path.startswith("numpy's draw, then the compiled rejection passes")
+        got = s.draw(1500)
+    finally:
+        monkeypatch.undo()
+        ziggurat._confirmed_tables.cache_clear()
+    assert ziggurat.tables() is not None
+    assert np.array_equal(got.view(np.uint64), want.view(np.uint64))
