@@ -20,8 +20,8 @@ in where the normals come from:
      conditioned on the ball: without correlation by rejection (a point's
      ``Z_J`` with ``|Z_J| > eta`` is drawn again from its block's stream; at
      eta = 3, 2.9 % are), exact and at the cost of a plain normal draw (the compiled
-     draw computes numpy's normals, tests and scales them as they are drawn: 0.7-0.9x numpy's
-     plain ``standard_normal`` of the same shape, :mod:`core.ziggurat`); with
+     draw computes numpy's normals, tests and scales them as they are drawn, at most the cost of
+     numpy's plain ``standard_normal`` of the same shape, :mod:`core.ziggurat`); with
      correlation and for Sobol points by the quantile ``sigma_J
      F_chi3^-1(u F_chi3(eta))``, which keeps the copula;
    * ``uniform``: ``r_J u^(1/3)``, uniform in the ball.
