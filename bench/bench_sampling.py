@@ -9,6 +9,8 @@ what the truncation costs over its generator) and the path before the compiled d
 then the compiled passes), which the sampler still takes where numpy's tables cannot be confirmed.
 """
 
+from unittest import mock
+
 import numpy as np
 
 from _common import best_time, best_times, write
@@ -48,7 +50,7 @@ def main():
         lib.pse_normal_fill(out.size, out.ctypes.data, words.copy().ctypes.data, *tables.args())
 
     def passes():                               # numpy's draw, then the compiled passes over it
-        with _without_tables(ziggurat):
+        with mock.patch.object(ziggurat, "tables", lambda: None):
             Sampler(radii, eta=3.0, truncate=True, seed=1).draw(Q)
 
     assert not quantile._reject
@@ -67,20 +69,6 @@ def main():
                        **({"kernel_plain_s": t["kernel_plain"], "kernel_plain_over_floor": t["kernel_plain"] / floor,
                            "rejection_over_kernel_plain": t_rej / t["kernel_plain"],
                            "numpy_draw_and_passes_over_floor": t["passes"] / floor} if tables is not None else {})})
-
-
-class _without_tables:
-    """The sampler without the compiled draw (numpy's tables taken as unconfirmed) while inside."""
-
-    def __init__(self, module):
-        self.module = module
-
-    def __enter__(self):
-        self.saved = self.module.tables
-        self.module.tables = lambda: None
-
-    def __exit__(self, *exc):
-        self.module.tables = self.saved
 
 
 if __name__ == "__main__":
