@@ -81,7 +81,7 @@ def _run(args) -> int:
         cfg = StudyConfig.from_toml(args.preset, samples=args.samples, variants=args.variants,
                                     seed=args.seed, mode=args.mode, **{"reference.mode": args.reference,
                                                                        "compute.scheduler": args.scheduler})
-        check_output(args.out, args.overwrite)
+        check_output(args.out, args.overwrite, inputs=(args.preset,))
         if cfg.compute.scheduler:
             from .distributed import client_for
             client_for(cfg.compute.scheduler)          # unreachable: exit 2 before any work

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from . import decks
-from .output import staging_folder
+from .output import check_output, staging_folder
 
 FORMATS = ("inp", "bdf", "stl", "ply", "obj", "csv")
 DECK_FORMATS = {"inp": "abaqus", "bdf": "nastran"}
@@ -225,6 +225,8 @@ def export_variants(study_dir, fmt: str, variants=None, out=None, deck=None, ove
     if fmt not in FORMATS:
         raise ValueError(f"unknown export format {fmt!r}; use one of {', '.join(FORMATS)}")
     study_dir = Path(study_dir)
+    out = Path(out) if out is not None else study_dir.with_name(f"{study_dir.name}_{fmt}")
+    check_output(out, overwrite, inputs=(study_dir, deck))     # refused before any work
     bundle = load_study(study_dir)
     chosen = parse_variants(variants, int(len(bundle.displacements)))
     X0 = bundle.vertices
@@ -238,8 +240,8 @@ def export_variants(study_dir, fmt: str, variants=None, out=None, deck=None, ove
         deck_spec = (text, deck_format, ids, float(bundle.summary["part"]["source"].get("mm_per_unit", 1.0)))
     W = bundle.envelope.weights(X0, outside="clamp")
     reference = bundle.reference(W) if fmt == "csv" else None
-    out = Path(out) if out is not None else study_dir.with_name(f"{study_dir.name}_{fmt}")
-    with staging_folder(out, kind="export", overwrite=overwrite) as tmp:
+    with staging_folder(out, kind="export", overwrite=overwrite,
+                        inputs=(study_dir, deck_spec and path)) as tmp:
         written = write_variant_files(tmp, fmt, X0, bundle.faces, bundle.normals, W, bundle.displacements, chosen,
                                       reference, deck_spec, progress)
     return out, written

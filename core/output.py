@@ -24,7 +24,7 @@ from pathlib import Path
 
 from . import __version__
 
-__all__ = ["MARKER", "check_output", "staging_folder", "is_tool_folder"]
+__all__ = ["MARKER", "check_output", "staging_folder", "is_tool_folder", "written_files"]
 
 #: Marker file the tool writes into every folder it fills.
 MARKER = ".pse_variation.json"
@@ -42,28 +42,81 @@ def _read_marker(folder: Path) -> dict | None:
     entries = data.get("entries")
     if not isinstance(entries, list) or not all(isinstance(e, str) for e in entries):
         return None
+    files = data.get("files")
+    if files is not None and (not isinstance(files, list) or not all(isinstance(f, str) for f in files)):
+        return None
     return data
 
 
+def written_files(folder: Path) -> list[str]:
+    """Every file and folder below ``folder`` (the marker aside), as sorted relative POSIX paths.
+
+    This is what a marker lists: a folder's contents are listed as well as the folder itself,
+    so that a file the user later puts into a sub-folder the tool wrote is seen as theirs.
+    Symbolic links are listed as themselves and never followed.
+    """
+    out = []
+    for root, dirs, files in os.walk(folder, followlinks=False):
+        rel = Path(root).relative_to(folder)
+        for name in dirs + files:
+            if rel == Path(".") and name == MARKER:
+                continue
+            out.append((rel / name).as_posix())
+    return sorted(out)
+
+
 def is_tool_folder(folder) -> bool:
-    """True when ``folder`` holds only what this tool wrote (its marker lists every entry,
-    recursively for sub-folders that are tool folders themselves)."""
+    """True when ``folder`` holds only what this tool wrote (its marker lists every file at every
+    depth; a sub-folder with a complete marker of its own, e.g. ``STUDY/fit``, counts as the tool's)."""
     return not _foreign_entries(Path(folder))
 
 
 def _foreign_entries(folder: Path) -> list[str]:
-    """Entries of ``folder`` this tool did not write (the whole folder if it has no marker)."""
+    """Paths below ``folder`` this tool did not write (``["(no marker)"]`` if it has no marker)."""
     marker = _read_marker(folder)
     if marker is None:
         return ["(no marker)"]
-    listed = set(marker["entries"]) | {MARKER}
+    files = marker.get("files")
+    if files is None:
+        return _foreign_in_old_marker(folder, marker)
+    listed = set(files)
+    foreign = []
+
+    def visit(sub: Path, rel: str) -> None:
+        for p in sorted(sub.iterdir()):
+            name = f"{rel}{p.name}"
+            if not rel and p.name == MARKER:
+                continue
+            nested = p.is_dir() and not p.is_symlink()
+            if name in listed:
+                if nested:
+                    visit(p, name + "/")
+                continue
+            if nested and _read_marker(p) is not None and not _foreign_entries(p):
+                continue          # a tool folder inside (e.g. STUDY/fit written by `fit`)
+            foreign.append(name + ("/" if nested else ""))
+
+    visit(folder, "")
+    return foreign
+
+
+def _foreign_in_old_marker(folder: Path, marker: dict) -> list[str]:
+    """A marker that lists top-level names only (written by an earlier version): its files are the
+    tool's, but what is inside its sub-folders cannot be told apart from a user's files."""
+    listed = set(marker["entries"])
     foreign = []
     for p in sorted(folder.iterdir()):
-        if p.name in listed:
+        if p.name == MARKER:
             continue
-        if p.is_dir() and not p.is_symlink() and _read_marker(p) is not None and not _foreign_entries(p):
-            continue              # a tool folder inside (e.g. STUDY/fit written by `fit`)
-        foreign.append(p.name)
+        nested = p.is_dir() and not p.is_symlink()
+        if nested and _read_marker(p) is not None and not _foreign_entries(p):
+            continue
+        if p.name in listed and not nested:
+            continue
+        if p.name in listed and not any(p.iterdir()):
+            continue
+        foreign.append(p.name + ("/ (its contents are not listed: written by an earlier version)"
+                                 if p.name in listed else "/" if nested else ""))
     return foreign
 
 
@@ -82,8 +135,14 @@ def _protected(target: Path) -> str | None:
     return None
 
 
-def check_output(folder, overwrite: bool = False, option: str = "--out") -> Path:
+def check_output(folder, overwrite: bool = False, option: str = "--out", inputs=()) -> Path:
     """Check that ``folder`` may be written; returns it resolved.
+
+    Parameters
+    ----------
+    inputs : iterable of path-like
+        What the command reads (a study folder, a preset, a mesh or scan file): the output may be
+        none of them and hold none of them, so that replacing it can never destroy its own input.
 
     Raises
     ------
@@ -96,6 +155,7 @@ def check_output(folder, overwrite: bool = False, option: str = "--out") -> Path
     why = _protected(target)
     if why is not None:
         raise ValueError(f"{option} {folder} is {why}: give a new or empty folder for the results")
+    _check_not_an_input(target, folder, option, inputs)
     if target.exists() or target.is_symlink():
         if not target.is_dir() or target.is_symlink():
             raise ValueError(f"{option} {folder} is an existing file, not a folder: give a new or empty folder")
@@ -123,6 +183,17 @@ def check_output(folder, overwrite: bool = False, option: str = "--out") -> Path
     return target
 
 
+def _check_not_an_input(target: Path, folder, option: str, inputs) -> None:
+    for item in inputs:
+        if item is None:
+            continue
+        source = Path(item).expanduser().resolve()
+        if source == target or target in source.parents:
+            what = "is" if source == target else "holds"
+            raise ValueError(f"{option} {folder} {what} the input {item}: a command never writes over "
+                             "what it reads; give another folder for the results")
+
+
 class staging_folder:
     """A hidden folder beside ``target`` that becomes ``target`` on success.
 
@@ -135,12 +206,14 @@ class staging_folder:
     and signals too) the staging folder is removed and the target is left as it was.
     """
 
-    def __init__(self, target, kind: str = "study", overwrite: bool = False, option: str = "--out"):
+    def __init__(self, target, kind: str = "study", overwrite: bool = False, option: str = "--out",
+                 inputs=()):
         self.target = Path(target).expanduser().resolve()
         self.kind, self.overwrite, self.option = kind, bool(overwrite), option
+        self.inputs = tuple(inputs)
 
     def __enter__(self) -> Path:
-        check_output(self.target, self.overwrite, self.option)
+        check_output(self.target, self.overwrite, self.option, self.inputs)
         try:
             self.target.parent.mkdir(parents=True, exist_ok=True)
             self.tmp = Path(tempfile.mkdtemp(prefix=f"{_STAGING_PREFIX}{self.target.name}.",
@@ -165,9 +238,10 @@ class staging_folder:
     def _commit(self) -> None:
         entries = sorted(p.name for p in self.tmp.iterdir() if p.name != MARKER)
         marker = {"tool": "pse_variation", "version": __version__, "kind": self.kind,
-                  "written": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "entries": entries}
+                  "written": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "entries": entries,
+                  "files": written_files(self.tmp)}
         (self.tmp / MARKER).write_text(json.dumps(marker, indent=2) + "\n", encoding="utf-8")
-        check_output(self.target, self.overwrite, self.option)   # it may have changed meanwhile
+        check_output(self.target, self.overwrite, self.option, self.inputs)   # it may have changed meanwhile
         target = self.target
         if not target.exists():
             os.replace(self.tmp, target)

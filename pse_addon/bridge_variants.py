@@ -5,17 +5,25 @@ variant f, and the scene frame range covering them.
 The keys are animated by an action of ours on an NLA track of its own
 ("PSE variants"), never as the active action: an action, NLA track or driver
 the user had on the shape keys stays as it was and keeps animating their keys.
-Everything made here is tagged (``names.MARK``) and only tagged data is removed.
+Everything made here is tagged (``names.MARK``), the shape keys by the record of
+:mod:`.made`, and only tagged data is removed: the user's own ``PSE_...`` keys stay.
 """
 
 from __future__ import annotations
+
+import re
 
 import bpy
 import numpy as np
 
 from .. import core
-from . import compat, names
+from . import compat, made, names
 from .bridge_lattice import blender_order, local_points
+
+#: Roles of the variant keys in the record of :mod:`.made`.
+FREE_KEYS, RESTRAINED_KEYS = "variants", "variants_restrained"
+#: The names earlier versions gave variant keys without recording them (see :func:`_adopt_unrecorded`).
+_UNRECORDED = re.compile(r"PSE_(R_)?\d{4}")
 
 
 def write_variants(part, lattice, env, W, displacements_mm, mm_per_unit, scene, restrained_mm=None) -> None:
@@ -38,9 +46,8 @@ def write_variants(part, lattice, env, W, displacements_mm, mm_per_unit, scene, 
     n = len(me.vertices)
     ensure_basis(part)
     key = me.shape_keys
-    basis = key.reference_key
     rest = np.empty(n * 3, dtype=np.float32)
-    basis.points.foreach_get("co", rest)      # points: raw access, data goes item by item
+    key.reference_key.points.foreach_get("co", rest)      # points: raw access, data goes item by item
     rest = rest.reshape(-1, 3)
     # A few variants' offsets per product, (V, g) @ (g, k * 3): never all K at once in float64
     # (at a million vertices and K = 50 that would be 1.2 GB).
@@ -62,21 +69,19 @@ def write_variants(part, lattice, env, W, displacements_mm, mm_per_unit, scene, 
         else:
             rows = np.asarray(W @ dP.T).T                                    # (k 3, n), a view
         for i, q in enumerate(range(sl.start, sl.stop)):
-            kb = part.shape_key_add(name=names.SHAPE_KEY.format(q + 1), from_mix=False)
-            kb.relative_key = basis
+            kb = made.add_shape_key(part, FREE_KEYS, names.SHAPE_KEY.format(q + 1))
             for c in range(3):
                 np.add(rest[:, c], rows[3 * i + c], out=co[:, c], casting="unsafe")
             kb.points.foreach_set("co", co.ravel())
-    _key_frames(key, names.action_name(part.name), K)
+    _key_frames(key, names.action_name(part.name), made.names_of(key, FREE_KEYS))
     if restrained_mm is not None:
         for sl in core.budget.variant_chunks(n, K, per_vertex=3):
             fields = restrained_mm(sl)
             for i, q in enumerate(range(sl.start, sl.stop)):
-                kb = part.shape_key_add(name=names.RESTRAINED_KEY.format(q + 1), from_mix=False)
-                kb.relative_key = basis
+                kb = made.add_shape_key(part, RESTRAINED_KEYS, names.RESTRAINED_KEY.format(q + 1))
                 np.add(rest, fields[i] / mm_per_unit, out=co, casting="unsafe")
                 kb.points.foreach_set("co", co.ravel())
-        _key_frames(key, names.action_name(part.name) + "_restrained", K, names.RESTRAINED_KEY,
+        _key_frames(key, names.action_name(part.name) + "_restrained", made.names_of(key, RESTRAINED_KEYS),
                     names.NLA_TRACK_RESTRAINED)
         show_state(part, "RESTRAINED")
     if lattice is not None:
@@ -84,11 +89,13 @@ def write_variants(part, lattice, env, W, displacements_mm, mm_per_unit, scene, 
         if lat.shape_keys is None:
             lattice.shape_key_add(name=names.BASIS, from_mix=False)
         order = blender_order(env.counts)
+        lattice_keys = []
         for q in range(K):
             kb = lattice.shape_key_add(name=names.SHAPE_KEY.format(q + 1), from_mix=False)
             pts = local_points(env, displacements_mm[q])[order]
             kb.data.foreach_set("co", pts.astype(np.float32).ravel())
-        _key_frames(lat.shape_keys, names.lattice_action_name(part.name), K)
+            lattice_keys.append(kb.name)
+        _key_frames(lat.shape_keys, names.lattice_action_name(part.name), lattice_keys)
     scene.frame_start = 1
     scene.frame_end = max(1, K)
     if not scene.frame_start <= scene.frame_current <= scene.frame_end:
@@ -108,11 +115,8 @@ def show_state(part, state: str) -> None:
     tracks[names.NLA_TRACK].mute = state == "RESTRAINED"
     tracks[names.NLA_TRACK_RESTRAINED].mute = state != "RESTRAINED"
     # A muted track no longer writes its keys: they would keep their last evaluated value.
-    silent = names.SHAPE_KEY if state == "RESTRAINED" else names.RESTRAINED_KEY
-    prefix = silent.split("{")[0]
-    for kb in key.key_blocks:
-        if kb.name.startswith(prefix) and kb.name[len(prefix):].isdigit():
-            kb.value = 0.0
+    for kb in made.shape_keys(part, FREE_KEYS if state == "RESTRAINED" else RESTRAINED_KEYS):
+        kb.value = 0.0
     from . import heatmap
     heatmap.set_state(part, state)
 
@@ -125,14 +129,15 @@ def check_shape_keys(part) -> None:
                          "relative shape keys: switch Relative on, or study a copy of the part")
 
 
-def _key_frames(key, action_name, K, key_format=names.SHAPE_KEY, track_name=names.NLA_TRACK) -> None:
-    """Our action on its own NLA track: key block PSE_000f is 1 on frame f and 0 on its neighbours."""
+def _key_frames(key, action_name, key_names, track_name=names.NLA_TRACK) -> None:
+    """Our action on its own NLA track: key block ``key_names[f - 1]`` is 1 on frame f and 0 on its
+    neighbours (the names the keys really got, see :mod:`.made`)."""
     if track_name == names.NLA_TRACK:
         _remove_timeline(key)
     action = bpy.data.actions.new(action_name)
     action[names.MARK] = True
     constant = compat.interpolation_value("CONSTANT")
-    paths = [f'key_blocks["{key_format.format(q + 1)}"].value' for q in range(K)]
+    paths = [f'key_blocks["{name}"].value' for name in key_names]
     curves, slot = compat.new_unassigned_fcurves(action, key, paths)
     for q, fc in enumerate(curves):
         f = q + 1
@@ -164,12 +169,14 @@ def _remove_timeline(key) -> None:
 
 
 def remove_variants(part) -> None:
-    """Remove the PSE shape keys (the basis stays if other keys remain), their track and action."""
+    """Remove the variant shape keys this extension made (the basis stays if other keys remain),
+    their track and action; every other shape key stays, whatever its name."""
     key = part.data.shape_keys
     if key is not None:
+        _adopt_unrecorded(key)
         _remove_timeline(key)
-        for kb in [kb for kb in key.key_blocks if kb.name.startswith(names.PREFIX)]:
-            part.shape_key_remove(kb)
+        made.remove_shape_keys(part, FREE_KEYS)
+        made.remove_shape_keys(part, RESTRAINED_KEYS)
         key = part.data.shape_keys
         # The Basis goes only if this extension added it and nothing else uses the keys now.
         if key is not None and len(key.key_blocks) == 1 and part.get(names.MADE_BASIS) and not _animated(key):
@@ -184,13 +191,21 @@ def ensure_basis(part) -> None:
         part[names.MADE_BASIS] = True
 
 
+def _adopt_unrecorded(key) -> None:
+    """A file saved by an earlier version holds variant keys with no record: they are known as
+    ours when our own tagged track plays them, and then only the names that version gave."""
+    if made.names_of(key, FREE_KEYS) or made.names_of(key, RESTRAINED_KEYS):
+        return
+    ad = key.animation_data
+    tracks = [t for t in ad.nla_tracks if t.name == names.NLA_TRACK] if ad is not None else []
+    if not any(s.action is not None and s.action.get(names.MARK) for t in tracks for s in t.strips):
+        return
+    for kb in key.key_blocks:
+        match = _UNRECORDED.fullmatch(kb.name)
+        if match:
+            made.remember(key, RESTRAINED_KEYS if match.group(1) else FREE_KEYS, kb.name)
+
+
 def _animated(key) -> bool:
     ad = key.animation_data
     return ad is not None and (ad.action is not None or len(ad.nla_tracks) or len(ad.drivers))
-
-
-def variant_count(part) -> int:
-    key = part.data.shape_keys
-    if key is None:
-        return 0
-    return sum(1 for kb in key.key_blocks if kb.name.startswith(names.PREFIX))

@@ -23,10 +23,11 @@ from bpy.app.handlers import persistent
 from mathutils import Matrix
 
 from .. import core
-from . import (bridge_lattice, bridge_mesh, bridge_variants, bridge_zones, colormaps, config_store, edit_live, names,
-               runner, store)
+from . import (bridge_lattice, bridge_mesh, bridge_variants, bridge_zones, colormaps, config_store, edit_live, made,
+               names, runner, store)
 
 EDIT_KEY = "PSE_edit"                    # the live edit (temporary)
+EDIT_KEYS = "edit"                       # its role in the record of .made
 KEPT_KEY = "PSE_edit_{:03d}"             # an edit kept by End Edit (Keep)
 EDIT_COLOR = "PSE_edit_color"            # colour: the edit's deviation / limit
 EDITS = "pse_edits"                      # ID property (JSON): rho, inside and dP of every kept edit
@@ -98,8 +99,7 @@ def begin(context, part) -> Session:
     key = part.data.shape_keys
     basis = np.empty(len(V) * 3, dtype=np.float32)
     key.reference_key.points.foreach_get("co", basis)      # points: raw access (data goes item by item: 90x slower)
-    kb = part.shape_key_add(name=EDIT_KEY, from_mix=False)
-    kb.relative_key = key.reference_key
+    kb = made.add_shape_key(part, EDIT_KEYS, EDIT_KEY)    # the name it got, if the user has a PSE_edit
     kb.points.foreach_set("co", basis)
     part.active_shape_key_index = list(key.key_blocks).index(kb)
     part.show_only_shape_key = True          # the edit alone, whatever the frame's variant
@@ -190,7 +190,7 @@ def update(part, force: bool = False) -> Session | None:
     if not force and session.displacements is not None and np.array_equal(dP, session.displacements):
         return session
     session.rho = session.shape.move(dP, whole=force)
-    kb = part.data.shape_keys.key_blocks.get(EDIT_KEY)
+    kb = made.shape_keys(part, EDIT_KEYS)[0]
     kb.points.foreach_set("co", session.shape.coordinates.ravel())
     part.data.color_attributes[EDIT_COLOR].data.foreach_set("color", session.shape.colors().ravel())
     moved = np.linalg.norm(dP, axis=1)
@@ -221,7 +221,7 @@ def end(context, part, keep: bool) -> str | None:
     else:
         update(part)
     key = part.data.shape_keys
-    kb = key.key_blocks.get(EDIT_KEY)
+    kb = made.shape_keys(part, EDIT_KEYS)[0]
     kept = None
     if keep:
         taken = {k.name for k in key.key_blocks}
@@ -239,7 +239,7 @@ def end(context, part, keep: bool) -> str | None:
         edits[kept] = {"rho": session.rho, "inside": session.inside,
                        "displacements_mm": np.round(session.displacements, 12).tolist()}
         part[EDITS] = json.dumps(edits)
-    part.shape_key_remove(kb)
+    made.remove_shape_keys(part, EDIT_KEYS)
     _restore(part, session.saved)
     if lattice is not None:
         _remove_object(lattice)

@@ -185,7 +185,8 @@ def _run(args, t0) -> int:
                                      seed=args.seed, mode=args.mode, **{"reference.mode": args.reference,
                                                                         "compute.scheduler": args.scheduler})
     exaggerate = _exaggeration_arg(args.exaggerate)
-    out = core.output.check_output(args.out, args.overwrite)   # refuse before any work
+    inputs = (args.preset, args.mesh)
+    out = core.output.check_output(args.out, args.overwrite, inputs=inputs)   # refuse before any work
     if cfg.compute.scheduler:
         client = core.distributed.client_for(cfg.compute.scheduler)       # unreachable: exit 2 before any work
         say(f"  Monte Carlo on the Dask cluster at {cfg.compute.scheduler} "
@@ -198,7 +199,7 @@ def _run(args, t0) -> int:
         f"(1 unit = {units.mm_per_unit(scene):g} mm)")
     bpy.context.view_layer.objects.active = part
     part.select_set(True)
-    with core.output.staging_folder(out, kind="study", overwrite=args.overwrite) as tmp:
+    with core.output.staging_folder(out, kind="study", overwrite=args.overwrite, inputs=inputs) as tmp:
         say(f"  study: Q = {cfg.sampling.samples}, K = {cfg.sampling.variants}, {cfg.zones.mode}")
         progress = runner.Progress(None, echo=not _OUTPUT["quiet"])
         mates = _load_mates(cfg, args, scene)
@@ -380,8 +381,9 @@ def _sweep(args, t0) -> int:
     prep = core.study.prepare_study(cfg, geo.vertices, geo.faces, geo.groups)
     say(f"PSE Variation: resolution sweep on '{part.name}' ({len(geo.vertices)} vertices)")
     rows = _sweep_rows(cfg, prep.vertices, prep.normals_safe, prep.limits, args.max_count, args.samples)
-    out = core.output.check_output(args.out, args.overwrite)
-    with core.output.staging_folder(out, kind="sweep", overwrite=args.overwrite) as tmp:
+    inputs = (args.preset, args.mesh)
+    out = core.output.check_output(args.out, args.overwrite, inputs=inputs)
+    with core.output.staging_folder(out, kind="sweep", overwrite=args.overwrite, inputs=inputs) as tmp:
         (tmp / "sweep.json").write_text(json.dumps(rows, indent=2) + "\n", encoding="utf-8")
         plot = report.sweep_plot(rows, tmp / "sweep.png")
         report.write_sweep_report(tmp / "sweep.html", rows, plot)

@@ -32,7 +32,8 @@ def fit(args, t0) -> int:
     study = Path(args.study).resolve()
     bundle = core.load_study(study)
     out = Path(args.out).resolve() if args.out else study / "fit"
-    core.output.check_output(out, args.overwrite)
+    inputs = (study, args.measured)
+    core.output.check_output(out, args.overwrite, inputs=inputs)
     bpy.ops.wm.read_homefile(use_empty=True)
     measured, faces = read_points(args.measured, args.unit, bpy.context.scene)
     correspondence = args.correspondence
@@ -46,7 +47,7 @@ def fit(args, t0) -> int:
     result = core.fitting.fit_measured(bundle.envelope, bundle.vertices, bundle.normals, measured, bundle.radii,
                                        variants=bundle.displacements, noise_mm=args.noise, faces=bundle.faces,
                                        correspondence=correspondence, register=args.register, limit_mm=limit)
-    with core.output.staging_folder(out, kind="fit", overwrite=args.overwrite) as tmp:
+    with core.output.staging_folder(out, kind="fit", overwrite=args.overwrite, inputs=inputs) as tmp:
         info = result.to_json()
         if result.nearest_variant is not None:
             info["nearest_variant_key"] = f"PSE_{result.nearest_variant + 1:04d}"   # frame = index + 1
@@ -76,7 +77,7 @@ def operations(args, t0) -> int:
     study = Path(args.study).resolve()
     bundle = core.load_study(study)
     core.output.check_output(Path(args.out).resolve() if args.out else study / f"operations_{args.pattern}",
-                             args.overwrite)
+                             args.overwrite, inputs=(study,))
     env = bundle.envelope
     ops = core.operations
     U = ops.pattern(env, args.pattern, axis=args.axis, direction=args.direction,
@@ -99,7 +100,7 @@ def operations(args, t0) -> int:
     note = (f"at the limit amplitude {len(outside)} control points leave their zones: the operation then is a "
             "variation the zones would not have generated" if outside else
             "the limit amplitude stays inside every zone")
-    with core.output.staging_folder(out, kind="operations", overwrite=args.overwrite) as tmp:
+    with core.output.staging_folder(out, kind="operations", overwrite=args.overwrite, inputs=(study,)) as tmp:
         np.savez_compressed(tmp / "operations.npz", displacements=D, amplitudes=amps, pattern=U, rho=rho)
         (tmp / "operations.json").write_text(json.dumps({
             "pattern": args.pattern, "count": args.count, "reference": ref.mode,
@@ -154,7 +155,8 @@ def learn(args, t0) -> int:
         raise ValueError(f"{folder} holds {len(files)} measured parts ({', '.join(MEASURED_FORMATS)}); "
                          "learning needs at least 2")
     out = Path(args.out).resolve() if args.out else study / "learn"
-    core.output.check_output(out, args.overwrite)
+    inputs = (study, folder)
+    core.output.check_output(out, args.overwrite, inputs=inputs)
     bpy.ops.wm.read_homefile(use_empty=True)
     say(f"PSE Variation: learning from {len(files)} measured parts in {args.measured}")
     if skipped:
@@ -196,7 +198,7 @@ def learn(args, t0) -> int:
     fields = [core.learning.mode_deviation(W, bundle.normals, m, v, 3.0) for v, m in zip(model.variances, model.modes)]
     info = {"study": str(study), "parts": rows, "used": len(fits), "modes": int(len(model.explained)),
             "explained": model.explained.tolist(), "outside_zones_share": share}
-    with core.output.staging_folder(out, kind="learn", overwrite=args.overwrite) as tmp:
+    with core.output.staging_folder(out, kind="learn", overwrite=args.overwrite, inputs=inputs) as tmp:
         model.save(tmp / "learn.npz")
         (tmp / "learn.json").write_text(json.dumps(info, indent=2) + "\n", encoding="utf-8")
         report_learn.write_learn_report(tmp / "learn.html", model, fields, rows,

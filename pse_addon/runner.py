@@ -19,7 +19,10 @@ import numpy as np
 
 from .. import core
 from . import (bridge_ghost, bridge_lattice, bridge_markers, bridge_mesh, bridge_net, bridge_variants, bridge_zones,
-               config_store, heatmap, legend, names, preferences, stash, store)
+               config_store, heatmap, legend, made, names, preferences, stash, store)
+
+#: Role of the fitted part's shape key in the record of :mod:`.made`.
+FIT_KEYS = "fit"
 
 
 class Progress:
@@ -357,7 +360,9 @@ def _write_markers(part, cfg, result, mm) -> None:
 
 def clear_results(part, scenes=None) -> None:
     """Remove everything a study put on the part and around it, and put back the
-    scene settings it changed (frame range, colour type, active colour attribute)."""
+    scene settings it changed (frame range, colour type, active colour attribute). Shape keys the
+    user made stay, whatever their names, and so do edits kept by Edit Control Net (Keep)."""
+    made.remove_shape_keys(part, FIT_KEYS)
     bridge_variants.remove_variants(part)
     bridge_markers.remove_markers(part)
     bridge_ghost.remove_ghost(part)
@@ -436,11 +441,12 @@ def measured_fit(context, part, measured_obj, noise_mm=0.01, register=False):
     mm = geo.mm_per_unit
     bridge_variants.ensure_basis(part)
     key = part.data.shape_keys
-    old = key.key_blocks.get(names.FIT_KEY)
-    if old is not None:
-        part.shape_key_remove(old)
-    kb = part.shape_key_add(name=names.FIT_KEY, from_mix=False)
-    kb.relative_key = key.reference_key
+    if not made.names_of(key, FIT_KEYS) and names.FIT_KEY in key.key_blocks \
+            and names.FIT_RESIDUAL in part.data.attributes:
+        made.remember(key, FIT_KEYS, names.FIT_KEY)   # a fit saved by a version that kept no record
+    made.remove_shape_keys(part, FIT_KEYS)            # the last fit's key, never a key of the user's
+    kb = made.add_shape_key(part, FIT_KEYS, names.FIT_KEY)
+    key = part.data.shape_keys
     rest = np.empty(len(geo.vertices) * 3, dtype=np.float32)
     key.reference_key.points.foreach_get("co", rest)
     kb.points.foreach_set("co", (rest.reshape(-1, 3) + np.asarray(W @ fit.displacements) / mm).astype(np.float32).ravel())

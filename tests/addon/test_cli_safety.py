@@ -87,6 +87,30 @@ def test_an_earlier_study_is_replaced_only_with_overwrite_and_a_users_file_block
     assert "study.npz" in listing(run / "empty")
 
 
+def test_no_subcommand_writes_over_the_study_or_files_it_reads(work):
+    run, tmp = work
+    assert cli("run", PRESET, "--out", "res", *QUICK, cwd=run, tmpdir=tmp).returncode == 0
+    out = cli("export", "res", "--format", "obj", "--out", "obj", cwd=run, tmpdir=tmp)
+    assert out.returncode == 0, out.stderr
+    study = {p.name: p.read_bytes() for p in (run / "res").iterdir()}
+    exported = {p.name: p.read_bytes() for p in (run / "obj").iterdir()}
+    for args in (["export", "res", "--format", "stl", "--out", "res"],
+                 ["fit", "res", "--measured", "obj/variant_0001.obj", "--out", "res"],
+                 ["fit", "res", "--measured", "obj/variant_0001.obj", "--out", "obj"],
+                 ["operations", "res", "--pattern", "bend", "--out", "res"],
+                 ["learn", "res", "--measured", "obj", "--out", "obj"]):
+        out = cli(*args, "--overwrite", cwd=run, tmpdir=tmp)
+        assert_clean_error(out, 2, "never writes over what it reads")
+    assert {p.name: p.read_bytes() for p in (run / "res").iterdir()} == study
+    (run / "res" / "p.toml").write_bytes(PRESET.read_bytes())          # a preset kept in the study
+    out = cli("run", "res/p.toml", "--out", "res", *QUICK, "--overwrite", cwd=run, tmpdir=tmp)
+    assert_clean_error(out, 2, "holds the input res/p.toml")
+    (run / "res" / "p.toml").unlink()
+    assert {p.name: p.read_bytes() for p in (run / "res").iterdir()} == study
+    assert {p.name: p.read_bytes() for p in (run / "obj").iterdir()} == exported
+    assert listing(run) == ["obj", "res"]
+
+
 @pytest.mark.parametrize("case,message", [
     ("frozen_int", "frozen entry 3 must be a point [i, j, k]"),
     ("preset_folder", "is a folder, not a TOML file"),

@@ -148,3 +148,47 @@ def test_a_users_lone_basis_key_survives_clear(part):
     bpy.ops.pse.variants_generate()
     bpy.ops.pse.results_clear()
     assert part.data.shape_keys is None
+
+
+def test_the_users_own_pse_named_keys_survive_generate_and_clear(part):
+    """A name is not a tag: keys the user named PSE_..., an edit kept by Edit Control Net (Keep)
+    and a key the user named like our first variant are theirs, with their coordinates."""
+    import numpy as np
+    from addon_helpers import key_coordinates
+    part.shape_key_add(name="Basis", from_mix=False)
+    mine = {}
+    for i, name in enumerate(("PSE_mine", "PSE_edit_001", "PSE_0001", "PSE_fit")):
+        kb = part.shape_key_add(name=name, from_mix=False)
+        co = np.empty(len(kb.points) * 3, dtype=np.float32)
+        kb.points.foreach_get("co", co)
+        kb.points.foreach_set("co", co + np.float32(0.5 * (i + 1)))
+        kb.value = 0.25 * i
+        mine[name] = key_coordinates(part, name)
+    key = part.data.shape_keys
+    part.pse.variants = 3
+    for _ in range(2):                                           # generated, then generated again
+        assert bpy.ops.pse.variants_generate() == {"FINISHED"}
+        ours = [kb.name for kb in key.key_blocks if kb.name not in mine and kb.name != "Basis"]
+        assert ours == ["PSE_0001.001", "PSE_0002", "PSE_0003"]  # Blender's name where the user's was taken
+        for name, co in mine.items():
+            np.testing.assert_array_equal(key_coordinates(part, name), co)
+        for f in (1, 2, 3):                                      # the timeline plays ours, never the user's
+            bpy.context.scene.frame_set(f)
+            assert [key.key_blocks[n].value for n in ours] == [float(q == f - 1) for q in range(3)]
+            assert [key.key_blocks[n].value for n in mine] == [0.25 * i for i in range(4)]
+    assert bpy.ops.pse.results_clear() == {"FINISHED"}
+    assert [kb.name for kb in key.key_blocks] == ["Basis", *mine]
+    for name, co in mine.items():
+        np.testing.assert_array_equal(key_coordinates(part, name), co)
+
+
+def test_variant_keys_of_a_file_without_records_are_replaced_not_doubled(part):
+    """A file saved before keys were recorded: the keys our own tagged track plays are ours."""
+    part.pse.variants = 3
+    bpy.ops.pse.variants_generate()
+    key = part.data.shape_keys
+    for prop in [k for k in key.keys() if k.startswith("pse_made_")]:
+        del key[prop]                                            # as an earlier version saved it
+    part.shape_key_add(name="PSE_extra", from_mix=False)         # the user's, made since
+    bpy.ops.pse.variants_generate()
+    assert [kb.name for kb in key.key_blocks] == ["Basis", "PSE_extra", "PSE_0001", "PSE_0002", "PSE_0003"]

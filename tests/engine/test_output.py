@@ -170,3 +170,59 @@ def test_the_engine_command_line_keeps_the_same_rules(tmp_path):
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 143 and "interrupted (SIGTERM)" in err and "Traceback" not in err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bf", "mine"]      # no output, no staging
+
+
+def test_a_users_file_inside_a_tool_subfolder_blocks_the_overwrite(tmp_path):
+    out = tmp_path / "res"
+    with staging_folder(out) as tmp:
+        (tmp / "turntable").mkdir()
+        (tmp / "turntable" / "frame_001.png").write_bytes(b"png")
+        (tmp / "ccx" / "deep").mkdir(parents=True)
+        (tmp / "ccx" / "deep" / "job.inp").write_text("*NODE")
+    marker = json.loads((out / MARKER).read_text())
+    assert marker["files"] == ["ccx", "ccx/deep", "ccx/deep/job.inp", "turntable", "turntable/frame_001.png"]
+    assert is_tool_folder(out)
+    for mine in (out / "turntable" / "my_frame.png", out / "ccx" / "deep" / "notes.txt"):
+        mine.write_text("mine")
+        with pytest.raises(ValueError, match="files this tool did not write"):
+            check_output(out, overwrite=True)
+        with pytest.raises(ValueError, match=str(mine.relative_to(out))):
+            with staging_folder(out, overwrite=True) as tmp:
+                (tmp / "study.npz").write_bytes(b"new")
+        assert mine.read_text() == "mine" and (out / "turntable" / "frame_001.png").exists()
+        mine.unlink()
+    # a user's empty folder inside is theirs too
+    (out / "turntable" / "keep").mkdir()
+    with pytest.raises(ValueError, match="turntable/keep/"):
+        check_output(out, overwrite=True)
+    (out / "turntable" / "keep").rmdir()
+    check_output(out, overwrite=True)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["res"]
+
+
+def test_a_marker_of_top_level_names_cannot_vouch_for_its_subfolders(tmp_path):
+    out = tmp_path / "old"
+    (out / "turntable").mkdir(parents=True)
+    (out / "turntable" / "frame_001.png").write_bytes(b"png")
+    (out / "study.npz").write_bytes(b"npz")
+    (out / MARKER).write_text(json.dumps({"tool": "pse_variation", "kind": "study",
+                                          "entries": ["study.npz", "turntable"]}))
+    with pytest.raises(ValueError, match="turntable/ .*earlier version"):
+        check_output(out, overwrite=True)
+    (out / "turntable" / "frame_001.png").unlink()
+    check_output(out, overwrite=True)                  # nothing inside it to lose
+
+
+def test_a_command_never_writes_over_its_own_input(result, tmp_path):
+    from core.export import export_variants
+    study = tmp_path / "study"
+    result.save(study)
+    before = {p.name: p.read_bytes() for p in study.iterdir()}
+    for out in (study, tmp_path):
+        with pytest.raises(ValueError, match="never writes over what it reads"):
+            export_variants(study, "stl", out=out, overwrite=True)
+    with pytest.raises(ValueError, match="holds the input"):
+        check_output(tmp_path, overwrite=True, inputs=[study / "study.npz"])
+    assert {p.name: p.read_bytes() for p in study.iterdir()} == before
+    out, files = export_variants(study, "stl", out=study / "stl")   # inside the study is fine
+    assert out == study / "stl" and files and is_tool_folder(study)
