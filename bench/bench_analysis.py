@@ -43,7 +43,7 @@ def floor_whole(A, X):
 
 def floor_tiles(A, X, workers, chunk=1024, block=2048):
     """(b): the analysis's tiles, products only."""
-    from core import threads
+    from core.runtime import threads
     blocks = [np.ascontiguousarray(A[lo:lo + block].T) for lo in range(0, len(A), block)]
     bufs = [np.empty((chunk, block), dtype=np.float32) for _ in range(workers)]
 
@@ -60,10 +60,12 @@ def floor_tiles(A, X, workers, chunk=1024, block=2048):
 
 
 def child(case: str, Q: int) -> dict:
-    from core import Envelope, Tolerance, deformation_matrix, solve_radii, threads, tile_kernel
-    from core.analysis import monte_carlo
-    from core.mc_tiles import DENSE_BLOCK, TilePlan, worker_count
-    from core.sampling import Sampler
+    from core import Envelope, Tolerance, deformation_matrix, solve_radii
+    from core.runtime import threads
+    from core.analysis import tile_reductions as tile_kernel
+    from core.analysis.monte_carlo import monte_carlo
+    from core.analysis.tiles import DENSE_BLOCK, TilePlan, worker_count
+    from core.sampling.sampler import Sampler
 
     V_count, counts = CASES[case]
     rng = np.random.default_rng(0)

@@ -26,9 +26,9 @@ def main():
     from addon_helpers import ext
 
     core = ext("core")
-    bm = ext("pse_addon.bridge_mesh")
-    bl = ext("pse_addon.bridge_lattice")
-    bv = ext("pse_addon.bridge_variants")
+    bm = ext("pse_addon.scene.mesh")
+    bl = ext("pse_addon.scene.lattice")
+    bv = ext("pse_addon.scene.variants")
     scene = blender_env.fresh_scene()
     scene.unit_settings.scale_length = 0.001
     part = core.hinge_plate(spacing=0.425)

@@ -17,8 +17,8 @@ def main():
     from distributed import LocalCluster
 
     from core import Envelope, Tolerance, hinge_plate, solve_radii, vertex_normals
-    from core.analysis import monte_carlo
-    from core.sampling import Sampler
+    from core.analysis.monte_carlo import monte_carlo
+    from core.sampling.sampler import Sampler
 
     Q = 1_000_000
     part = hinge_plate()

@@ -26,7 +26,7 @@ def main():
     from addon_helpers import ext, make_part
 
     core = ext("core")
-    edit_net = ext("pse_addon.edit_net")
+    edit_net = ext("pse_addon.edit.session")
     scene = blender_env.fresh_scene()
     geo = core.hinge_plate(spacing=0.425)
     part = make_part(scene, geo, name="bench")

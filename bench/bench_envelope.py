@@ -17,7 +17,7 @@ import numpy as np
 from scipy import special
 
 from _common import best_times, write
-from core.envelope import Envelope
+from core.envelope.volume import Envelope
 
 CASES = [(100_000, (4, 3, 2)), (100_000, (4, 4, 4)), (100_000, (8, 8, 8)),
          (1_000_000, (4, 3, 2)), (1_000_000, (4, 4, 4)), (1_000_000, (8, 8, 8))]

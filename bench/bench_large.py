@@ -4,7 +4,7 @@ meshed to 1,000,000 and 2,000,000 vertices (binary STL), g = 24, Q = 10,000, K =
 Measured: wall time and the peak RSS of the whole run (a child process: resource RUSAGE_CHILDREN),
 the study's own timings (summary.json), and Blender's floor, which no study setting can remove: a
 child that imports the same STL, adds K shape keys (K x V x 12 bytes) and saves a copy of the file
-the way the run does, without evaluating the scene (pse_addon/saving.py). Targets: 1.5 GB at 1M,
+the way the run does, without evaluating the scene (pse_addon/scene/saving.py). Targets: 1.5 GB at 1M,
 3 GB at 2M; the run's peak is also given against the floor.
 """
 
@@ -80,7 +80,7 @@ def main():
                    "--samples", "10000", "--variants", "50", "--allow-large", "--quiet"]
             seconds, rss = run_child([*cli, "--out", "study"], tmp)
             _, floor = run_child([sys.executable, "-c", BLENDER_FLOOR, "part.stl", "50", "floor.blend",
-                                  str(ROOT / "pse_addon" / "saving.py")], tmp)
+                                  str(ROOT / "pse_addon" / "scene" / "saving.py")], tmp)
             summary = json.loads((Path(tmp) / "study" / "summary.json").read_text())
             blend_mb = (Path(tmp) / "study" / "study.blend").stat().st_size / 2**20
         V = len(part.vertices)

@@ -1,5 +1,5 @@
 """Mesh phase at 1,000,000 vertices (issue 17, item 3): the study's checks of the part (areas,
-normals, orientation; core.mesh.check_mesh, which computes areas and normals once) against building
+normals, orientation; core.geometry.mesh.check_mesh, which computes areas and normals once) against building
 W for the same vertices (Bezier 4x3x2, g = 24), measured in the same run, best of three, interleaved.
 Target: the mesh phase no slower than building W.
 """
@@ -11,8 +11,8 @@ from _common import write
 
 def main():
     from core import hinge_plate
-    from core.envelope import Envelope
-    from core.mesh import check_mesh, orientation_report
+    from core.envelope.volume import Envelope
+    from core.geometry.mesh import check_mesh, orientation_report
 
     part = hinge_plate(spacing=0.134)
     V, F = part.vertices, part.faces

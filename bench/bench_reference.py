@@ -17,9 +17,9 @@ from _common import ROOT, write
 
 def main():
     from core import Envelope, Tolerance, hinge_plate, solve_radii, vertex_normals
-    from core.analysis import monte_carlo
-    from core.reference import best_fit, locators, resolve_points
-    from core.sampling import Sampler
+    from core.analysis.monte_carlo import monte_carlo
+    from core.reference.datums import best_fit, locators, resolve_points
+    from core.sampling.sampler import Sampler
 
     part = hinge_plate(spacing=0.425)
     V = part.vertices

@@ -15,10 +15,10 @@ from _common import ROOT, write
 
 def main():
     from core import Tolerance, hinge_plate, vertex_normals, Envelope, solve_radii
-    from core import calculix as cx
-    from core.analysis import monte_carlo
-    from core.reference import restrained
-    from core.sampling import Sampler
+    from core.reference import calculix as cx
+    from core.analysis.monte_carlo import monte_carlo
+    from core.reference.datums import restrained
+    from core.sampling.sampler import Sampler
 
     part = hinge_plate()
     V, F = part.vertices, part.faces

@@ -17,8 +17,9 @@ from _common import best_time, best_times, write
 
 
 def main():
-    from core import native, ziggurat
-    from core.sampling import Sampler, correlation_matrix
+    from core import native
+    from core.sampling import ziggurat
+    from core.sampling.sampler import Sampler, correlation_matrix
 
     g, Q = 64, 10_000
     radii = np.linspace(0.5, 3.0, g)

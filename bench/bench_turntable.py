@@ -22,7 +22,7 @@ FRAMES = 6
 def per_frame(scene, folder) -> float:
     """Best seconds per frame over two passes of FRAMES frames (the first frame of a pass included)."""
     from addon_helpers import ext
-    render = ext("pse_addon.render")
+    render = ext("pse_addon.jobs.render")
     best = float("inf")
     for _ in range(2):
         t0 = time.perf_counter()
@@ -37,7 +37,7 @@ def main():
     from addon_helpers import ext, make_part
 
     core = ext("core")
-    render = ext("pse_addon.render")
+    render = ext("pse_addon.jobs.render")
     geometry = core.hinge_plate()
     scene = blender_env.fresh_scene()
     part = make_part(scene, geometry, samples=2000, variants=12)

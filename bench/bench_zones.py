@@ -3,7 +3,7 @@
 Targets (DESIGN.md section 5): under 2 s for g = 64 and under 20 s for g = 512
 on this 2-core machine, under 5 s for g = 1000 (issue 17). The floor is building W for the same points (measured
 in the same run), reported beside the absolute figures. Each case also records
-the size estimate of ``core.budget`` (weights + zones, the figure a study is
+the size estimate of ``core.runtime.budget`` (weights + zones, the figure a study is
 refused on above its limits) beside the measured weights + zones time.
 
 Each case is solved a second time with the constraint-generation strategy of before issue 17 (first
@@ -18,8 +18,8 @@ import numpy as np
 
 from _common import best_time, write
 from core import Envelope, hinge_plate, solve_radii, vertex_normals
-from core import zone_solvers
-from core.budget import estimate_study
+from core.zones import solvers as zone_solvers
+from core.runtime.budget import estimate_study
 
 
 

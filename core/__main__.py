@@ -16,8 +16,9 @@ import argparse
 import sys
 import time
 
-from . import StudyConfig, hinge_plate, interrupts, run_study
-from .output import check_output
+from . import StudyConfig, hinge_plate, run_study
+from .runtime import interrupts
+from .study.folders import check_output
 
 
 class _Progress:
@@ -83,7 +84,7 @@ def _run(args) -> int:
                                                                        "compute.scheduler": args.scheduler})
         check_output(args.out, args.overwrite, inputs=(args.preset,))
         if cfg.compute.scheduler:
-            from .distributed import client_for
+            from .analysis.cluster import client_for
             client_for(cfg.compute.scheduler)          # unreachable: exit 2 before any work
         part = hinge_plate()
         print(f"PSE Variation: '{cfg.name}' on the built-in {part.name} "

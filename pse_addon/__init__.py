@@ -6,25 +6,29 @@ Everything that touches ``bpy`` lives here and reaches the engine with
 
 import bpy
 
-from . import edit_net, operators, operators_config, operators_edit, operators_export, preferences, props, ui
+from .edit import session
+from .operators import config, export, study
+from .operators import edit as edit_operators
+from .panels import sidebar
+from .properties import preferences, settings
 
-_CLASSES = (preferences.CLASSES + props.CLASSES + operators.CLASSES + operators_config.CLASSES
-            + operators_edit.CLASSES + operators_export.CLASSES + ui.CLASSES)
+_CLASSES = (preferences.CLASSES + settings.CLASSES + study.CLASSES + config.CLASSES
+            + edit_operators.CLASSES + export.CLASSES + sidebar.CLASSES)
 
 
 def register():
     for cls in _CLASSES:
         bpy.utils.register_class(cls)
-    props.register()
-    edit_net.register()
-    bpy.types.TOPBAR_MT_file_import.append(operators.menu_import)
-    bpy.types.TOPBAR_MT_file_export.append(operators_export.menu_export)
+    settings.register()
+    session.register()
+    bpy.types.TOPBAR_MT_file_import.append(study.menu_import)
+    bpy.types.TOPBAR_MT_file_export.append(export.menu_export)
 
 
 def unregister():
-    bpy.types.TOPBAR_MT_file_export.remove(operators_export.menu_export)
-    bpy.types.TOPBAR_MT_file_import.remove(operators.menu_import)
-    edit_net.unregister()
-    props.unregister()
+    bpy.types.TOPBAR_MT_file_export.remove(export.menu_export)
+    bpy.types.TOPBAR_MT_file_import.remove(study.menu_import)
+    session.unregister()
+    settings.unregister()
     for cls in reversed(_CLASSES):
         bpy.utils.unregister_class(cls)

@@ -32,8 +32,8 @@ REPO = "pse_cli"
 
 
 def _load_interrupts():
-    """core/interrupts.py by path (it imports nothing of the package): signals work before bpy loads."""
-    spec = importlib.util.spec_from_file_location("_pse_interrupts", ROOT / "core" / "interrupts.py")
+    """core/runtime/interrupts.py by path (it imports nothing of the package): signals work before bpy loads."""
+    spec = importlib.util.spec_from_file_location("_pse_interrupts", ROOT / "core" / "runtime" / "interrupts.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
@@ -117,7 +117,7 @@ def main(argv=None) -> int:
                 print(f"error: could not load the PSE Variation extension: {exc}", file=sys.stderr)
                 return 1
             interrupts.install()            # again: Blender may have set its own handlers on import
-            job = importlib.import_module(f"{package}.pse_addon.job")
+            job = importlib.import_module(f"{package}.pse_addon.jobs.main")
             return job.main(argv)
     except KeyboardInterrupt:
         interrupts.ignore_further()

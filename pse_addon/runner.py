@@ -18,8 +18,10 @@ import bpy
 import numpy as np
 
 from .. import core
-from . import (bridge_ghost, bridge_lattice, bridge_markers, bridge_mesh, bridge_net, bridge_variants, bridge_zones,
-               config_store, heatmap, legend, made, names, preferences, stash, store)
+from .scene import (ghost, lattice as bridge_lattice, markers, mesh, net, variants as bridge_variants,
+                    zones as bridge_zones, heatmap, legend, made, stash, store)
+from .properties import config_store, preferences
+from . import names
 
 #: Role of the fitted part's shape key in the record of :mod:`.made`.
 FIT_KEYS = "fit"
@@ -68,8 +70,8 @@ def part_from_context(context):
 
 
 def _prepare(context, part, cfg, progress=None, allow_large=False):
-    geo = bridge_mesh.read_part(part, context.evaluated_depsgraph_get(), context.scene)
-    prep = core.study.prepare_study(cfg, geo.vertices, geo.faces, geo.groups, progress, allow_large=allow_large)
+    geo = mesh.read_part(part, context.evaluated_depsgraph_get(), context.scene)
+    prep = core.study.pipeline.prepare_study(cfg, geo.vertices, geo.faces, geo.groups, progress, allow_large=allow_large)
     return geo, prep
 
 
@@ -82,15 +84,15 @@ def create_envelope(context, part, cfg):
 
 def compute_zones(context, part, cfg, progress=None, allow_large=False):
     """Influence radii: lattice, zone spheres, influence vertex groups."""
-    geo = bridge_mesh.read_part(part, context.evaluated_depsgraph_get(), context.scene)
+    geo = mesh.read_part(part, context.evaluated_depsgraph_get(), context.scene)
     computed = solve_zones(geo, cfg, progress, allow_large)
     return apply_zones(part, geo, computed)
 
 
 def solve_zones(geo, cfg, progress=None, allow_large=False):
     """The zones of a read part (no bpy: safe in a worker thread). Returns (prep, zones, messages)."""
-    prep = core.study.prepare_study(cfg, geo.vertices, geo.faces, geo.groups, progress, allow_large=allow_large)
-    zones, messages = core.study.solve_study_zones(
+    prep = core.study.pipeline.prepare_study(cfg, geo.vertices, geo.faces, geo.groups, progress, allow_large=allow_large)
+    zones, messages = core.study.pipeline.solve_study_zones(
         cfg, prep, progress=None if progress is None else (lambda text: progress("zones", 0.0, text)))
     return prep, zones, prep.messages + messages
 
@@ -129,7 +131,7 @@ class StudyInputs:
 
 def study_inputs(context, part, cfg, allow_large=False, mates=None, compliant=None, threads=None) -> StudyInputs:
     """Read the part, its mating objects and the CalculiX preference (touches bpy: main thread)."""
-    geo = bridge_mesh.read_part(part, context.evaluated_depsgraph_get(), context.scene)
+    geo = mesh.read_part(part, context.evaluated_depsgraph_get(), context.scene)
     bridge_variants.check_shape_keys(part)
     mates = scene_mates(part, cfg, geo.mm_per_unit) if mates is None else mates
     threads = preferences_threads() if threads is None else (threads or None)
@@ -144,10 +146,10 @@ def compute_study(inputs: StudyInputs, progress=None):
     """The study itself: numpy, scipy and CalculiX only, no bpy (safe in a worker thread). A progress
     callback that raises :class:`Cancelled` stops it; the scene is untouched either way."""
     g = inputs.geo
-    with core.threads.limited(inputs.threads):
+    with core.runtime.threads.limited(inputs.threads):
         result = core.run_study(inputs.cfg, g.vertices, g.faces, g.groups, progress=progress,
                                 allow_large=inputs.allow_large, mates=inputs.mates, compliant=inputs.compliant)
-    core.memory.release_free_memory()        # the Monte Carlo's freed tiles, before Blender's shape keys
+    core.runtime.memory.release_free_memory()        # the Monte Carlo's freed tiles, before Blender's shape keys
     return result
 
 
@@ -181,7 +183,7 @@ def apply_study(context, part, inputs: StudyInputs, result, exaggerate="auto", r
     if result.reference.sensitivity is not None:
         restrained = _restrained_fields(result)
         free_ratios, _ = variant_ratios(_free_deviations, W, result)
-    core.memory.release_free_memory()        # the deviation chunks, before the shape keys
+    core.runtime.memory.release_free_memory()        # the deviation chunks, before the shape keys
     # Scene writes from here on.
     stash.remember(part, context.scene)
     config_store.store(part, cfg)
@@ -196,12 +198,12 @@ def apply_study(context, part, inputs: StudyInputs, result, exaggerate="auto", r
         # move, lies far below a float32 coordinate's) in half the memory while they are written.
         W = W.astype(np.float32)
         result.weights = None
-        core.memory.release_free_memory()
+        core.runtime.memory.release_free_memory()
     bridge_variants.write_variants(part, lattice, env, W, result.displacements, mm, context.scene, restrained)
     del W
-    core.memory.release_free_memory()        # the keys' offsets, before the heat maps
+    core.runtime.memory.release_free_memory()        # the keys' offsets, before the heat maps
     _write_markers(part, cfg, result, mm)
-    bridge_ghost.write_ghost(part, part.pse.show_ghost)
+    ghost.write_ghost(part, part.pse.show_ghost)
     mc = result.mc
     stats = dict(zip(names.STAT_ATTRIBUTES, (mc.dev_mean, mc.dev_std, mc.dev_min, mc.dev_max, mc.exceed_prob)))
     factor = exaggeration_for(result, max_dev, exaggerate)
@@ -213,7 +215,7 @@ def apply_study(context, part, inputs: StudyInputs, result, exaggerate="auto", r
     heatmap.write_heatmaps(part, ratios, mc.exceed_prob, mc.dev_std, result.limits.t, stats, free_ratios,
                            None if result.free_mc is None else result.free_mc.exceed_prob, factor, computed)
     part.pse["exaggeration"] = factor          # the panel field, without re-running its update
-    bridge_net.write_nets(part, env, result.displacements, mm, factor)
+    net.write_nets(part, env, result.displacements, mm, factor)
     legend.store_info(part, legend.legend_info(result, factor))
     legend.refresh(part, "DEVIATION")
     if restrained is not None:
@@ -228,7 +230,7 @@ def apply_study(context, part, inputs: StudyInputs, result, exaggerate="auto", r
     s.has_zones = s.has_variants = True
     s.heatmap = "DEVIATION"
     _vertex_color_shading(context)
-    core.memory.release_free_memory()        # the ghost's and the heat maps' transients
+    core.runtime.memory.release_free_memory()        # the ghost's and the heat maps' transients
     return result, geo.notes + result.messages + notes
 
 
@@ -256,9 +258,9 @@ def _influence_groups(part, W, counts, notes) -> None:
     earlier study are removed (they would hold another envelope's weights beside this study)."""
     before = len(notes)
     if influence_groups_wanted(part, W.shape, notes):
-        bridge_mesh.write_influence_groups(part, W, counts)
+        mesh.write_influence_groups(part, W, counts)
     elif len(notes) > before:
-        bridge_mesh.remove_influence_groups(part)
+        mesh.remove_influence_groups(part)
 
 
 def _restrained_fields(result):
@@ -283,7 +285,7 @@ def variant_ratios(deviations, W, result, every=True):
     V, K = len(result.vertices), len(D)
     out = np.zeros((V, K if every else min(K, 1)), dtype=np.float32)
     biggest = 0.0
-    for sl in core.budget.variant_chunks(V, K):
+    for sl in core.runtime.budget.variant_chunks(V, K):
         d = deviations(W, result.normals, result.vertices, D[sl])
         if d.size:
             biggest = max(biggest, float(np.max(np.abs(d))))
@@ -303,7 +305,7 @@ def exaggeration_for(result, max_deviation, exaggerate="auto") -> float:
             raise ValueError(f"the exaggeration must be a number > 0 or 'auto', got {exaggerate!r}")
         return factor
     size = float(np.ptp(result.vertices, axis=0).max())
-    return core.study.auto_exaggeration(float(max_deviation), size)
+    return core.study.pipeline.auto_exaggeration(float(max_deviation), size)
 
 
 def safe_normals(geo) -> np.ndarray:
@@ -316,9 +318,9 @@ def study_reference(cfg, env, W, geo, normals):
     """The deviation reference of the part's study, built from the scene. A restrained study gives
     the free state's (nominal): its restrained state would need CalculiX at every call."""
     if cfg.reference.mode == "restrained":
-        return core.reference.nominal()
-    limits = core.study.resolve_limits(cfg, len(geo.vertices), geo.groups or {})
-    return core.study.make_reference(cfg, env, W, geo.vertices, normals, limits.required, geo.groups or {},
+        return core.reference.datums.nominal()
+    limits = core.study.pipeline.resolve_limits(cfg, len(geo.vertices), geo.groups or {})
+    return core.study.pipeline.make_reference(cfg, env, W, geo.vertices, normals, limits.required, geo.groups or {},
                                      geo.faces)
 
 
@@ -345,7 +347,7 @@ def scene_mates(part, cfg, mm_per_unit) -> dict:
         obj = bpy.data.objects.get(name) if name else None
         if obj is None or obj.type != "MESH" or name in mates:
             continue
-        V, F = bridge_mesh.read_mesh_arrays(obj, 1.0)
+        V, F = mesh.read_mesh_arrays(obj, 1.0)
         M = np.array(part.matrix_world.inverted() @ obj.matrix_world)
         mates[name] = ((V @ M[:3, :3].T + M[:3, 3]) * mm_per_unit, F)
     return mates
@@ -355,7 +357,7 @@ def _write_markers(part, cfg, result, mm) -> None:
     locs = [dict(loc, name=spec.get("name") or f"L{i + 1}")
             for i, (spec, loc) in enumerate(zip(cfg.reference.locators, result.reference.locators))]
     size = 0.04 * float(np.ptp(result.vertices, axis=0).max())
-    bridge_markers.write_markers(part, locs, result.measures, mm, size)
+    markers.write_markers(part, locs, result.measures, mm, size)
 
 
 def clear_results(part, scenes=None) -> None:
@@ -364,11 +366,11 @@ def clear_results(part, scenes=None) -> None:
     user made stay, whatever their names, and so do edits kept by Edit Control Net (Keep)."""
     made.remove_shape_keys(part, FIT_KEYS)
     bridge_variants.remove_variants(part)
-    bridge_markers.remove_markers(part)
-    bridge_ghost.remove_ghost(part)
-    bridge_net.remove_nets(part)
+    markers.remove_markers(part)
+    ghost.remove_ghost(part)
+    net.remove_nets(part)
     heatmap.remove_heatmaps(part)
-    bridge_mesh.remove_influence_groups(part)
+    mesh.remove_influence_groups(part)
     bridge_zones.remove_zones(part)
     bridge_lattice.remove_lattice(part)
     if (obj := legend.find_legend()) is not None and obj.get("pse_part") == part.name:
@@ -405,7 +407,7 @@ def _study_inputs(context, part):
     results = store.load_results(part)
     if results is None:
         raise ValueError(f"'{part.name}' has no zones yet: compute the zones (or generate variants) first")
-    geo = bridge_mesh.read_part(part, context.evaluated_depsgraph_get(), context.scene)
+    geo = mesh.read_part(part, context.evaluated_depsgraph_get(), context.scene)
     env = results["envelope"]
     W = env.weights(geo.vertices, outside="clamp")
     N = core.vertex_normals(geo.vertices, geo.faces)
@@ -422,7 +424,7 @@ def measured_fit(context, part, measured_obj, noise_mm=0.01, register=False):
     try:
         co = np.empty(len(me.vertices) * 3, dtype=np.float32)
         me.vertices.foreach_get("co", co)
-        measured_faces = bridge_mesh.faces_of(me) if len(me.polygons) else None
+        measured_faces = mesh.faces_of(me) if len(me.polygons) else None
     finally:
         ev.to_mesh_clear()
     if not len(co):
@@ -431,9 +433,9 @@ def measured_fit(context, part, measured_obj, noise_mm=0.01, register=False):
     M = np.array(part.matrix_world.inverted() @ measured_obj.matrix_world)
     pts = co.reshape(-1, 3).astype(float) @ M[:3, :3].T + M[:3, 3]
     pts *= geo.mm_per_unit
-    same = len(pts) == len(geo.vertices) and core.fitting.same_faces(measured_faces, geo.faces)
-    limits = core.study.resolve_limits(config_store.config_of(part), len(geo.vertices), geo.groups or {})
-    limit = core.fitting.tolerance_scale(limits.lower, limits.upper, limits.required)
+    same = len(pts) == len(geo.vertices) and core.validation.fitting.same_faces(measured_faces, geo.faces)
+    limits = core.study.pipeline.resolve_limits(config_store.config_of(part), len(geo.vertices), geo.groups or {})
+    limit = core.validation.fitting.tolerance_scale(limits.lower, limits.upper, limits.required)
     fit = core.fit_measured(env, geo.vertices, N, pts, results["radii"], weights=W,
                             variants=results.get("displacements"), noise_mm=noise_mm, faces=geo.faces,
                             correspondence="vertices" if same else "scan", register=register, limit_mm=limit)
@@ -450,10 +452,10 @@ def measured_fit(context, part, measured_obj, noise_mm=0.01, register=False):
     rest = np.empty(len(geo.vertices) * 3, dtype=np.float32)
     key.reference_key.points.foreach_get("co", rest)
     kb.points.foreach_set("co", (rest.reshape(-1, 3) + np.asarray(W @ fit.displacements) / mm).astype(np.float32).ravel())
-    bridge_mesh.set_float_attribute(part.data, names.FIT_RESIDUAL, fit.residual)
+    mesh.set_float_attribute(part.data, names.FIT_RESIDUAL, fit.residual)
     scale = max(float(np.max(np.abs(fit.residual))), 1e-12)
-    from . import colormaps
-    bridge_mesh.set_color_attribute(part.data, names.FIT_COLOR,
+    from .scene import colormaps
+    mesh.set_color_attribute(part.data, names.FIT_COLOR,
                                     colormaps.apply(colormaps.SEQUENTIAL, np.abs(fit.residual) / scale))
     return fit
 
@@ -465,10 +467,10 @@ def operation_variants(context, part, cfg, kind, count, axis=None, direction=Non
     amplitudes go up to the largest inside every zone, or with ``to_limit`` to
     where the part reaches its tolerance (rho = 1). Returns (amplitudes, rho per variant)."""
     results, geo, env, W, N = _study_inputs(context, part)
-    ops = core.operations
+    ops = core.sampling.operations
     U = ops.pattern(env, kind, axis=axis, direction=direction, frozen=results["frozen"])
-    lim = core.study.resolve_limits(cfg, len(N), geo.groups)
-    ref = core.study.make_reference(cfg, env, W, geo.vertices, N, lim.required, geo.groups)
+    lim = core.study.pipeline.resolve_limits(cfg, len(N), geo.groups)
+    ref = core.study.pipeline.make_reference(cfg, env, W, geo.vertices, N, lim.required, geo.groups)
     d_unit = ref.deviations(W, N, geo.vertices, U[None])[:, 0]
     amplitude = ops.limit_amplitude(d_unit, lim.lower, lim.upper, lim.required) if to_limit else None
     D, amps = ops.operation_variants(U, results["radii"], count, amplitude)
@@ -480,7 +482,7 @@ def operation_variants(context, part, cfg, kind, count, axis=None, direction=Non
     bridge_variants.write_variants(part, lattice, env, W, D, geo.mm_per_unit, context.scene)
     stats = {}
     for name in names.STAT_ATTRIBUTES:      # keep the Monte Carlo statistics of the study
-        values = bridge_mesh.get_float_attribute(part.data, name)
+        values = mesh.get_float_attribute(part.data, name)
         if values is not None:
             stats[name] = values
     exceed = stats.get("PSE_exceed_prob", np.zeros(len(N)))

@@ -99,7 +99,7 @@ def outline() -> str:
     part.pse.samples, part.pse.variants = 2000, 12
     assert bpy.ops.pse.region_add() == {"FINISHED"}
     assert bpy.ops.pse.variants_generate() == {"FINISHED"}
-    ui = ext("pse_addon.ui")
+    ui = ext("pse_addon.panels.sidebar")
     out = ["# The PSE sidebar, as drawn", "",
            "No Blender window can be had where this project is built (the `bpy` module draws no UI), so",
            "this is the sidebar recorded from every panel's `draw()` on the demo part after *Generate",

@@ -113,7 +113,7 @@ def tensor_kernel():
 
 def reject_kernel():
     """The library with ``pse_reject_draw`` (a block drawn whole with numpy's normals, given the
-    tables of :func:`core.ziggurat.tables`), ``pse_normal_fill`` (those normals alone),
+    tables of :func:`core.sampling.ziggurat.tables`), ``pse_normal_fill`` (those normals alone),
     ``pse_reject_scale`` (the pass that finds the points outside the ball and scales a block numpy
     drew) and ``pse_reject_replace`` (a round of redraws put in place), or None: numpy then does it
     all."""

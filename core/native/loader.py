@@ -1,5 +1,5 @@
 """Finding, opening and shipping the compiled libraries: self-contained (the standard library and
-numpy only), so that :mod:`core.distributed` can send it by value, with the libraries' bytes, to
+numpy only), so that :mod:`core.analysis.cluster` can send it by value, with the libraries' bytes, to
 Dask workers that cannot import this package (:func:`install`).
 """
 

@@ -12,14 +12,14 @@ ROOT = blender_env.ROOT
 
 
 def ext(name):
-    """A module of the installed extension, e.g. ext('core') or ext('pse_addon.heatmap')."""
+    """A module of the installed extension, e.g. ext('core') or ext('pse_addon.scene.heatmap')."""
     return importlib.import_module(f"{PKG}.{name}")
 
 
 def make_part(scene, geometry, name="hinge", mm_per_unit=1.0, samples=1500, variants=6):
     """The demo part as a mesh object, active, with small study settings."""
     scene.unit_settings.scale_length = mm_per_unit / 1000.0
-    bm = ext("pse_addon.bridge_mesh")
+    bm = ext("pse_addon.scene.mesh")
     obj = bm.create_part_object(name, geometry.vertices, geometry.faces, scene, geometry.groups)
     bpy.context.view_layer.objects.active = obj
     obj.select_set(True)

@@ -56,7 +56,7 @@ def main(zip_path):
     out["fold"] = native.describe()
     lib = native.library_path()
     out["fold_installed"] = lib is not None and lib.resolve().is_relative_to(USER.resolve())
-    bm = __import__(f"{module}.pse_addon.bridge_mesh", fromlist=["x"])
+    bm = __import__(f"{module}.pse_addon.scene.mesh", fromlist=["x"])
     scene = bpy.context.scene
     scene.unit_settings.scale_length = 0.001
     part = core.hinge_plate(spacing=3.0)

@@ -12,7 +12,7 @@ import pytest
 from addon_helpers import ext, snapshot
 
 runner = ext("pse_addon.runner")
-cs = ext("pse_addon.config_store")
+cs = ext("pse_addon.properties.config_store")
 
 
 def cancel_at(phase):
@@ -34,7 +34,7 @@ def test_a_cancelled_study_leaves_the_scene_as_it_was(part, phase):
 
 def test_cancelled_zones_leave_the_scene_as_it_was(part):
     before = snapshot()
-    geo = runner.bridge_mesh.read_part(part, bpy.context.evaluated_depsgraph_get(), bpy.context.scene)
+    geo = ext("pse_addon.scene.mesh").read_part(part, bpy.context.evaluated_depsgraph_get(), bpy.context.scene)
     with pytest.raises(runner.Cancelled):
         runner.solve_zones(geo, cs.config_of(part), cancel_at("zones"))
     assert snapshot() == before

@@ -20,7 +20,7 @@ def test_exaggeration_is_display_only_and_plays_in_a_plain_blender(part, demo_ge
     assert bpy.ops.pse.variants_generate() == {"FINISHED"}
     assert part.pse.exaggeration >= 1.0                       # chosen automatically
     part.pse.exaggeration = 25.0
-    res = ext("pse_addon.store").load_results(part)
+    res = ext("pse_addon.scene.store").load_results(part)
     env = res["envelope"]
     V = demo_geometry.vertices
     W = env.weights(V)
@@ -62,7 +62,7 @@ print("RESULT" + json.dumps(out))
 @pytest.mark.parametrize("dev,size,expected", [(0.6, 150.0, 5.0), (0.07, 150.0, 20.0), (0.011, 150.0, 200.0),
                                                (5.0, 150.0, 1.0), (0.0, 150.0, 1.0)])
 def test_auto_exaggeration_is_a_1_2_5_step(dev, size, expected):
-    assert core.study.auto_exaggeration(dev, size) == expected
+    assert core.study.pipeline.auto_exaggeration(dev, size) == expected
 
 
 def test_the_nominal_ghost_is_the_nominal_outline_and_can_be_hidden(part, demo_geometry):

@@ -9,10 +9,10 @@ import pytest
 from addon_helpers import evaluated, ext, key_coordinates, snapshot
 
 core = ext("core")
-edit_net = ext("pse_addon.edit_net")
-store = ext("pse_addon.store")
+edit_net = ext("pse_addon.edit.session")
+store = ext("pse_addon.scene.store")
 names = ext("pse_addon.names")
-zones_mod = ext("pse_addon.bridge_zones")
+zones_mod = ext("pse_addon.scene.zones")
 
 
 def _move(part, moves_mm):
@@ -59,7 +59,7 @@ def test_moving_lattice_points_is_the_exact_pse_map(part, demo_geometry, with_va
     expected = res["envelope"].deform(V, dP)                    # the engine's PSE map
     np.testing.assert_allclose(key_coordinates(part, edit_net.EDIT_KEY), expected, atol=2e-4)
     co, _ = evaluated(part)                                     # shown as nominal + F (edit - nominal)
-    F = ext("pse_addon.heatmap").exaggeration(part) if with_variants else 1.0
+    F = ext("pse_addon.scene.heatmap").exaggeration(part) if with_variants else 1.0
     np.testing.assert_allclose(co, V + F * (expected - V), atol=2e-3 * max(F, 1.0))
     assert part.pse.edit_rho == pytest.approx(_engine_rho(res, V, demo_geometry.faces, dP), rel=1e-5)
     assert part.pse.edit_inside
@@ -157,9 +157,9 @@ def test_a_live_edit_step_by_step_equals_the_whole_computation(demo_geometry, ba
     one, a few and many points, and back to rest, its shape, deviations, rho and colours equal
     those computed from scratch: W dP, the reference's deviations, the heat map's ratio and
     colour map (dense Bezier and sparse B-spline W; the nominal and a best-fit reference)."""
-    live = ext("pse_addon.edit_live")
-    heatmap = ext("pse_addon.heatmap")
-    colormaps = ext("pse_addon.colormaps")
+    live = ext("pse_addon.edit.live")
+    heatmap = ext("pse_addon.scene.heatmap")
+    colormaps = ext("pse_addon.scene.colormaps")
     V = demo_geometry.vertices
     N = core.vertex_normals(V, demo_geometry.faces)
     kw = {} if basis == "bezier" else dict(degree=2)
@@ -168,7 +168,7 @@ def test_a_live_edit_step_by_step_equals_the_whole_computation(demo_geometry, ba
     required = np.ones(len(V), bool)
     required[::7] = False
     lower, upper = np.full(len(V), -0.5), np.full(len(V), 0.8)
-    ref = core.reference.nominal() if mode == "nominal" else core.reference.best_fit(W, N, V, required)
+    ref = core.reference.datums.nominal() if mode == "nominal" else core.reference.datums.best_fit(W, N, V, required)
     mm = 1000.0
     basis_co = (V / mm).astype(np.float32)
     shape = live.LiveShape(live.column_weights(env, V), N, V, ref, lower, upper, required, basis_co, mm)

@@ -15,10 +15,10 @@ from addon_helpers import ROOT, ext
 
 CLI = ROOT / "pse_addon" / "cli.py"
 PRESET = ROOT / "presets" / "hinge_plate_six_sigma.toml"
-bridge_net = ext("pse_addon.bridge_net")
-colormaps = ext("pse_addon.colormaps")
-store = ext("pse_addon.store")
-heatmap = ext("pse_addon.heatmap")
+bridge_net = ext("pse_addon.scene.net")
+colormaps = ext("pse_addon.scene.colormaps")
+store = ext("pse_addon.scene.store")
+heatmap = ext("pse_addon.scene.heatmap")
 
 
 def _run(tmp_path, out, *args):
@@ -41,7 +41,7 @@ def _rgb(path):
 
 def _yellow(rgb):
     """Share of yellow pixels (the largest radius' colour, shaded) left of the legend's colour bar."""
-    legend = ext("pse_addon.legend")
+    legend = ext("pse_addon.scene.legend")
     rgb = rgb[:, : int(rgb.shape[1] * (1 - legend.BAND_RIGHT))]
     r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
     return float(np.mean((r > 0.5) & (g > 0.45) & (b < 0.6 * g)))

@@ -248,6 +248,6 @@ def test_file_export_of_an_imported_deck(scene, tmp_path):
     original = text.splitlines(keepends=True)
     assert [ln for i, ln in enumerate(out) if i not in node_lines(out, "abaqus")] == \
         [ln for i, ln in enumerate(original) if i not in node_lines(original, "abaqus")]
-    got = {n.node_id: n.xyz for n in core.decks.scan_nodes("".join(out), "abaqus")}
+    got = {n.node_id: n.xyz for n in core.geometry.decks.scan_nodes("".join(out), "abaqus")}
     key = key_coordinates(part, "PSE_0003") * ext("pse_addon.units").mm_per_unit(scene)     # scene units -> mm (deck units)
     np.testing.assert_allclose([got[int(i)] for i in ids], key, atol=2e-4)

@@ -14,11 +14,11 @@ from addon_helpers import ROOT, evaluated, ext, make_part, snapshot
 
 core = ext("core")
 names = ext("pse_addon.names")
-colormaps = ext("pse_addon.colormaps")
+colormaps = ext("pse_addon.scene.colormaps")
 
 
 def study_of(obj):
-    return ext("pse_addon.store").load_results(obj)
+    return ext("pse_addon.scene.store").load_results(obj)
 
 
 def engine_view(obj, geometry):
@@ -93,7 +93,7 @@ def test_lattice_keys_are_the_displaced_control_points(part, demo_geometry):
     bpy.ops.pse.variants_generate()
     res, env, W, N = engine_view(part, demo_geometry)
     lat = bpy.data.objects[names.lattice_name(part.name)]
-    order = ext("pse_addon.bridge_lattice").blender_order(env.counts)
+    order = ext("pse_addon.scene.lattice").blender_order(env.counts)
     M = np.array(lat.matrix_basis)
     for f in (1, 5):
         kb = lat.data.shape_keys.key_blocks[f"PSE_{f:04d}"]
@@ -186,20 +186,20 @@ def test_freeze_points_in_edit_mode(part):
     bpy.ops.object.mode_set(mode="EDIT")
     bpy.ops.pse.points_unfreeze()
     bpy.ops.object.mode_set(mode="OBJECT")
-    cs = ext("pse_addon.config_store")
+    cs = ext("pse_addon.properties.config_store")
     assert int(cs.frozen_mask(part).sum()) == 4
 
 
 def test_presets_apply_and_save(part, tmp_path):
-    presets = ext("pse_addon.presets")
+    presets = ext("pse_addon.properties.presets")
     shipped = {name: path for name, path, user in presets.list_presets() if not user}
     assert {"hinge_plate_six_sigma", "local_flange", "statistical_six_sigma"} <= set(shipped)
     assert bpy.ops.pse.preset_apply(filepath=str(shipped["statistical_six_sigma"])) == {"FINISHED"}
     assert part.pse.mode == "statistical" and part.pse.use_target_yield
     assert part.pse.target_yield == pytest.approx(0.9973)
     bpy.ops.pse.preset_apply(filepath=str(shipped["local_flange"]))
-    assert int(ext("pse_addon.config_store").frozen_mask(part).sum()) == 12
-    assert ext("pse_addon.config_store").get(part, "zones", "frozen") == ["w=0", "w=1"]   # rows kept as given
+    assert int(ext("pse_addon.properties.config_store").frozen_mask(part).sum()) == 12
+    assert ext("pse_addon.properties.config_store").get(part, "zones", "frozen") == ["w=0", "w=1"]   # rows kept as given
     part.pse.limit = 0.7
     assert bpy.ops.pse.preset_save(name="my flange") == {"FINISHED"}
     mine = {name: path for name, path, user in presets.list_presets() if user}
@@ -239,7 +239,7 @@ def test_bad_input_gets_a_clear_report_and_leaves_the_scene_as_it_was(part, case
     elif case == "zero_tolerance":
         part.pse.limit = 0.0
     elif case == "all_frozen":
-        ext("pse_addon.config_store").put(part, "zones", "frozen", ["u=0", "u=1"])
+        ext("pse_addon.properties.config_store").put(part, "zones", "frozen", ["u=0", "u=1"])
     before = snapshot()
     for op in (bpy.ops.pse.variants_generate, bpy.ops.pse.zones_compute):
         if case in ("no_active", "camera"):
@@ -299,8 +299,8 @@ def test_saved_file_reopens_and_plays_without_the_extension(part, demo_geometry,
 
 def test_variants_written_a_few_at_a_time_are_the_same_shapes(part, demo_geometry, monkeypatch):
     """With a tiny chunk budget each variant's offsets are computed alone (as at a million vertices)."""
-    monkeypatch.setattr(core.budget, "CHUNK_BYTES", 1)
-    assert [(s.start, s.stop) for s in core.budget.variant_chunks(1000, 3, per_vertex=3)] == [(0, 1), (1, 2), (2, 3)]
+    monkeypatch.setattr(core.runtime.budget, "CHUNK_BYTES", 1)
+    assert [(s.start, s.stop) for s in core.runtime.budget.variant_chunks(1000, 3, per_vertex=3)] == [(0, 1), (1, 2), (2, 3)]
     bpy.ops.pse.variants_generate()
     part.pse.exaggeration = 1.0
     res, env, W, N = engine_view(part, demo_geometry)
@@ -310,14 +310,14 @@ def test_variants_written_a_few_at_a_time_are_the_same_shapes(part, demo_geometr
 
 
 def test_variant_ratios_in_chunks_equal_the_whole_computation(demo_geometry, monkeypatch):
-    runner, heatmap = ext("pse_addon.runner"), ext("pse_addon.heatmap")
+    runner, heatmap = ext("pse_addon.runner"), ext("pse_addon.scene.heatmap")
     cfg = core.StudyConfig.from_toml(ROOT / "presets" / "hinge_plate_gap.toml", samples=300, variants=7)
     res = core.run_study(cfg, demo_geometry.vertices, demo_geometry.faces, demo_geometry.groups)
     assert res.reference.mode == "locators"
     d = res.reference.deviations(res.weights, res.normals, res.vertices, res.displacements)
     lim = res.limits
     whole = heatmap.deviation_ratio(d, lim.lower, lim.upper, lim.required)
-    monkeypatch.setattr(core.budget, "CHUNK_BYTES", 8 * len(res.vertices) * 3)     # 3 variants a chunk
+    monkeypatch.setattr(core.runtime.budget, "CHUNK_BYTES", 8 * len(res.vertices) * 3)     # 3 variants a chunk
     ratios, biggest = runner.variant_ratios(res.reference.deviations, res.weights, res)
     assert ratios.dtype == np.float32 and ratios.shape == whole.shape
     np.testing.assert_allclose(ratios, whole, rtol=1e-6, atol=1e-7)

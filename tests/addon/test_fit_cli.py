@@ -29,7 +29,7 @@ def test_fit_reports_coverage_registration_and_its_reason(tmp_path):
     s = np.sqrt(r1)[:, None]
     scan = (1 - s) * Y[T[t, 0]] + s * (1 - r2[:, None]) * Y[T[t, 1]] + s * r2[:, None] * Y[T[t, 2]]
     c = scan.mean(axis=0)
-    R = core.scan_fit.rotation(np.radians([0.0, 0.3, 0.4]))                  # 0.5 deg
+    R = core.validation.scan_fit.rotation(np.radians([0.0, 0.3, 0.4]))                  # 0.5 deg
     np.savetxt(tmp_path / "placed.xyz", scan)
     np.savetxt(tmp_path / "misplaced.xyz", (scan - c) @ R.T + c + [0.6, 0.8, 0.0])
     out = cli("fit", "res", "--measured", "misplaced.xyz", "--register", "--out", "f1", cwd=tmp_path)

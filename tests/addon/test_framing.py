@@ -10,7 +10,7 @@ import numpy as np
 
 from addon_helpers import ROOT, ext
 
-legend = ext("pse_addon.legend")
+legend = ext("pse_addon.scene.legend")
 
 CLI = ROOT / "pse_addon" / "cli.py"
 PRESET = ROOT / "presets" / "hinge_plate_six_sigma.toml"

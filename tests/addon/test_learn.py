@@ -23,7 +23,7 @@ def test_learn_a_batch_and_sample_from_it(tmp_path):
     env = b.envelope
     W = env.weights(b.vertices)
     # Three shape modes: smooth operation patterns, orthonormal as displacement fields of the part.
-    P = np.stack([core.operations.pattern(env, k).ravel() for k in ("bend", "twist", "punch")], axis=1)
+    P = np.stack([core.sampling.operations.pattern(env, k).ravel() for k in ("bend", "twist", "punch")], axis=1)
     _, Rm = np.linalg.qr(np.kron(W, np.eye(3)) @ P / np.sqrt(len(W)))
     modes = (P @ np.linalg.inv(Rm)).T.reshape(3, env.g, 3)
     sigma = np.array([1.0, 0.4, 0.15])     # distinct enough that 40 parts separate them (cos > 0.95 at 3 sigma)
@@ -33,7 +33,7 @@ def test_learn_a_batch_and_sample_from_it(tmp_path):
     parts.mkdir()
     for i in range(40):
         dP = np.einsum("k,kgc->gc", a[i], modes)
-        core.export.write_obj(parts / f"part_{i:02d}.obj", b.vertices + W @ dP, b.faces)   # the part's own mesh
+        core.study.export.write_obj(parts / f"part_{i:02d}.obj", b.vertices + W @ dP, b.faces)   # the part's own mesh
     (parts / "notes.md").write_text("not a part")
     out = cli("learn", "res", "--measured", "measured", cwd=tmp_path)
     assert out.returncode == 0, out.stdout + out.stderr
@@ -66,7 +66,7 @@ def test_learn_a_batch_and_sample_from_it(tmp_path):
     assert D.shape == (3, env.g, 3) and not np.allclose(D, 0)
     # Bad input: a folder with one part, a missing model, a model for another envelope.
     (tmp_path / "one").mkdir()
-    core.export.write_obj(tmp_path / "one" / "a.obj", b.vertices, b.faces)
+    core.study.export.write_obj(tmp_path / "one" / "a.obj", b.vertices, b.faces)
     bad = cli("learn", "res", "--measured", "one", "--out", "l1", cwd=tmp_path)
     assert bad.returncode == 2 and "learning needs at least 2" in bad.stderr and not (tmp_path / "l1").exists()
     (tmp_path / "nomodel.toml").write_text(text.replace('model = "res/learn/learn.npz"\n', ""))

@@ -14,10 +14,10 @@ from mathutils import Vector
 
 from addon_helpers import ext
 
-legend = ext("pse_addon.legend")
-render = ext("pse_addon.render")
-store = ext("pse_addon.store")
-colormaps = ext("pse_addon.colormaps")
+legend = ext("pse_addon.scene.legend")
+render = ext("pse_addon.jobs.render")
+store = ext("pse_addon.scene.store")
+colormaps = ext("pse_addon.scene.colormaps")
 
 
 def _evaluated_world(obj):

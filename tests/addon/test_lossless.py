@@ -17,7 +17,7 @@ import pytest
 from addon_helpers import ROOT, ext, snapshot
 
 core = ext("core")
-cs = ext("pse_addon.config_store")
+cs = ext("pse_addon.properties.config_store")
 EVERY_KEY = ROOT / "tests" / "addon" / "data" / "every_key.toml"
 CLI = ROOT / "pse_addon" / "cli.py"
 
@@ -55,9 +55,9 @@ def test_the_preset_uses_every_key_of_the_schema():
     assert set(data) == set(cfg.to_dict())
     kinds = {k for reg in data["tolerance"]["regions"] for k in reg} - {"group"}
     assert kinds == {"lower", "upper", "profile", "limit"}
-    assert {k for m in data["measures"] for k in m} == set(core.config._MEASURE_KEYS)
-    assert {k for loc in data["reference"]["locators"] for k in loc} == set(core.config._LOCATOR_KEYS)
-    assert {k for p in data["fixture"]["points"] for k in p} == set(core.config._FIXTURE_KEYS)
+    assert {k for m in data["measures"] for k in m} == set(core.study.config._MEASURE_KEYS)
+    assert {k for loc in data["reference"]["locators"] for k in loc} == set(core.study.config._LOCATOR_KEYS)
+    assert {k for p in data["fixture"]["points"] for k in p} == set(core.study.config._FIXTURE_KEYS)
 
 
 def test_summary_records_exactly_what_ran(three_runs):
@@ -78,12 +78,12 @@ def test_command_line_panel_and_engine_give_identical_radii_and_variants(three_r
     # the panel: the built-in part as a mesh object, Apply Preset, Generate Variants
     scene.unit_settings.scale_length = 0.001
     geo = core.hinge_plate()
-    part = ext("pse_addon.bridge_mesh").create_part_object(geo.name, geo.vertices, geo.faces, scene, geo.groups)
+    part = ext("pse_addon.scene.mesh").create_part_object(geo.name, geo.vertices, geo.faces, scene, geo.groups)
     bpy.context.view_layer.objects.active = part
     assert bpy.ops.pse.preset_apply(filepath=str(EVERY_KEY)) == {"FINISHED"}
     assert cs.raw(part) == every_key_dict()
     assert bpy.ops.pse.variants_generate() == {"FINISHED"}
-    stored = ext("pse_addon.store").load_results(part)
+    stored = ext("pse_addon.scene.store").load_results(part)
     np.testing.assert_array_equal(stored["radii"], engine.radii)
     np.testing.assert_array_equal(stored["displacements"], engine.displacements)
     assert stored["summary"]["settings"]["config"] == every_key_dict()
@@ -110,7 +110,7 @@ def test_the_panel_keeps_what_it_has_no_widget_for_and_saves_it_unchanged(part):
     expected["tolerance"]["regions"][1]["profile"] = 0.7
     assert cs.raw(part) == expected
     assert bpy.ops.pse.preset_save(name="all of it") == {"FINISHED"}
-    saved = {n: p for n, p, user in ext("pse_addon.presets").list_presets() if user}["all_of_it"]
+    saved = {n: p for n, p, user in ext("pse_addon.properties.presets").list_presets() if user}["all_of_it"]
     again = core.StudyConfig.from_toml(saved).to_dict()
     expected["name"] = "all_of_it"
     assert again == expected

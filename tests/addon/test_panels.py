@@ -9,7 +9,7 @@ from addon_helpers import ROOT, ext
 from recording_layout import draw
 
 names = ext("pse_addon.names")
-UI = ext("pse_addon.ui")
+UI = ext("pse_addon.panels.sidebar")
 PANELS = [c for c in UI.CLASSES if issubclass(c, bpy.types.Panel)]
 MENUS = [c for c in UI.CLASSES if issubclass(c, bpy.types.Menu)]
 
@@ -97,7 +97,7 @@ def test_panels_draw_in_every_state(part, scene):
     part.pse.heatmap = "NONE"                                  # leaves the active attribute alone
     assert part.data.color_attributes.active_color_name == names.DEVIATION
     # keys without a widget are listed, and can be reset
-    ext("pse_addon.config_store").put(part, "zones", "sample_points", 500)
+    ext("pse_addon.properties.config_store").put(part, "zones", "sample_points", 500)
     drawn = draw_all(ctx)
     assert ("label", "zones.sample_points = 500") in drawn["PSE_PT_part"]
     assert bpy.ops.pse.config_key_reset(section="zones", key="sample_points") == {"FINISHED"}
@@ -107,8 +107,8 @@ def test_panels_draw_in_every_state(part, scene):
 
 def test_the_restrained_state_rows_draw(part):
     try:
-        ext("core").calculix.find_ccx()
-    except ext("core").calculix.CalculixError as exc:
+        ext("core.reference.calculix").find_ccx()
+    except ext("core.reference.calculix").CalculixError as exc:
         pytest.skip(str(exc))
     assert bpy.ops.pse.preset_apply(filepath=str(ROOT / "presets" / "hinge_plate_restrained.toml")) == {"FINISHED"}
     part.pse.samples, part.pse.variants = 100, 2
@@ -116,7 +116,7 @@ def test_the_restrained_state_rows_draw(part):
     drawn = draw_all(bpy.context)
     assert part.pse.reference_mode == "restrained"            # shown as what runs, not as "nominal"
     assert ("template_list", "PSE_UL_located") in drawn["PSE_PT_fixture"]
-    points = ext("pse_addon.config_store").raw(part)["fixture"]["points"]
+    points = ext("pse_addon.properties.config_store").raw(part)["fixture"]["points"]
     assert len(part.pse.fixture_points) == len(points) > 6 and part.pse.fixture_points[0].label == points[0]["name"]
     assert ("prop", "kind") in drawn["PSE_PT_fixture"]
     assert ("prop", "timeline_state") in drawn["PSE_PT_analysis"]
@@ -150,7 +150,7 @@ def test_the_file_import_menu_entries_draw():
     from recording_layout import _Holder
 
     holder = _Holder(bpy.types.TOPBAR_MT_file_import)
-    ext("pse_addon.operators").menu_import(holder, bpy.context)
+    ext("pse_addon.operators.study").menu_import(holder, bpy.context)
     assert [c for c in holder.layout.calls if c[0] == "operator"] == [("operator", "pse.import_cae"),
                                                                        ("operator", "pse.import_scan")]
 
@@ -159,13 +159,13 @@ def test_the_file_export_menu_entry_and_its_dialog_draw(part):
     from recording_layout import _Holder
 
     holder = _Holder(bpy.types.TOPBAR_MT_file_export)
-    ext("pse_addon.operators_export").menu_export(holder, bpy.context)
+    ext("pse_addon.operators.export").menu_export(holder, bpy.context)
     assert [c for c in holder.layout.calls if c[0] == "operator"] == [("operator", "pse.export_variants")]
     assert not bpy.ops.pse.export_variants.poll()                # no variants yet
 
 
 def test_fixture_points_are_edited_in_the_stored_configuration(part):
-    cs = ext("pse_addon.config_store")
+    cs = ext("pse_addon.properties.config_store")
     part.pse.reference_mode = "restrained"
     assert bpy.ops.pse.list_item_add(which="FIXTURE") == {"FINISHED"}
     assert bpy.ops.pse.list_item_add(which="FIXTURE") == {"FINISHED"}

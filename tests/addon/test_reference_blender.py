@@ -9,14 +9,14 @@ from mathutils import Vector
 from addon_helpers import ROOT, evaluated, ext
 
 core = ext("core")
-cs = ext("pse_addon.config_store")
+cs = ext("pse_addon.properties.config_store")
 names = ext("pse_addon.names")
-colormaps = ext("pse_addon.colormaps")
+colormaps = ext("pse_addon.scene.colormaps")
 GAP = ROOT / "presets" / "hinge_plate_gap.toml"
 
 
 def markers(part):
-    return {o.name: o for o in ext("pse_addon.bridge_markers").find_markers(part)}
+    return {o.name: o for o in ext("pse_addon.scene.markers").find_markers(part)}
 
 
 def test_locators_and_measures_are_labelled_markers_along_their_directions(part):
@@ -26,7 +26,7 @@ def test_locators_and_measures_are_labelled_markers_along_their_directions(part)
     found = markers(part)
     assert set(found) == {names.marker_name(part.name, "LOCATOR", n) for n in ("A1", "A2", "A3", "B1", "B2", "C1")} | \
         {names.marker_name(part.name, "MEASURE", n) for n in ("bead_top", "flange_corner", "gap_door_inner")}
-    res = ext("pse_addon.store").load_results(part)["summary"]
+    res = ext("pse_addon.scene.store").load_results(part)["summary"]
     for loc in res["reference"]["locators"]:
         obj = found[names.marker_name(part.name, "LOCATOR", loc["name"])]
         assert obj.empty_display_type == "CONE" and obj.show_name and obj.parent == part
@@ -80,12 +80,12 @@ def test_heat_map_and_rho_follow_the_reference(part, demo_geometry):
     part.pse.reference_mode = "best_fit"
     part.pse.samples, part.pse.variants = 400, 4
     assert bpy.ops.pse.variants_generate() == {"FINISHED"}
-    res = ext("pse_addon.store").load_results(part)
+    res = ext("pse_addon.scene.store").load_results(part)
     env = res["envelope"]
     V = demo_geometry.vertices
     N = core.vertex_normals(V, demo_geometry.faces)
     W = env.weights(V)
-    ref = core.reference.best_fit(W, N, V, np.ones(len(V), bool))
+    ref = core.reference.datums.best_fit(W, N, V, np.ones(len(V), bool))
     for f in (1, 3):
         d = ref.deviations(W, N, V, res["displacements"][f - 1][None])[:, 0]
         _, col = evaluated(part, f)
@@ -98,14 +98,14 @@ def test_heat_map_and_rho_follow_the_reference(part, demo_geometry):
 
 
 def test_a_gap_to_a_mating_object_of_the_file(part):
-    mate = core.parts.hinge_mate()
-    ext("pse_addon.bridge_mesh").create_part_object("door_inner", mate.vertices, mate.faces, bpy.context.scene)
+    mate = core.geometry.parts.hinge_mate()
+    ext("pse_addon.scene.mesh").create_part_object("door_inner", mate.vertices, mate.faces, bpy.context.scene)
     bpy.context.view_layer.objects.active = part
     assert bpy.ops.pse.preset_apply(filepath=str(GAP)) == {"FINISHED"}
     part.pse.measures[2].mate = "door_inner"
     part.pse.samples, part.pse.variants = 200, 2
     assert bpy.ops.pse.variants_generate() == {"FINISHED"}
-    gap = ext("pse_addon.store").load_results(part)["summary"]["measures"]["gap_door_inner"]
+    gap = ext("pse_addon.scene.store").load_results(part)["summary"]["measures"]["gap_door_inner"]
     assert gap["mate"] == "door_inner" and gap["nominal"] == pytest.approx(2.0, abs=1e-4)
 
 
@@ -114,7 +114,7 @@ def test_a_gap_to_a_mating_file_beside_the_preset(tmp_path):
     import os
     import subprocess
     import sys
-    mate = core.parts.hinge_mate()
+    mate = core.geometry.parts.hinge_mate()
     lines = [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in mate.vertices]
     lines += ["f " + " ".join(str(i + 1) for i in q) for q in mate.faces]
     (tmp_path / "door_inner.obj").write_text("\n".join(lines) + "\n")

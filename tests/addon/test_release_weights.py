@@ -10,7 +10,7 @@ from addon_helpers import ext
 
 core = ext("core")
 runner = ext("pse_addon.runner")
-config_store = ext("pse_addon.config_store")
+config_store = ext("pse_addon.properties.config_store")
 
 
 def _keys(part, K):
@@ -35,7 +35,7 @@ def test_released_weights_give_the_same_keys(part, monkeypatch, chunk_variants):
     part.pse.samples, part.pse.variants = 300, 5
     n = len(part.data.vertices)
     # Two variants' offsets a chunk: chunks 1-2, 3-4 and a short last one (5) share the buffer.
-    monkeypatch.setattr(core.budget, "CHUNK_BYTES", 8 * n * 3 * chunk_variants)
+    monkeypatch.setattr(core.runtime.budget, "CHUNK_BYTES", 8 * n * 3 * chunk_variants)
     kept = _study(part, release=False)
     assert kept.weights is not None
     before = _keys(part, 5)

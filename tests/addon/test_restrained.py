@@ -13,7 +13,7 @@ from addon_helpers import ROOT, evaluated, ext
 
 core = ext("core")
 names = ext("pse_addon.names")
-colormaps = ext("pse_addon.colormaps")
+colormaps = ext("pse_addon.scene.colormaps")
 PRESET = ROOT / "presets" / "hinge_plate_restrained.toml"
 CLI = ROOT / "pse_addon" / "cli.py"
 
@@ -21,8 +21,8 @@ CLI = ROOT / "pse_addon" / "cli.py"
 @pytest.fixture(scope="module")
 def ccx():
     try:
-        return core.calculix.find_ccx()
-    except core.calculix.CalculixError as exc:
+        return core.reference.calculix.find_ccx()
+    except core.reference.calculix.CalculixError as exc:
         if os.environ.get("CI"):
             pytest.fail(str(exc))
         pytest.skip(str(exc))
@@ -32,20 +32,20 @@ def test_the_timeline_plays_the_restrained_or_the_free_shapes(part, demo_geometr
     assert bpy.ops.pse.preset_apply(filepath=str(PRESET)) == {"FINISHED"}
     part.pse.samples, part.pse.variants = 300, 3
     # Two variants' fields at a time: the restrained keys come in two chunks (1-2, 3), as at a million vertices.
-    monkeypatch.setattr(core.budget, "CHUNK_BYTES", 8 * len(part.data.vertices) * 3 * 2)
+    monkeypatch.setattr(core.runtime.budget, "CHUNK_BYTES", 8 * len(part.data.vertices) * 3 * 2)
     assert bpy.ops.pse.variants_generate() == {"FINISHED"}
     part.pse.exaggeration = 1.0
     keys = [k.name for k in part.data.shape_keys.key_blocks]
     assert [k for k in keys if k.startswith("PSE_R_")] == ["PSE_R_0001", "PSE_R_0002", "PSE_R_0003"]
-    res = ext("pse_addon.store").load_results(part)
+    res = ext("pse_addon.scene.store").load_results(part)
     env = res["envelope"]
     V = demo_geometry.vertices
     W = env.weights(V)
     N = core.vertex_normals(V, demo_geometry.faces)
     cfg = core.StudyConfig.from_toml(PRESET)
-    fixture = core.calculix.resolve_fixture(cfg.fixture.points, V, N, demo_geometry.groups)
-    S, _ = core.calculix.influence_coefficients(V, demo_geometry.faces, core.calculix.Material(1.2), fixture, ccx=ccx)
-    ref = core.reference.restrained(env, fixture, S, N)
+    fixture = core.reference.calculix.resolve_fixture(cfg.fixture.points, V, N, demo_geometry.groups)
+    S, _ = core.reference.calculix.influence_coefficients(V, demo_geometry.faces, core.reference.calculix.Material(1.2), fixture, ccx=ccx)
+    ref = core.reference.datums.restrained(env, fixture, S, N)
     held = ref.restrained_displacements(W, res["displacements"])
     assert part.pse.timeline_state == "RESTRAINED"
     for f in (1, 2, 3):

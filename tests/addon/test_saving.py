@@ -8,7 +8,7 @@ import pytest
 
 from addon_helpers import ext, make_part
 
-saving = ext("pse_addon.saving")
+saving = ext("pse_addon.scene.saving")
 
 
 @pytest.fixture

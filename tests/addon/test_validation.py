@@ -58,7 +58,7 @@ def grid_sheet(n=12, size=60.0):
 
 
 def test_cae_decks_import_with_the_right_nodes_and_faces(tmp_path, scene):
-    cae = ext("pse_addon.cae")
+    cae = ext("pse_addon.jobs.cae")
     (tmp_path / "plate.inp").write_text(INP)
     V, faces, notes = cae.read_deck(tmp_path / "plate.inp")
     assert len(V) == 6 and any("dropped 1 nodes" in n for n in notes)     # node 7 belongs to no shell
@@ -82,12 +82,12 @@ def test_cae_decks_import_with_the_right_nodes_and_faces(tmp_path, scene):
 
 def test_measured_fit_operator_gives_a_fit_key_and_residual_map(part):
     bpy.ops.pse.variants_generate()
-    res = ext("pse_addon.store").load_results(part)
+    res = ext("pse_addon.scene.store").load_results(part)
     env = res["envelope"]
     geo = core.hinge_plate(spacing=3.0)
     W = env.weights(geo.vertices)
     target = res["displacements"][1]
-    measured = ext("pse_addon.bridge_mesh").create_part_object(
+    measured = ext("pse_addon.scene.mesh").create_part_object(
         "scan", geo.vertices + W @ target, geo.faces, bpy.context.scene)
     measured.location = (5.0, 0.0, 0.0)            # moved in the scene: fitting works in the part's coordinates
     part.location = (5.0, 0.0, 0.0)
@@ -101,14 +101,14 @@ def test_measured_fit_operator_gives_a_fit_key_and_residual_map(part):
     key.data.foreach_get("co", co)
     diff = np.linalg.norm(co.reshape(-1, 3) - (geo.vertices + W @ target), axis=1)
     assert np.sqrt(np.mean(diff**2)) < 5e-3 and diff.max() < 0.03      # the fitted shape is the measured one
-    resid = ext("pse_addon.bridge_mesh").get_float_attribute(part.data, names.FIT_RESIDUAL)
+    resid = ext("pse_addon.scene.mesh").get_float_attribute(part.data, names.FIT_RESIDUAL)
     assert resid is not None and np.sqrt(np.mean(resid**2)) < 5e-3
     bpy.ops.pse.results_clear()
     assert part.data.shape_keys is None and names.FIT_RESIDUAL not in part.data.attributes
 
 
 def test_measured_fit_needs_zones_and_a_measured_mesh(part):
-    other = ext("pse_addon.bridge_mesh").create_part_object("other", core.hinge_plate(spacing=3.0).vertices,
+    other = ext("pse_addon.scene.mesh").create_part_object("other", core.hinge_plate(spacing=3.0).vertices,
                                                             core.hinge_plate(spacing=3.0).faces, bpy.context.scene)
     other.select_set(True)
     part.select_set(True)

@@ -5,9 +5,9 @@ import pytest
 from scipy import stats
 
 from core import Envelope, Tolerance, deviations, hinge_plate, solve_radii, vertex_normals
-from core.analysis import (calibration_factor, clopper_pearson, monte_carlo, riskiest_vertices,
+from core.analysis.monte_carlo import (calibration_factor, clopper_pearson, monte_carlo, riskiest_vertices,
                            variance_shares)
-from core.sampling import Sampler
+from core.sampling.sampler import Sampler
 
 
 @pytest.fixture(scope="module")
@@ -112,8 +112,8 @@ def test_results_do_not_depend_on_chunk_size(setup):
 def test_results_do_not_depend_on_the_worker_threads(setup):
     """Tiles are shared out to as many threads as BLAS may use; each vertex block is reduced by one
     thread, so 1, 2 or 3 threads give the same numbers bit for bit (asymmetric, partly required)."""
-    from core import threads
-    from core.mc_tiles import worker_count
+    from core.runtime import threads
+    from core.analysis.tiles import worker_count
     if not threads.available():
         pytest.skip("threadpoolctl is not installed")
     part, V, N, env, W = setup
@@ -201,7 +201,7 @@ def test_the_per_vertex_variance_is_the_quadratic_form_of_the_covariance(setup, 
     """TilePlan.variance against a^T C a in float64, written out: full covariances, frozen points
     (zero rows), fewer samples than coordinates (a singular C), dense and sparse W, blocks of 333
     vertices over two workers."""
-    from core.mc_tiles import TilePlan
+    from core.analysis.tiles import TilePlan
     part, V, N, env, W = setup
     if case == "bspline":
         W = Envelope.around(V, counts=(5, 4, 3), padding=0.02, basis="bspline", degree=2).weights(V)
@@ -222,14 +222,14 @@ def test_the_per_vertex_variance_is_the_quadratic_form_of_the_covariance(setup, 
 
 
 def test_the_blas_thread_limit_holds_every_pool_and_is_lifted_after():
-    """core.threads against threadpoolctl's own scan: every BLAS pool at the limit inside, back after,
+    """core.runtime.threads against threadpoolctl's own scan: every BLAS pool at the limit inside, back after,
     and the kept controller found again once a module is imported (it may bring another BLAS)."""
     import sys
     import types
 
     from threadpoolctl import threadpool_info
 
-    from core import threads
+    from core.runtime import threads
     before = [i["num_threads"] for i in threadpool_info()]
     with threads.limited(1):
         assert all(i["num_threads"] == 1 for i in threadpool_info() if i["user_api"] == "blas")

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from core import basis
-from core.envelope import Envelope
+from core.envelope import basis
+from core.envelope.volume import Envelope
 
 
 def plain_bernstein(x, p):
@@ -151,7 +151,7 @@ def test_bezier_weights_equal_the_plain_bernstein_product(counts, monkeypatch):
     Bernstein product written out, at more points than one block, with the cube's faces."""
     from math import comb
 
-    from core import basis
+    from core.envelope import basis
     rng = np.random.default_rng(3)
     uvw = rng.random((20_000, 3))
     uvw[:6] = [[0, 0, 0], [1, 1, 1], [0, 1, 0.5], [1, 0, 0], [0.5, 0.5, 1], [1e-9, 1 - 1e-9, 0.25]]

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from core import StudyConfig, hinge_plate, run_study, vertex_normals
-from core import calculix as cx
+from core.reference import calculix as cx
 
 ROOT = Path(__file__).resolve().parents[2]
 PRESET = ROOT / "presets" / "hinge_plate_restrained.toml"

@@ -1,11 +1,11 @@
-"""Decks as text (core.decks): node cards found in every Abaqus / Nastran form, coordinates replaced
+"""Decks as text (core.geometry.decks): node cards found in every Abaqus / Nastran form, coordinates replaced
 to 1e-6 mm, every other byte kept."""
 
 import numpy as np
 import pytest
 
-from core import decks
-from core.export import parse_variants, write_obj, write_ply
+from core.geometry import decks
+from core.study.export import parse_variants, write_obj, write_ply
 
 ABAQUS = ("*HEADING\r\nx\r\n** *NODE in a comment\r\n*Node, nset=N\r\n  7,1.0,2.0,3.0\r\n8, 4., 5., 6.\r\n"
           "*NODE OUTPUT\r\nU\r\n*ELEMENT, TYPE=S3\r\n1, 7, 8, 7\r\n")

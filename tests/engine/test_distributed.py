@@ -8,7 +8,7 @@ import pytest
 distributed = pytest.importorskip("distributed")
 
 from core import StudyConfig, hinge_plate, run_study  # noqa: E402
-from core.distributed import SchedulerError, client_for  # noqa: E402
+from core.analysis.cluster import SchedulerError, client_for  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 ARRAYS = ("rho", "dev_mean", "dev_std", "dev_min", "dev_max", "exceed_prob", "cp", "cpk", "mean_x", "cov_x",
@@ -77,9 +77,9 @@ def test_a_scheduler_without_workers_and_the_engines_command_line(tmp_path):
 
 def test_a_plan_goes_to_the_workers_once_for_all_its_analyses(part):
     from core import Envelope, Tolerance, solve_radii, vertex_normals
-    from core.analysis import monte_carlo
-    from core.mc_tiles import TilePlan
-    from core.sampling import Sampler
+    from core.analysis.monte_carlo import monte_carlo
+    from core.analysis.tiles import TilePlan
+    from core.sampling.sampler import Sampler
     V, N = part.vertices, vertex_normals(part.vertices, part.faces)
     env = Envelope.around(V, counts=(2, 3, 4), padding=0.02)
     W = env.weights(V)

@@ -84,7 +84,7 @@ def test_truncated_uniform_and_worst_case_stay_monte_carlo_with_a_standard_error
 
 @pytest.mark.parametrize("reference", ["nominal", "best_fit"])
 def test_operations_to_the_limit_reach_rho_one_for_every_pattern(part, reference):
-    from core import operations as ops
+    from core.sampling import operations as ops
     cfg = StudyConfig.from_dict({"tolerance": {"lower": -0.4, "upper": 0.7}, "reference": {"mode": reference},
                                  "sampling": {"samples": 100, "variants": 1}})
     res = run_study(cfg, part.vertices, part.faces, part.groups)
@@ -109,7 +109,7 @@ def test_operations_to_the_limit_reach_rho_one_for_every_pattern(part, reference
 
 
 def test_the_sweep_includes_the_study_envelope_and_its_six_neighbours():
-    from core import sweep
+    from core.validation import sweep
     cfg = StudyConfig.from_dict({"envelope": {"counts": [3, 4, 3], "basis": "nurbs", "degree": [2, 2, 2],
                                               "knots": [[], [0.5], []], "weights": [1.0 + 0.01 * i for i in range(36)]}})
     specs = sweep.study_envelopes(cfg.envelope)

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from core import Envelope, Sampler, deviations, hinge_plate, solve_radii, vertex_normals
-from core.fitting import fit_measured
-from core.operations import PATTERNS, label_variants, max_amplitude, operation_variants, pattern
+from core.validation.fitting import fit_measured
+from core.sampling.operations import PATTERNS, label_variants, max_amplitude, operation_variants, pattern
 
 
 @pytest.fixture(scope="module")
@@ -143,7 +143,7 @@ def test_labels_summed_over_vertex_blocks_equal_a_plain_least_squares(setup):
 
 
 def test_resolution_sweep_finer_envelopes_represent_the_reference_better():
-    from core.sweep import default_envelopes, reference_deformation, resolution_sweep
+    from core.validation.sweep import default_envelopes, reference_deformation, resolution_sweep
     part = hinge_plate(spacing=3.0)
     X = part.vertices
     N = vertex_normals(X, part.faces)
@@ -162,8 +162,8 @@ def test_resolution_sweep_finer_envelopes_represent_the_reference_better():
 
 def test_the_sweeps_variation_rms_is_the_samples_rms_whatever_the_chunks(monkeypatch):
     """rms_variation_mm, summed a few samples at a time, against every sample's deviations at once."""
-    from core import budget
-    from core.sweep import resolution_sweep
+    from core.runtime import budget
+    from core.validation.sweep import resolution_sweep
     part = hinge_plate(spacing=4.0)
     X = part.vertices
     N = vertex_normals(X, part.faces)

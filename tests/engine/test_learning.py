@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from core import Envelope, hinge_plate
-from core.learning import LearnedSampler, learn, load_model, outside_zones_share
-from core.operations import pattern
+from core.sampling.learned import LearnedSampler, learn, load_model, outside_zones_share
+from core.sampling.operations import pattern
 
 
 def true_modes(env, W=None):

@@ -1,4 +1,4 @@
-"""Returning freed memory to the system between a study's phases (core/memory.py)."""
+"""Returning freed memory to the system between a study's phases (core/runtime/memory.py)."""
 
 import sys
 import threading
@@ -6,7 +6,7 @@ import threading
 import numpy as np
 import pytest
 
-from core import memory
+from core.runtime import memory
 
 
 def _rss_mb() -> float:

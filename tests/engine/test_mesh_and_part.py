@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from core import mesh
-from core.envelope import Envelope
-from core.parts import hinge_plate
+from core.geometry import mesh
+from core.envelope.volume import Envelope
+from core.geometry.parts import hinge_plate
 
 
 @pytest.fixture(autouse=True, params=["compiled", "numpy"])

@@ -7,7 +7,7 @@ import struct
 import numpy as np
 import pytest
 
-from core.meshfiles import check_finite, read_coordinates
+from core.geometry.mesh_files import check_finite, read_coordinates
 
 V = np.array([[0.0, 0.0, 0.0], [10.0, 0.0, 0.0], [0.0, 5.0, 0.0], [10.0, 5.0, 2.5]])
 F = np.array([[0, 1, 2], [1, 3, 2]])

@@ -10,10 +10,11 @@ import sys
 import numpy as np
 import pytest
 
-from core import Envelope, Tolerance, hinge_plate, native, solve_radii, tile_kernel, vertex_normals
-from core.analysis import monte_carlo
-from core.mc_tiles import TilePlan, Totals
-from core.sampling import Sampler
+from core import Envelope, Tolerance, hinge_plate, native, solve_radii, vertex_normals
+from core.analysis import tile_reductions as tile_kernel
+from core.analysis.monte_carlo import monte_carlo
+from core.analysis.tiles import TilePlan, Totals
+from core.sampling.sampler import Sampler
 
 KERNEL = native.fold_kernel()
 #: Every library of this platform that runs here (the AVX2 one only on a CPU with AVX2).
@@ -196,7 +197,7 @@ def test_every_platforms_library_is_built_for_its_machine_and_exports_every_kern
 
 
 def test_libraries_sent_to_a_machine_without_this_package_install_once_and_open(monkeypatch, tmp_path):
-    """core.distributed sends native.packed() with the plan; a worker that cannot import this
+    """core.analysis.cluster sends native.packed() with the plan; a worker that cannot import this
     package opens the library its CPU runs with loader.install (by value, self-contained)."""
     import tempfile
     from core.native import loader

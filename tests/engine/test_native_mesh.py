@@ -5,7 +5,8 @@ boundaries, non-manifold edges, several components, repeated corners and a verte
 import numpy as np
 import pytest
 
-from core import hinge_plate, mesh, native
+from core import hinge_plate, native
+from core.geometry import mesh
 
 pytestmark = pytest.mark.skipif(native.orient_kernel() is None, reason="no compiled kernels for this machine")
 

@@ -6,9 +6,10 @@ reproduced, the compiled passes over numpy's draw, numpy alone)."""
 import numpy as np
 import pytest
 
-from core import native, ziggurat
-from core.mesh import squared_norms
-from core.sampling import Sampler
+from core import native
+from core.sampling import ziggurat
+from core.geometry.mesh import squared_norms
+from core.sampling.sampler import Sampler
 
 pytestmark = pytest.mark.skipif(native.reject_kernel() is None, reason="no compiled kernels for this machine")
 

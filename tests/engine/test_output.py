@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from core import StudyConfig, hinge_plate, load_study, run_study
-from core.output import MARKER, check_output, is_tool_folder, staging_folder
+from core.study.folders import MARKER, check_output, is_tool_folder, staging_folder
 
 
 @pytest.fixture(scope="module")
@@ -117,7 +117,7 @@ def test_an_unwritable_parent_is_a_clear_error(result, tmp_path):
 
 def test_zone_solver_reports_its_rounds_and_the_budget_flags_large_studies():
     from core import Envelope, solve_radii, vertex_normals
-    from core.budget import MAX_CONTROL_POINTS, estimate_study
+    from core.runtime.budget import MAX_CONTROL_POINTS, estimate_study
     part = hinge_plate(spacing=4.0)
     env = Envelope.around(part.vertices, (3, 3, 3), padding=0.02)
     seen = []
@@ -214,7 +214,7 @@ def test_a_marker_of_top_level_names_cannot_vouch_for_its_subfolders(tmp_path):
 
 
 def test_a_command_never_writes_over_its_own_input(result, tmp_path):
-    from core.export import export_variants
+    from core.study.export import export_variants
     study = tmp_path / "study"
     result.save(study)
     before = {p.name: p.read_bytes() for p in study.iterdir()}

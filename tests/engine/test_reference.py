@@ -8,9 +8,9 @@ import pytest
 from scipy import optimize, stats
 
 from core import Envelope, StudyConfig, hinge_plate, run_study, solve_radii, vertex_normals
-from core.parts import hinge_mate
-from core.reference import best_fit, locators, resolve_points
-from core.measures import ray_gap
+from core.geometry.parts import hinge_mate
+from core.reference.datums import best_fit, locators, resolve_points
+from core.reference.measures import ray_gap
 
 ROOT = Path(__file__).resolve().parents[2]
 GAP = ROOT / "presets" / "hinge_plate_gap.toml"
@@ -103,7 +103,7 @@ def test_deviations_without_rows_equal_the_rows_applied(plate, mode):
     """``deviations`` (free deviation less the removed motion's, never forming the rows) against
     the rows contracted with the moves, for rigid references and a restrained one (synthetic fixture
     fields: any S gives the same identity)."""
-    from core.reference import restrained
+    from core.reference.datums import restrained
     part, N = plate
     X = part.vertices
     env = Envelope.around(X, (2, 3, 4), padding=0.02)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from core.sampling import Sampler, chi3_cdf, chi3_ppf, correlation_matrix
+from core.sampling.sampler import Sampler, chi3_cdf, chi3_ppf, correlation_matrix
 
 RADII = np.array([0.5, 1.0, 2.0, 0.0, 1.5])
 
@@ -98,7 +98,7 @@ def test_bad_sampler_input(kwargs, match):
 
 
 def test_any_chunk_order_or_worker_gives_the_same_samples():
-    from core.sampling import block_size
+    from core.sampling.sampler import block_size
     s = Sampler(RADII, seed=9)
     B = block_size(len(RADII))
     Q = 2 * B + 123

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from core import Envelope, Sampler, hinge_plate, solve_radii, vertex_normals
-from core.fitting import fit_measured
-from core.mesh import triangulate
-from core.scan_fit import closest_on_triangles, rotation
+from core.validation.fitting import fit_measured
+from core.geometry.mesh import triangulate
+from core.validation.scan_fit import closest_on_triangles, rotation
 
 
 def curved_sheet(n=30, size=120.0):

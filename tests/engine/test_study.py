@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from core import StudyConfig, hinge_plate, load_study, run_study
-from core.tolerance import deviations
+from core.zones.tolerance import deviations
 
 ROOT = Path(__file__).resolve().parents[2]
 PRESETS = sorted((ROOT / "presets").glob("*.toml"))
@@ -224,7 +224,7 @@ def test_t_joints_run_with_each_face_on_its_own_side_and_a_note():
 
 
 def test_the_eta_tables_own_samples_shrink_on_large_parts_with_a_note(part, monkeypatch):
-    from core import study
+    from core.study import pipeline as study
     assert study.eta_samples(10_000, 1_000_000) == 4000            # the demo's size: as before
     assert study.eta_samples(2_000, 1_000_000) == 2000
     assert study.eta_samples(10_000, 6_000_000) == 1000            # a tenth of Q above 5M weights

@@ -1,4 +1,4 @@
-"""numpy's standard normals reproduced by the compiled kernel (core/ziggurat.py, core/native/sampling.c):
+"""numpy's standard normals reproduced by the compiled kernel (core/sampling/ziggurat.py, core/native/sampling.c):
 the tables read from numpy's generator against the ziggurat's own mathematics, the kernel's normals
 against numpy's bit for bit, and the check that refuses tables that are not numpy's."""
 
@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from core import native, ziggurat
+from core import native
+from core.sampling import ziggurat
 
 pytestmark = pytest.mark.skipif(native.reject_kernel() is None, reason="no compiled kernels for this machine")
 
@@ -76,7 +77,7 @@ def test_tables_that_are_not_numpys_are_refused():
 def test_without_the_kernel_or_the_tables_numpys_draw_gives_the_same_samples(monkeypatch):
     """PSE_NATIVE=0 is not remembered as "no tables"; a probe that fails (another numpy's state
     layout, say) leaves the compiled passes over numpy's draw, with the same samples."""
-    from core.sampling import Sampler
+    from core.sampling.sampler import Sampler
     radii = np.linspace(0.2, 1.5, 30)
     want = Sampler(radii, seed=9).draw(1500)
     monkeypatch.setenv("PSE_NATIVE", "0")

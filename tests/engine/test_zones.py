@@ -106,8 +106,8 @@ def test_constraint_generation_reaches_the_optimum_over_every_constraint(mode, a
     columns held at their caps) end at the optimum of one interior point solve over all 19k
     constraints at once. With ``at_cap = 0.5`` columns are held that must come down again; the
     strategy of before (cold restarts, nothing held) ends there too."""
-    from core import zone_solvers
-    from core.zone_solvers import _ipm_log
+    from core.zones import solvers as zone_solvers
+    from core.zones.solvers import _ipm_log
     released = []
     if at_cap == "previous strategy":
         for key, value in zone_solvers.PREVIOUS_STRATEGY.items():
@@ -341,7 +341,7 @@ def test_scalar_tolerance_errors_at_construction():
 
 
 def test_correlated_statistical_zones_are_optimal_and_hold_the_per_point_rate(plate):
-    from core.sampling import Sampler, correlation_matrix
+    from core.sampling.sampler import Sampler, correlation_matrix
     part, N, env = plate
     C = correlation_matrix(env.control_points(), 60.0)
     W = dense(env.weights(part.vertices))

@@ -1,0 +1,280 @@
+"""Fixture influence coefficients of a compliant part with CalculiX (``ccx``).
+
+The part's own mesh becomes shell elements (S4 quads, S3 triangles) of one
+material and thickness. Each fixture point is one constrained degree of
+freedom at the part's nearest vertex, along x, y or z (CalculiX prescribes
+displacements on global degrees of freedom). One deck holds one ``*STEP`` per
+fixture DOF c, each constraining every fixture DOF (``*BOUNDARY, OP=NEW``) with
+the value 1 (along the DOF's direction) at c and 0 elsewhere, so one run gives
+all influence columns ``S_c`` (V, 3): the displacement field for a unit move of
+DOF c with the others held at nominal (linear static, small displacements).
+
+The restrained displacement of a free-state variant u is then
+``u_r = u - sum_c S_c (m_c . u(p_c))`` (ISO 10579, method of influence
+coefficients). Lengths in mm, E in MPa.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .datums import describe_motion, resolve_points, rigid_rows
+
+__all__ = ["CalculixError", "find_ccx", "resolve_fixture", "influence_coefficients", "direct_response",
+           "write_deck", "read_frd", "Material", "KINDS", "CCX_HINT"]
+
+KINDS = ("locator", "clamp")
+CCX_HINT = ("install CalculiX: 'apt-get install calculix-ccx' on Debian / Ubuntu (make test and make demo do "
+            "it where they can); on Windows and macOS it comes with FreeCAD. Then point to it with --ccx PATH, the "
+            "PSE_CCX environment variable, or the add-on preference")
+
+
+class CalculixError(ValueError):
+    """ccx is missing, failed, or the model is singular (the message says which)."""
+
+
+@dataclass
+class Material:
+    """Shell thickness (mm), Young's modulus E (MPa), Poisson's ratio nu."""
+
+    thickness: float = 1.0
+    E: float = 210000.0
+    nu: float = 0.3
+
+
+def find_ccx(explicit=None) -> str:
+    """The ccx executable: ``explicit``, then ``PSE_CCX``, then ``ccx`` (or ``ccx_2.*``) on the PATH."""
+    for candidate in (explicit, os.environ.get("PSE_CCX")):
+        if candidate:
+            path = shutil.which(str(candidate)) or (str(candidate) if Path(candidate).is_file() else None)
+            if path is None:
+                raise CalculixError(f"CalculiX not found at {candidate}: {CCX_HINT}")
+            return path
+    for name in ("ccx", "ccx_2.22", "ccx_2.21", "ccx_2.20", "ccx2.20"):
+        path = shutil.which(name)
+        if path:
+            return path
+    raise CalculixError(f"the restrained (compliant) analysis needs CalculiX (ccx), which was not found: {CCX_HINT}")
+
+
+def resolve_fixture(specs, vertices, normals, groups, faces=None) -> list:
+    """Fixture DOFs: each spec's nearest vertex, axis (0, 1, 2) and sign, kind and snap distance.
+
+    Raises ValueError for a direction not along x, y or z, two DOFs on the same
+    vertex and axis, or a fixture that leaves a rigid motion free (naming it) —
+    of the whole part, or, given ``faces``, of any separate piece of it (the
+    stiffness would be singular there)."""
+    if not specs:
+        raise ValueError("fixture.points: the restrained analysis needs fixture points (at least 6, 3-2-1)")
+    located = resolve_points(specs, vertices, normals, groups, what="fixture point")
+    X = np.asarray(vertices, dtype=float)
+    out, seen = [], set()
+    for i, (spec, loc) in enumerate(zip(specs, located)):
+        m = loc["direction"]
+        axis = int(np.argmax(np.abs(m)))
+        if abs(abs(m[axis]) - 1.0) > 1e-3:
+            raise ValueError(f"fixture point '{spec.get('name', i)}': direction {np.round(m, 4).tolist()} is not along "
+                             "x, y or z; CalculiX prescribes displacements along the global axes")
+        sign = 1.0 if m[axis] > 0 else -1.0
+        vertex = loc["vertex"]
+        if (vertex, axis) in seen:
+            raise ValueError(f"fixture point '{spec.get('name', i)}': a second fixture DOF along {'xyz'[axis]} on "
+                             f"vertex {vertex}")
+        seen.add((vertex, axis))
+        direction = np.zeros(3)
+        direction[axis] = sign
+        out.append({"name": spec.get("name") or f"F{i + 1}", "kind": spec.get("kind", "locator"),
+                    "point": X[vertex].copy(), "given_point": loc["point"], "vertex": vertex,
+                    "snap_mm": loc["snap_mm"], "direction": direction, "axis": axis, "sign": sign})
+    P = np.array([f["point"] for f in out])
+    M = np.array([f["direction"] for f in out])
+    free = free_rigid_motion(P, M)
+    if free is not None:
+        raise ValueError(f"fixture.points: the fixture leaves a rigid motion free: {free}; add or re-orient points")
+    if faces is not None:
+        _check_pieces(out, X, faces)
+    return out
+
+
+def _check_pieces(fixture, X, faces) -> None:
+    """Every connected piece of the mesh must be held on its own (else its stiffness is singular)."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+    from ..geometry.mesh import triangulate
+
+    tris, _ = triangulate(faces, len(X))
+    rows = np.r_[tris[:, 0], tris[:, 1], tris[:, 2]]
+    cols = np.r_[tris[:, 1], tris[:, 2], tris[:, 0]]
+    graph = sp.coo_array((np.ones(len(rows)), (rows, cols)), shape=(len(X), len(X)))
+    n, label = connected_components(graph, directed=False)
+    if n == 1:
+        return
+    used = np.zeros(len(X), dtype=bool)
+    used[tris.ravel()] = True
+    for piece in range(n):
+        members = np.flatnonzero(label == piece)
+        if not used[members].any():
+            continue                                     # a loose vertex, not a piece
+        held = [f for f in fixture if label[f["vertex"]] == piece]
+        why = "no fixture point" if not held else free_rigid_motion(
+            np.array([f["point"] for f in held]), np.array([f["direction"] for f in held]))
+        if why is not None:
+            centre = np.round(X[members].mean(axis=0), 1).tolist()
+            raise CalculixError(f"the model is singular: the part has {n} separate pieces and piece {piece + 1} "
+                                f"({len(members)} vertices, around {centre} mm) is not held by the fixture "
+                                f"({why}); add fixture points on it, or study the pieces separately")
+
+
+def free_rigid_motion(points, directions) -> str | None:
+    """A rigid motion the DOFs ``m_i . u(p_i)`` do not fix, in words, or None."""
+    P = np.asarray(points, dtype=float)
+    scale = max(1.0, float(np.abs(P).max()))
+    Hs = rigid_rows(P, directions) / np.r_[np.ones(3), np.full(3, scale)]
+    _, s, vt = np.linalg.svd(Hs, full_matrices=True)
+    rank = int(np.sum(s > 1e-9 * s.max())) if len(s) else 0
+    if rank >= 6:
+        return None
+    return describe_motion(vt[-1] / np.r_[np.ones(3), np.full(3, scale)])
+
+
+def _elements(faces):
+    F = np.asarray(faces)
+    if F.ndim == 2 and F.shape[1] == 3:
+        return {"S3": F}, None
+    if F.ndim == 2 and F.shape[1] == 4:
+        tri = (F[:, 3] < 0) | (F[:, 3] == F[:, 2])
+        return {"S4": F[~tri], "S3": F[tri][:, :3]}, None
+    out = {"S3": [], "S4": []}
+    for f in faces:
+        f = [int(v) for v in f if v >= 0]
+        if len(f) == 3:
+            out["S3"].append(f)
+        elif len(f) == 4:
+            out["S4"].append(f)
+        else:
+            raise ValueError(f"a face with {len(f)} corners: CalculiX shells need triangles or quadrilaterals")
+    return {k: np.array(v, dtype=np.int64).reshape(-1, 3 if k == "S3" else 4) for k, v in out.items()}, None
+
+
+def write_deck(path, vertices, faces, material: Material, fixture, cases) -> Path:
+    """Write a CalculiX deck: shells of the part, and one step per row of ``cases`` (k, N):
+    the prescribed displacement of each fixture DOF along its direction, mm."""
+    X = np.asarray(vertices, dtype=float)
+    elements, _ = _elements(faces)
+    lines = ["*HEADING", "PSE Variation: fixture influence coefficients (linear static, shells)", "*NODE"]
+    lines += [f"{i + 1}, {x:.9g}, {y:.9g}, {z:.9g}" for i, (x, y, z) in enumerate(X)]
+    eid = 1
+    for kind in ("S4", "S3"):
+        E = elements.get(kind)
+        if E is None or not len(E):
+            continue
+        lines.append(f"*ELEMENT, TYPE={kind}, ELSET=PART")
+        for e in E:
+            lines.append(f"{eid}, " + ", ".join(str(int(n) + 1) for n in e))
+            eid += 1
+    lines += ["*MATERIAL, NAME=PSE_MATERIAL", "*ELASTIC", f"{material.E:.9g}, {material.nu:.9g}",
+              "*SHELL SECTION, ELSET=PART, MATERIAL=PSE_MATERIAL", f"{material.thickness:.9g}"]
+    for values in np.atleast_2d(cases):
+        lines += ["*STEP", "*STATIC", "*BOUNDARY, OP=NEW"]
+        for f, v in zip(fixture, values):
+            dof = f["axis"] + 1
+            lines.append(f"{f['vertex'] + 1}, {dof}, {dof}, {f['sign'] * v:.12g}")
+        lines += ["*NODE FILE, OUTPUT=2D", "U", "*END STEP"]
+    path = Path(path)
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path
+
+
+def read_frd(path, n_nodes: int) -> np.ndarray:
+    """Displacements of every step from a CalculiX ``.frd`` (fixed columns), shape (steps, n_nodes, 3)."""
+    steps = []
+    current = None
+    with open(path, encoding="ascii", errors="replace") as fh:
+        for line in fh:
+            if line.startswith(" -4  DISP"):
+                current = np.full((n_nodes, 3), np.nan)
+            elif current is not None and line.startswith(" -1"):
+                node = int(line[3:13]) - 1
+                if 0 <= node < n_nodes:
+                    current[node] = [float(line[13 + 12 * k: 25 + 12 * k]) for k in range(3)]
+            elif current is not None and line.startswith(" -3"):
+                steps.append(current)
+                current = None
+    return np.array(steps).reshape(len(steps), n_nodes, 3)
+
+
+def _run(ccx, folder: Path, job: str, progress=None, threads=None) -> str:
+    """Run ccx in ``folder`` with ``threads`` (default: OMP_NUM_THREADS, else every core); returns its
+    output. Raises CalculixError with ccx's own message."""
+    from ..runtime.threads import solver_threads
+    proc = subprocess.Popen([ccx, "-i", job], cwd=folder, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True, env={**os.environ, "OMP_NUM_THREADS": solver_threads(threads)})
+    lines = []
+    try:
+        for line in proc.stdout:
+            lines.append(line)
+            if progress is not None and line.strip().startswith("STEP"):
+                progress(f"ccx {' '.join(line.split()).lower()}")
+        proc.wait()
+    except BaseException:
+        proc.kill()
+        proc.wait()
+        raise
+    out = "".join(lines)
+    (folder / f"{job}.log").write_text(out, encoding="utf-8")
+    errors = [ln.strip() for ln in out.splitlines() if "*ERROR" in ln]
+    if proc.returncode != 0 or errors:
+        tail = out.strip().splitlines()
+        text = " ".join(errors[:3]) or (tail[-1] if tail else "no output")
+        if any(k in out.lower() for k in ("singular", "zero pivot", "not positive definite")):
+            raise CalculixError(f"CalculiX: the model is singular (the fixture does not hold the part): {text}")
+        raise CalculixError(f"CalculiX failed (exit code {proc.returncode}): {text}")
+    return out
+
+
+def influence_coefficients(vertices, faces, material: Material, fixture, ccx=None, keep=None, progress=None,
+                           threads=None):
+    """``S`` (N, V, 3): the part's displacement for a unit move of each fixture DOF, the others held.
+
+    One ccx run with N load cases. ``keep``: a folder that receives the deck, ccx's
+    messages and its results (``ccx/`` of a study); ``threads``: ccx's threads (default: the
+    environment's OMP_NUM_THREADS, else every core). Returns (S, info)."""
+    ccx = find_ccx(ccx)
+    X = np.asarray(vertices, dtype=float)
+    N = len(fixture)
+    import tempfile
+    with tempfile.TemporaryDirectory(prefix="pse_ccx_") as tmp:
+        folder = Path(tmp)
+        write_deck(folder / "fixture.inp", X, faces, material, fixture, np.eye(N))
+        t0 = time.perf_counter()
+        _run(ccx, folder, "fixture", progress, threads)
+        seconds = time.perf_counter() - t0
+        U = read_frd(folder / "fixture.frd", len(X))
+        if keep is not None:
+            keep = Path(keep)
+            keep.mkdir(parents=True, exist_ok=True)
+            for name in ("fixture.inp", "fixture.log", "fixture.dat", "fixture.sta", "fixture.cvg"):
+                if (folder / name).exists():
+                    shutil.copy2(folder / name, keep / name)
+    if U.shape[0] != N or not np.all(np.isfinite(U)):
+        raise CalculixError(f"CalculiX returned {U.shape[0]} of {N} load cases, or nodes without results")
+    return U, {"ccx": ccx, "seconds": seconds, "load_cases": N, "nodes": len(X)}
+
+
+def direct_response(vertices, faces, material: Material, fixture, values, ccx=None) -> np.ndarray:
+    """The part's displacement (V, 3) when the fixture DOFs are moved by ``values`` (N,) along their
+    directions at once (one direct CalculiX run: a check of the influence coefficients)."""
+    ccx = find_ccx(ccx)
+    import tempfile
+    with tempfile.TemporaryDirectory(prefix="pse_ccx_") as tmp:
+        folder = Path(tmp)
+        write_deck(folder / "direct.inp", vertices, faces, material, fixture, np.asarray(values)[None])
+        _run(ccx, folder, "direct")
+        return read_frd(folder / "direct.frd", len(vertices))[0]

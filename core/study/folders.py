@@ -1,0 +1,271 @@
+"""Output folders the tool may write, and writing them atomically.
+
+A folder given as ``--out`` is written only when it does not exist, is
+empty, or holds what this tool wrote there before (recognized by the marker
+file :data:`MARKER`, which lists the entries the tool wrote); replacing an
+earlier result needs ``overwrite=True``. Refused with a ``ValueError``:
+an existing file, a folder holding anything the tool did not write, the
+current folder or any folder above it, the home folder and ``/``.
+
+Results are written into a hidden staging folder beside the target and moved
+into place only when complete (:class:`staging_folder`); on any exception,
+Ctrl-C or a signal the staging folder is removed and the target is left as it
+was. Nothing the tool did not write is ever deleted or renamed.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+from ..version import __version__
+
+__all__ = ["MARKER", "check_output", "staging_folder", "is_tool_folder", "written_files"]
+
+#: Marker file the tool writes into every folder it fills.
+MARKER = ".pse_variation.json"
+_STAGING_PREFIX = ".pse_staging."
+_OLD_PREFIX = ".pse_replaced."
+
+
+def _read_marker(folder: Path) -> dict | None:
+    try:
+        data = json.loads((folder / MARKER).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    if not isinstance(data, dict) or data.get("tool") != "pse_variation":
+        return None
+    entries = data.get("entries")
+    if not isinstance(entries, list) or not all(isinstance(e, str) for e in entries):
+        return None
+    files = data.get("files")
+    if files is not None and (not isinstance(files, list) or not all(isinstance(f, str) for f in files)):
+        return None
+    return data
+
+
+def written_files(folder: Path) -> list[str]:
+    """Every file and folder below ``folder`` (the marker aside), as sorted relative POSIX paths.
+
+    This is what a marker lists: a folder's contents are listed as well as the folder itself,
+    so that a file the user later puts into a sub-folder the tool wrote is seen as theirs.
+    Symbolic links are listed as themselves and never followed.
+    """
+    out = []
+    for root, dirs, files in os.walk(folder, followlinks=False):
+        rel = Path(root).relative_to(folder)
+        for name in dirs + files:
+            if rel == Path(".") and name == MARKER:
+                continue
+            out.append((rel / name).as_posix())
+    return sorted(out)
+
+
+def is_tool_folder(folder) -> bool:
+    """True when ``folder`` holds only what this tool wrote (its marker lists every file at every
+    depth; a sub-folder with a complete marker of its own, e.g. ``STUDY/fit``, counts as the tool's)."""
+    return not _foreign_entries(Path(folder))
+
+
+def _foreign_entries(folder: Path) -> list[str]:
+    """Paths below ``folder`` this tool did not write (``["(no marker)"]`` if it has no marker)."""
+    marker = _read_marker(folder)
+    if marker is None:
+        return ["(no marker)"]
+    files = marker.get("files")
+    if files is None:
+        return _foreign_in_old_marker(folder, marker)
+    listed = set(files)
+    foreign = []
+
+    def visit(sub: Path, rel: str) -> None:
+        for p in sorted(sub.iterdir()):
+            name = f"{rel}{p.name}"
+            if not rel and p.name == MARKER:
+                continue
+            nested = p.is_dir() and not p.is_symlink()
+            if name in listed:
+                if nested:
+                    visit(p, name + "/")
+                continue
+            if nested and _read_marker(p) is not None and not _foreign_entries(p):
+                continue          # a tool folder inside (e.g. STUDY/fit written by `fit`)
+            foreign.append(name + ("/" if nested else ""))
+
+    visit(folder, "")
+    return foreign
+
+
+def _foreign_in_old_marker(folder: Path, marker: dict) -> list[str]:
+    """A marker that lists top-level names only (written by an earlier version): its files are the
+    tool's, but what is inside its sub-folders cannot be told apart from a user's files."""
+    listed = set(marker["entries"])
+    foreign = []
+    for p in sorted(folder.iterdir()):
+        if p.name == MARKER:
+            continue
+        nested = p.is_dir() and not p.is_symlink()
+        if nested and _read_marker(p) is not None and not _foreign_entries(p):
+            continue
+        if p.name in listed and not nested:
+            continue
+        if p.name in listed and not any(p.iterdir()):
+            continue
+        foreign.append(p.name + ("/ (its contents are not listed: written by an earlier version)"
+                                 if p.name in listed else "/" if nested else ""))
+    return foreign
+
+
+def _protected(target: Path) -> str | None:
+    """Why ``target`` may never be an output folder, or None."""
+    if target == Path(target.anchor):
+        return "the root folder"
+    home = Path.home().resolve()
+    if target == home:
+        return "your home folder"
+    cwd = Path.cwd().resolve()
+    if target == cwd:
+        return "the current folder"
+    if target in cwd.parents:
+        return "a folder above the current folder"
+    return None
+
+
+def check_output(folder, overwrite: bool = False, option: str = "--out", inputs=()) -> Path:
+    """Check that ``folder`` may be written; returns it resolved.
+
+    Parameters
+    ----------
+    inputs : iterable of path-like
+        What the command reads (a study folder, a preset, a mesh or scan file): the output may be
+        none of them and hold none of them, so that replacing it can never destroy its own input.
+
+    Raises
+    ------
+    ValueError
+        Naming the reason: a protected folder, an existing file, a folder of
+        other files, an earlier result without ``overwrite``, or a parent
+        folder that cannot be written.
+    """
+    target = Path(folder).expanduser().resolve()
+    why = _protected(target)
+    if why is not None:
+        raise ValueError(f"{option} {folder} is {why}: give a new or empty folder for the results")
+    _check_not_an_input(target, folder, option, inputs)
+    if target.exists() or target.is_symlink():
+        if not target.is_dir() or target.is_symlink():
+            raise ValueError(f"{option} {folder} is an existing file, not a folder: give a new or empty folder")
+        entries = list(target.iterdir())
+        if entries:
+            foreign = _foreign_entries(target)
+            if foreign and foreign != ["(no marker)"]:
+                raise ValueError(f"{option} {folder} holds files this tool did not write "
+                                 f"({', '.join(foreign[:5])}{' ...' if len(foreign) > 5 else ''}); "
+                                 "move them away or give another folder")
+            if foreign:
+                raise ValueError(f"{option} {folder} is a folder of other files (not written by this tool); "
+                                 "give a new or empty folder")
+            if not overwrite:
+                raise ValueError(f"{option} {folder} holds an earlier result of this tool: "
+                                 "add --overwrite to replace it, or give another folder")
+    parent = target.parent
+    probe = parent
+    while not probe.exists():
+        probe = probe.parent
+    if not probe.is_dir():
+        raise ValueError(f"cannot create {option} {folder}: {probe} is a file")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise ValueError(f"cannot write {option} {folder}: permission denied in {probe}")
+    return target
+
+
+def _check_not_an_input(target: Path, folder, option: str, inputs) -> None:
+    for item in inputs:
+        if item is None:
+            continue
+        source = Path(item).expanduser().resolve()
+        if source == target or target in source.parents:
+            what = "is" if source == target else "holds"
+            raise ValueError(f"{option} {folder} {what} the input {item}: a command never writes over "
+                             "what it reads; give another folder for the results")
+
+
+class staging_folder:
+    """A hidden folder beside ``target`` that becomes ``target`` on success.
+
+    ``with staging_folder(out, kind="study") as tmp: ...write into tmp...``.
+    The target is checked with :func:`check_output` on entry and again before
+    it is replaced. On success the tool's marker is written (listing what is
+    in the folder) and the folder moved into place: a new target appears whole;
+    an empty folder of the user's is filled (it stays their folder); an earlier
+    result of the tool is swapped out and then deleted. On any exception (Ctrl-C
+    and signals too) the staging folder is removed and the target is left as it was.
+    """
+
+    def __init__(self, target, kind: str = "study", overwrite: bool = False, option: str = "--out",
+                 inputs=()):
+        self.target = Path(target).expanduser().resolve()
+        self.kind, self.overwrite, self.option = kind, bool(overwrite), option
+        self.inputs = tuple(inputs)
+
+    def __enter__(self) -> Path:
+        check_output(self.target, self.overwrite, self.option, self.inputs)
+        try:
+            self.target.parent.mkdir(parents=True, exist_ok=True)
+            self.tmp = Path(tempfile.mkdtemp(prefix=f"{_STAGING_PREFIX}{self.target.name}.",
+                                             dir=self.target.parent))
+        except OSError as exc:
+            raise ValueError(f"cannot write {self.option} {self.target}: "
+                             f"{exc.strerror or exc} in {self.target.parent}") from None
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(self.tmp, 0o777 & ~umask)  # mkdtemp makes it private; the results are not
+        return self.tmp
+
+    def __exit__(self, exc_type, exc, tb):
+        try:
+            if exc_type is None:
+                self._commit()
+        finally:
+            if self.tmp.exists():
+                shutil.rmtree(self.tmp, ignore_errors=True)
+        return False
+
+    def _commit(self) -> None:
+        entries = sorted(p.name for p in self.tmp.iterdir() if p.name != MARKER)
+        marker = {"tool": "pse_variation", "version": __version__, "kind": self.kind,
+                  "written": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "entries": entries,
+                  "files": written_files(self.tmp)}
+        (self.tmp / MARKER).write_text(json.dumps(marker, indent=2) + "\n", encoding="utf-8")
+        check_output(self.target, self.overwrite, self.option, self.inputs)   # it may have changed meanwhile
+        target = self.target
+        if not target.exists():
+            os.replace(self.tmp, target)
+            return
+        if not any(target.iterdir()):
+            # The user's own empty folder is kept (its owner, mode, attributes): the results move
+            # into it, the marker last, and on any failure what was moved in is taken out again.
+            moved = []
+            try:
+                for p in sorted(self.tmp.iterdir(), key=lambda p: p.name == MARKER):
+                    os.replace(p, target / p.name)
+                    moved.append(target / p.name)
+            except BaseException:
+                for p in moved:
+                    shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink(missing_ok=True)
+                raise
+            return
+        # An earlier result of the tool (checked above): swap, then delete the old one.
+        old = Path(tempfile.mkdtemp(prefix=f"{_OLD_PREFIX}{target.name}.", dir=target.parent))
+        os.rmdir(old)
+        os.replace(target, old)
+        try:
+            os.replace(self.tmp, target)
+        except BaseException:
+            os.replace(old, target)
+            raise
+        shutil.rmtree(old, ignore_errors=True)

@@ -1,0 +1,396 @@
+"""The main job behind the command line: import the part, run the study it
+parsed through the same step functions as the panel's operators, write the
+bundle, study.blend, renders and the report into a staging folder that
+becomes ``--out`` only when complete (see :mod:`core.study.folders`).
+
+Interrupts (KeyboardInterrupt, which ``cli.py`` raises for SIGINT and
+SIGTERM too) pass through to the launcher, which gives exit code 130 / 143
+once every staging and temporary folder is gone."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import json
+import shutil
+import sys
+import time
+import traceback
+from pathlib import Path
+
+import bpy
+
+from ... import core
+from ..scene import mesh as bridge_mesh, saving
+from . import cae, importers, tools, render, report
+from .. import runner, units
+
+from .output import _OUTPUT, EXIT_INTERNAL, EXIT_OK, EXIT_USAGE, _Bar, say
+
+
+class UsageError(ValueError):
+    pass
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):
+        raise UsageError(message)
+
+
+def parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="pse_addon/cli.py", description="PSE Variation: variation simulation of compliant parts.")
+    common = argparse.ArgumentParser(add_help=False)
+    talk = common.add_mutually_exclusive_group()
+    talk.add_argument("--verbose", action="store_true", help="also show Blender's own log (renders, saves, EGL)")
+    talk.add_argument("--quiet", action="store_true", help="only warnings, errors and the result (for scripts)")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    add = sub.add_parser
+
+    def add_parser(name, **kw):
+        return add(name, parents=[common], **kw)
+    sub.add_parser = add_parser
+    run = sub.add_parser("run", help="run a study preset on a part")
+    run.add_argument("preset", help="study preset (TOML), e.g. presets/hinge_plate_six_sigma.toml")
+    run.add_argument("--mesh", help="part: STL, OBJ, PLY, glTF file, or file.blend:ObjectName "
+                                    "(default: the built-in hinge plate)")
+    run.add_argument("--unit", choices=sorted(importers.UNITS_MM), help="unit of the mesh file (default mm)")
+    run.add_argument("--out", default="out/study", help="output folder (default out/study)")
+    run.add_argument("--overwrite", action="store_true", help="replace an earlier study in --out")
+    run.add_argument("--threads", type=int, default=0,
+                     help="threads of the engine's linear algebra and of CalculiX (default 0: all cores)")
+    run.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                     help="run the Monte Carlo's tiles on this Dask distributed scheduler's workers (needs "
+                          "'pip install distributed'; default: the preset's [compute] scheduler, else this machine)")
+    run.add_argument("--allow-large", action="store_true",
+                     help="run a study above the size limits (its time and memory estimate)")
+    run.add_argument("--samples", type=int, help="Q, variants analysed")
+    run.add_argument("--variants", type=int, help="K, variants kept on the timeline")
+    run.add_argument("--seed", type=int, help="random seed")
+    run.add_argument("--mode", choices=["worst_case", "statistical"], help="zone mode")
+    run.add_argument("--reference", choices=list(core.reference.datums.MODES),
+                     help="how deviations are measured (default: the preset's [reference], else nominal)")
+    run.add_argument("--ccx", help="CalculiX executable for the restrained analysis (default: PSE_CCX, then ccx on "
+                                   "the PATH)")
+    run.add_argument("--exaggerate", default="auto",
+                     help="display scale F of the variation in the viewport, renders and study.blend: a number, or "
+                          "'auto' (default: the largest deviation shows as about 2%% of the part's size)")
+    run.add_argument("--no-render", action="store_true", help="skip the turntable and images")
+    run.add_argument("--engine", choices=["workbench", "cycles"], default="workbench", help="render engine")
+    run.add_argument("--frames", type=int, default=36, help="turntable frames (default 36)")
+    run.add_argument("--show-envelope", action="store_true",
+                     help="the control nets and the zone spheres also in the turntable (always in envelope.png)")
+    run.add_argument("--resolution", default="640x480", help="image size WIDTHxHEIGHT (default 640x480)")
+    run.add_argument("--sweep", action="store_true", help="add the resolution sweep to the report")
+
+    fit = sub.add_parser("fit", help="fit a measured part (mesh or scan) to a study's zones")
+    fit.add_argument("study", help="study folder (written by run)")
+    fit.add_argument("--measured", required=True,
+                     help="measured part: mesh file, file.blend:Object, or a point cloud (.xyz, .csv, .txt, .npy)")
+    fit.add_argument("--unit", choices=sorted(importers.UNITS_MM), help="unit of the measured file (default mm)")
+    fit.add_argument("--out", help="output folder (default STUDY/fit)")
+    fit.add_argument("--overwrite", action="store_true", help="replace an earlier fit in --out")
+    fit.add_argument("--noise", type=float, default=0.01, help="measurement noise, mm (capture threshold)")
+    fit.add_argument("--register", action="store_true",
+                     help="also find the scan's rigid placement (best fit first, then with the control moves)")
+    fit.add_argument("--correspondence", choices=["auto", "vertices", "scan"], default="auto",
+                     help="vertices: the measured mesh has the part's vertices in order; scan: point to surface; "
+                          "auto (default): vertices only for the part's own mesh (the same faces)")
+
+    ops = sub.add_parser("operations", help="variants of a manufacturing operation, inside a study's zones")
+    ops.add_argument("study", help="study folder (written by run)")
+    ops.add_argument("--pattern", required=True, choices=list(core.sampling.operations.PATTERNS))
+    ops.add_argument("--count", type=int, default=9, help="variants, amplitudes from -max to +max (default 9)")
+    ops.add_argument("--to-limit", action="store_true",
+                     help="scale to the amplitude where the part reaches its tolerance (rho = 1), not to the zones")
+    ops.add_argument("--axis", choices=["u", "v", "w"], help="pattern axis (default: the longest)")
+    ops.add_argument("--direction", choices=["u", "v", "w"], help="move direction (default: the shortest axis)")
+    ops.add_argument("--out", help="output folder (default STUDY/operations_PATTERN)")
+    ops.add_argument("--overwrite", action="store_true", help="replace earlier operation variants in --out")
+
+    ln = sub.add_parser("learn", help="learn the variation of a batch of measured parts: mean, covariance, modes")
+    ln.add_argument("study", help="study folder (written by run)")
+    ln.add_argument("--measured", required=True, help="folder of measured parts (meshes or point clouds)")
+    ln.add_argument("--unit", choices=sorted(importers.UNITS_MM), help="unit of the measured files (default mm)")
+    ln.add_argument("--register", action="store_true", help="register each scan (rigid placement) while fitting")
+    ln.add_argument("--noise", type=float, default=0.01, help="measurement noise, mm")
+    ln.add_argument("--out", help="output folder (default STUDY/learn)")
+    ln.add_argument("--overwrite", action="store_true", help="replace an earlier learning in --out")
+
+    ex = sub.add_parser("export", help="write a study's variants for CAE or CAD (one file per variant + the nominal)")
+    ex.add_argument("study", help="study folder (written by run)")
+    ex.add_argument("--format", required=True, choices=list(core.study.export.FORMATS),
+                    help="inp / bdf: the study's own deck with new node coordinates; stl, ply, obj; csv")
+    ex.add_argument("--variants", help="which variants, e.g. 1-10,25 (default: all)")
+    ex.add_argument("--out", help="output folder (default STUDY_FORMAT beside the study)")
+    ex.add_argument("--overwrite", action="store_true", help="replace an earlier export in --out")
+    ex.add_argument("--deck", help="the study's deck, where it is not in the study folder")
+
+    sw = sub.add_parser("sweep", help="resolution sweep: counts 2..6, Bezier and B-spline envelopes")
+    sw.add_argument("preset", help="study preset (TOML): tolerance and zone settings")
+    sw.add_argument("--mesh", help="part (default: the built-in hinge plate)")
+    sw.add_argument("--unit", choices=sorted(importers.UNITS_MM), help="unit of the mesh file (default mm)")
+    sw.add_argument("--max-count", type=int, default=6, help="largest control-point count per axis (default 6)")
+    sw.add_argument("--samples", type=int, default=300, help="variants sampled per envelope (default 300)")
+    sw.add_argument("--out", default="out/sweep", help="output folder (default out/sweep)")
+    sw.add_argument("--overwrite", action="store_true", help="replace an earlier sweep in --out")
+    return p
+
+
+def main(argv) -> int:
+    t0 = time.perf_counter()
+    try:
+        args = parser().parse_args(argv)
+        _OUTPUT["quiet"] = bool(getattr(args, "quiet", False))
+        if args.command == "run":
+            if args.frames < 1:
+                raise UsageError("--frames must be >= 1")
+            if args.threads < 0:
+                raise UsageError("--threads must be >= 0 (0: all cores)")
+            args.resolution = _resolution_arg(args.resolution)
+            return _run(args, t0)
+        if args.command == "fit":
+            return tools.fit(args, t0)
+        if args.command == "operations":
+            if args.count < 1:
+                raise UsageError("--count must be >= 1")
+            return tools.operations(args, t0)
+        if args.command == "export":
+            return tools.export(args, t0)
+        if args.command == "learn":
+            return tools.learn(args, t0)
+        if args.max_count < 2 or args.samples < 1:
+            raise UsageError("--max-count must be >= 2 and --samples >= 1")
+        return _sweep(args, t0)
+    except UsageError as exc:
+        print(f"error: {exc}\n(see: pse_addon/cli.py run --help)", file=sys.stderr)
+        return EXIT_USAGE
+    except SystemExit as exc:            # --help
+        return EXIT_OK if not exc.code else EXIT_USAGE
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except (PermissionError, IsADirectoryError, NotADirectoryError, FileNotFoundError) as exc:
+        print(f"error: {exc.strerror or exc}: {exc.filename or ''}", file=sys.stderr)
+        return EXIT_USAGE
+    except OSError as exc:
+        print(f"error: {exc.strerror or exc}{': ' + str(exc.filename) if exc.filename else ''}", file=sys.stderr)
+        return EXIT_INTERNAL
+    except Exception:
+        traceback.print_exc()
+        print("internal error: please report it with the traceback above", file=sys.stderr)
+        return EXIT_INTERNAL
+
+
+def _run(args, t0) -> int:
+    cfg = core.StudyConfig.from_toml(args.preset, samples=args.samples, variants=args.variants,
+                                     seed=args.seed, mode=args.mode, **{"reference.mode": args.reference,
+                                                                        "compute.scheduler": args.scheduler})
+    exaggerate = _exaggeration_arg(args.exaggerate)
+    inputs = (args.preset, args.mesh)
+    out = core.study.folders.check_output(args.out, args.overwrite, inputs=inputs)   # refuse before any work
+    if cfg.compute.scheduler:
+        client = core.analysis.cluster.client_for(cfg.compute.scheduler)       # unreachable: exit 2 before any work
+        say(f"  Monte Carlo on the Dask cluster at {cfg.compute.scheduler} "
+            f"({len(client.scheduler_info()['workers'])} workers)")
+    bpy.ops.wm.read_homefile(use_empty=True)
+    scene = bpy.context.scene
+    say(f"PSE Variation: preset '{cfg.name}'")
+    part = _load_part(args, scene)
+    say(f"  part '{part.name}': {len(part.data.vertices)} vertices "
+        f"(1 unit = {units.mm_per_unit(scene):g} mm)")
+    bpy.context.view_layer.objects.active = part
+    part.select_set(True)
+    with core.study.folders.staging_folder(out, kind="study", overwrite=args.overwrite, inputs=inputs) as tmp:
+        say(f"  study: Q = {cfg.sampling.samples}, K = {cfg.sampling.variants}, {cfg.zones.mode}")
+        progress = runner.Progress(None, echo=not _OUTPUT["quiet"])
+        mates = _load_mates(cfg, args, scene)
+        compliant = {"ccx": args.ccx, "keep": tmp / "ccx",
+                     "deck_material": cae.deck_material(args.mesh) if args.mesh else None}
+        inputs = runner.study_inputs(bpy.context, part, cfg, allow_large=args.allow_large, mates=mates,
+                                     compliant=compliant, threads=args.threads)
+        result = runner.compute_study(inputs, progress)
+        labels = _pattern_labels(result)         # the last use of the weights here: apply_study drops them
+        result, notes = runner.apply_study(bpy.context, part, inputs, result, exaggerate, release_weights=True)
+        say(f"  display: deformation x {result.display['exaggeration']:g}"
+            f"{' (auto)' if exaggerate == 'auto' else ''}")
+        bundle = result.bundle()
+        _record_deck(args, part, scene, bundle, tmp)
+        bundle.write_files(tmp)
+        core.runtime.memory.release_free_memory()        # the bundle's buffers, before the report's plots
+        images = {}
+        if not args.no_render:
+            images = _render(args, scene, part, result, tmp)
+        extras = {"labels": labels}
+        if args.sweep:
+            say("  resolution sweep")
+            extras["sweep"] = _sweep_rows(cfg, result.vertices, result.normals, result.limits)
+            extras["sweep_plot"] = report.sweep_plot(extras["sweep"], tmp / "sweep.png")
+        say("  report")
+        report.write_report(tmp / "report.html", bundle.summary, bundle, images, extras)
+        # The study's arrays, all written by now, are dropped before Blender writes the file; the
+        # save does not evaluate the scene, which would copy every shape key (see saving.py).
+        s = bundle.summary
+        del result, bundle, extras
+        core.runtime.memory.release_free_memory()
+        scene.frame_current = 1                  # the file opens on variant 1
+        with contextlib.redirect_stdout(io.StringIO()) if not args.verbose else contextlib.nullcontext():
+            saving.save_copy_unevaluated(tmp / "study.blend")
+        for leftover in tmp.glob("*.blend1"):
+            leftover.unlink()
+    y = s["yield"]
+    say(f"part-level yield {100 * y['value']:.2f}% (95% CI {100 * y['ci95'][0]:.2f}-{100 * y['ci95'][1]:.2f}%), "
+        f"radii {s['zones']['radius_mm']['min']:.3f}-{s['zones']['radius_mm']['max']:.3f} mm", result=True)
+    for m in notes:
+        say(f"{'warning' if 'implausible' in m else 'note'}: {m}")
+    files = [f"{p.name}{'/' if p.is_dir() else ''}" for p in sorted(out.iterdir()) if not p.name.startswith(".")]
+    say(f"wrote {args.out}/ in {time.perf_counter() - t0:.1f} s: {', '.join(files)}", result=True)
+    return EXIT_OK
+
+
+def _record_deck(args, part, scene, bundle, tmp: Path) -> None:
+    """A study made from a CAE deck keeps the deck (a copy, with its SHA-256) and its node IDs, so
+    that ``export --format inp|bdf`` writes that deck with new coordinates."""
+    if not args.mesh or Path(args.mesh).suffix.lower() not in cae.FORMATS:
+        return
+    ids = importers.deck_node_ids(part)
+    if ids is None or len(ids) != len(bundle.vertices):
+        return
+    info = cae.source_info(args.mesh, units.mm_per_unit(scene))
+    bundle.arrays["node_ids"] = ids
+    bundle.summary["part"]["source"] = info
+    shutil.copyfile(args.mesh, tmp / core.study.export.SOURCE_DECK.format(info["suffix"]))
+
+
+def _resolution_arg(text):
+    try:
+        w, h = (int(x) for x in str(text).lower().split("x"))
+    except ValueError:
+        raise UsageError(f"--resolution must be WIDTHxHEIGHT, e.g. 1280x720; got {text!r}") from None
+    if not (16 <= w <= 8192 and 16 <= h <= 8192):
+        raise UsageError(f"--resolution must lie between 16x16 and 8192x8192, got {text!r}")
+    return w, h
+
+
+def _exaggeration_arg(text):
+    if text == "auto":
+        return "auto"
+    try:
+        value = float(text)
+    except ValueError:
+        raise UsageError(f"--exaggerate must be a number > 0 or 'auto', got {text!r}") from None
+    if not value > 0 or value != value or value == float("inf"):
+        raise UsageError(f"--exaggerate must be a number > 0 or 'auto', got {text!r}")
+    return value
+
+
+def _load_mates(cfg, args, scene) -> dict:
+    """Mating surfaces of the gap measures named by file (relative to the preset), as (vertices mm, faces)."""
+    mates = {}
+    for m in cfg.measures:
+        name = m.get("mate")
+        if not name or name in mates or name in core.geometry.parts.BUILTIN_MATES:
+            continue
+        base = Path(cfg.source).parent if cfg.source else Path.cwd()
+        path = (base / name) if not Path(name).is_absolute() else Path(name)
+        if not path.is_file():
+            raise ValueError(f"measure '{m['name']}': mating surface not found: {path}")
+        obj, file_mm = importers.import_part(str(path), scene)
+        mm = importers.UNITS_MM[args.unit] if args.unit else (file_mm or 1.0)
+        geo = bridge_mesh.read_mesh_arrays(obj, mm)
+        bpy.data.objects.remove(obj)
+        mates[name] = geo
+    return mates
+
+
+def _load_part(args, scene):
+    if args.mesh is None:
+        if args.unit not in (None, "mm"):
+            raise UsageError("--unit applies to --mesh files (the built-in part is in mm)")
+        scene.unit_settings.scale_length = 0.001
+        geo = core.hinge_plate()
+        return bridge_mesh.create_part_object(geo.name, geo.vertices, geo.faces, scene, geo.groups)
+    obj, file_mm = importers.import_part(args.mesh, scene)
+    mm = importers.UNITS_MM[args.unit] if args.unit else (file_mm or 1.0)
+    scene.unit_settings.scale_length = mm / 1000.0
+    scene.unit_settings.system = "METRIC"
+    return obj
+
+
+def _render(args, scene, part, result, tmp: Path) -> dict:
+    frames = args.frames
+    render.setup_turntable(scene, part, frames=frames, engine=args.engine, resolution=args.resolution,
+                           show_envelope=args.show_envelope)
+    scene.frame_start, scene.frame_end = 1, max(frames, len(result.displacements))
+    bar = _Bar("turntable", frames)
+    bar(0)                                      # the phase starts (a line, or the empty bar on a terminal)
+    paths = render.render_frames(scene, tmp / "turntable", frames, progress=bar)
+    say("  encoding turntable.mp4")
+    render.encode_mp4(tmp / "turntable", frames, tmp / "turntable.mp4")
+    say("  contact sheet and risk map")
+    stills = render.render_contact_sheet(scene, part, tmp / "variants", result.mc.rho)
+    sheet = report.contact_sheet(stills, result.mc.rho, tmp / "contact_sheet.png",
+                                 exaggeration=result.display.get("exaggeration", 1.0))
+    shutil.rmtree(tmp / "variants", ignore_errors=True)
+    # Where no vertex ever left the tolerance, the spread (std / limit) shows where the risk would come from.
+    which = "RISK" if result.mc.exceed_prob[result.limits.required].max() > 0 else "STD"
+    risk = render.render_risk_map(scene, part, tmp / "risk_map.png", which)
+    images = {"turntable": paths[0], "contact_sheet": sheet, "risk_map": risk, "risk_kind": which}
+    say("  envelope views")
+    K = len(result.displacements)
+    images.update(render.render_envelope(scene, part, tmp, result.display.get("exaggeration", 1.0),
+                                         result.mc.rho[:K]))
+    if result.free_mc is not None:          # a restrained study: the free state's risk beside it
+        images["risk_map_free"] = render.render_risk_map(scene, part, tmp / "risk_map_free.png", "RISK_FREE")
+    render.setup_turntable_visibility(part, args.show_envelope)   # the saved file renders as the run did
+    scene.frame_end = len(result.displacements)
+    return images
+
+
+def _pattern_labels(result, count=12):
+    """Share of bend / twist / stretch / punch in the first kept variants' shapes."""
+    ops = core.sampling.operations
+    env = result.envelope
+    pats = {}
+    for k in ops.PATTERNS:
+        try:
+            pats[k] = ops.pattern(env, k, frozen=result.zones.frozen)
+        except ValueError:       # every point the pattern would move is frozen
+            continue
+    D = result.displacements[:count]
+    if not pats or not len(D):
+        return None
+    W = result.weights
+    return ops.label_variants(W, result.normals, pats, D)
+
+
+def _sweep_rows(cfg, vertices, normals, limits, max_count=6, samples=300):
+    """The study's own envelope and its six neighbours first, then the default sweep."""
+    z = cfg.zones
+    return core.validation.sweep.resolution_sweep(vertices, normals, limits,
+                                       envelopes=core.validation.sweep.around_study(cfg.envelope, max_count),
+                                       mode=z.mode, eta=z.eta, max_radius=z.max_radius or None,
+                                       padding=cfg.envelope.padding, samples=samples, seed=cfg.sampling.seed,
+                                       frame=cfg.envelope.frame)
+
+
+def _sweep(args, t0) -> int:
+    cfg = core.StudyConfig.from_toml(args.preset)
+    bpy.ops.wm.read_homefile(use_empty=True)
+    scene = bpy.context.scene
+    part = _load_part(argparse.Namespace(mesh=args.mesh, unit=args.unit), scene)
+    geo = bridge_mesh.read_part(part, bpy.context.evaluated_depsgraph_get(), scene)
+    prep = core.study.pipeline.prepare_study(cfg, geo.vertices, geo.faces, geo.groups)
+    say(f"PSE Variation: resolution sweep on '{part.name}' ({len(geo.vertices)} vertices)")
+    rows = _sweep_rows(cfg, prep.vertices, prep.normals_safe, prep.limits, args.max_count, args.samples)
+    inputs = (args.preset, args.mesh)
+    out = core.study.folders.check_output(args.out, args.overwrite, inputs=inputs)
+    with core.study.folders.staging_folder(out, kind="sweep", overwrite=args.overwrite, inputs=inputs) as tmp:
+        (tmp / "sweep.json").write_text(json.dumps(rows, indent=2) + "\n", encoding="utf-8")
+        plot = report.sweep_plot(rows, tmp / "sweep.png")
+        report.write_sweep_report(tmp / "sweep.html", rows, plot)
+    for r in rows:
+        say(f"  {r['label']:<18} g={r['g']:<4} radius mean {r['radius_mean_mm']:.3f} mm, variation RMS "
+            f"{r['rms_variation_mm']:.4f} mm, reference fit RMS {r['reference_fit_rms_mm']:.4f} mm")
+    say(f"wrote {args.out}/sweep.json, sweep.png, sweep.html in {time.perf_counter() - t0:.1f} s")
+    return EXIT_OK

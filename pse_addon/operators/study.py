@@ -1,0 +1,476 @@
+"""Operators ``bpy.ops.pse.*``: each has a poll, undo, progress for long work,
+and turns a user error into a clear report (never a traceback)."""
+
+from __future__ import annotations
+
+import tomllib
+import traceback
+from pathlib import Path
+
+import bpy
+import numpy as np
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
+from bpy_extras.io_utils import ImportHelper
+
+from ... import core
+from ..scene import lattice as bridge_lattice, zones as bridge_zones, store
+from ..properties import config_store, presets
+from .. import names, runner
+
+
+class _PSEOperator:
+    bl_options = {"REGISTER", "UNDO"}
+
+    def execute(self, context):
+        progress = runner.Progress(context)
+        try:
+            return self.run(context, progress)
+        except ValueError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        except Exception as exc:  # an internal error: say so, keep the details in the console
+            traceback.print_exc()
+            self.report({"ERROR"}, f"internal error ({type(exc).__name__}): {exc}")
+            return {"CANCELLED"}
+        finally:
+            progress.end()
+
+    def note(self, messages):
+        for m in messages:
+            self.report({"WARNING"}, m)
+
+
+class _Background:
+    """A long job with a window: the computation runs in a worker thread while a modal handler shows
+    its progress (status bar and progress cursor) and Esc cancels it; the scene is written only once
+    it is done, so a cancelled job leaves the scene exactly as before. In background mode (scripts,
+    the command line) ``execute`` runs the same steps synchronously."""
+
+    def invoke(self, context, event):
+        if bpy.app.background or context.window is None:
+            return self.execute(context)
+        try:
+            part = runner.part_from_context(context)
+            start, self._apply = self.start(context, part)
+        except ValueError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        import threading
+        self._cancel, self._state, self._outcome = threading.Event(), {"phase": "starting", "fraction": 0.0}, {}
+
+        def progress(phase, fraction, detail=None):
+            if self._cancel.is_set():
+                raise runner.Cancelled()
+            self._state.update(phase=phase, fraction=fraction, detail=detail)
+
+        def work():
+            try:
+                self._outcome["value"] = start(progress)
+            except BaseException as exc:          # handed to the main thread, reported there
+                self._outcome["error"] = exc
+
+        self._part = part
+        self._thread = threading.Thread(target=work, daemon=True)
+        self._thread.start()
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(0.2, window=context.window)
+        wm.progress_begin(0, 100)
+        wm.modal_handler_add(self)
+        return {"RUNNING_MODAL"}
+
+    def modal(self, context, event):
+        if event.type == "ESC":
+            self._cancel.set()
+        if event.type != "TIMER":
+            return {"PASS_THROUGH"}
+        s = self._state
+        context.window_manager.progress_update(int(100 * s.get("fraction", 0.0)))
+        if context.workspace is not None:
+            context.workspace.status_text_set(f"PSE: {s.get('phase')} ({s.get('detail') or ''}) — Esc to cancel")
+        if self._thread.is_alive():
+            return {"RUNNING_MODAL"}
+        context.window_manager.event_timer_remove(self._timer)
+        context.window_manager.progress_end()
+        if context.workspace is not None:
+            context.workspace.status_text_set(None)
+        error = self._outcome.get("error")
+        if isinstance(error, runner.Cancelled):
+            self.report({"WARNING"}, f"{self.bl_label} cancelled: nothing was changed")
+            return {"CANCELLED"}
+        if isinstance(error, ValueError):
+            self.report({"ERROR"}, str(error))
+            return {"CANCELLED"}
+        if error is not None:
+            traceback.print_exception(error)
+            self.report({"ERROR"}, f"internal error ({type(error).__name__}): {error}")
+            return {"CANCELLED"}
+        return self.finish(context, self._apply(self._outcome["value"]))
+
+
+def _mesh_poll(context):
+    obj = context.active_object
+    return obj is not None and obj.type == "MESH" and obj.mode == "OBJECT"
+
+
+class PSE_OT_envelope_create(_PSEOperator, bpy.types.Operator):
+    """Embed the active mesh in a space envelope (a lattice) with the study settings"""
+
+    bl_idname = "pse.envelope_create"
+    bl_label = "Create Envelope"
+
+    @classmethod
+    def poll(cls, context):
+        return _mesh_poll(context)
+
+    def run(self, context, progress):
+        part = runner.part_from_context(context)
+        lattice, env, notes = runner.create_envelope(context, part, config_store.config_of(part))
+        self.note(notes)
+        self.report({"INFO"}, f"envelope {env.counts[0]}x{env.counts[1]}x{env.counts[2]} {env.basis}, "
+                              f"{' x '.join(f'{x:.1f}' for x in env.size)} mm")
+        return {"FINISHED"}
+
+
+class PSE_OT_zones_compute(_Background, _PSEOperator, bpy.types.Operator):
+    """Turn the tolerance into an influence radius per control point"""
+
+    bl_idname = "pse.zones_compute"
+    bl_label = "Compute Zones"
+
+    allow_large: BoolProperty(name="Allow large", default=False,
+                              description="Run even above the size limits (time and memory estimate)")
+
+    @classmethod
+    def poll(cls, context):
+        return _mesh_poll(context)
+
+    def run(self, context, progress):
+        part = runner.part_from_context(context)
+        return self.finish(context, runner.compute_zones(context, part, config_store.config_of(part), progress,
+                                                         allow_large=self.allow_large))
+
+    def start(self, context, part):
+        geo = runner.bridge_mesh.read_part(part, context.evaluated_depsgraph_get(), context.scene)
+        cfg = config_store.config_of(part)
+        return (lambda progress: runner.solve_zones(geo, cfg, progress, self.allow_large),
+                lambda computed: runner.apply_zones(part, geo, computed))
+
+    def finish(self, context, done):
+        zones, notes = done
+        self.note(notes)
+        s = zones.stats()
+        self.report({"INFO"}, f"radii {s['min']:.3f} .. {s['max']:.3f} mm (mean {s['mean']:.3f}), {zones.status}")
+        return {"FINISHED"}
+
+
+class PSE_OT_variants_generate(_Background, _PSEOperator, bpy.types.Operator):
+    """Analyse Q variants and keep K on the timeline (frame f shows variant f)"""
+
+    bl_idname = "pse.variants_generate"
+    bl_label = "Generate Variants"
+
+    allow_large: BoolProperty(name="Allow large", default=False,
+                              description="Run even above the size limits (time and memory estimate)")
+
+    @classmethod
+    def poll(cls, context):
+        return _mesh_poll(context)
+
+    def run(self, context, progress):
+        part = runner.part_from_context(context)
+        return self.finish(context, runner.generate_variants(context, part, config_store.config_of(part), progress,
+                                                             allow_large=self.allow_large,
+                                                             exaggerate=runner.preferences_exaggeration()))
+
+    def start(self, context, part):
+        inputs = runner.study_inputs(context, part, config_store.config_of(part), self.allow_large)
+        return (lambda progress: runner.compute_study(inputs, progress),
+                lambda result: runner.apply_study(context, part, inputs, result, runner.preferences_exaggeration()))
+
+    def finish(self, context, done):
+        result, notes = done
+        self.note(notes)
+        lo, hi = result.mc.yield_ci()
+        self.report({"INFO"}, f"{len(result.displacements)} variants on frames 1-{len(result.displacements)}; "
+                              f"part-level yield {100 * result.mc.yield_:.2f}% (95% CI {100 * lo:.2f}-{100 * hi:.2f}%)")
+        return {"FINISHED"}
+
+
+def _envelope_edit_poll(context):
+    obj = context.active_object
+    return (obj is not None and obj.type == "LATTICE" and obj.mode == "EDIT"
+            and obj.parent is not None and obj.name == names.lattice_name(obj.parent.name))
+
+
+class _FreezeBase(_PSEOperator):
+    freeze = True
+
+    @classmethod
+    def poll(cls, context):
+        return _envelope_edit_poll(context)
+
+    def run(self, context, progress):
+        lattice = context.active_object
+        part = lattice.parent
+        lattice.update_from_editmode()
+        counts = (lattice.data.points_u, lattice.data.points_v, lattice.data.points_w)
+        picked = bridge_lattice.selected_points(lattice, counts)
+        if not len(picked):
+            raise ValueError("select lattice points in Edit Mode first")
+        mask = config_store.set_frozen_points(part, counts, picked, self.freeze)
+        results = store.load_results(part)
+        if results is not None and bridge_zones.find_zones(part) is not None:
+            radii = np.where(mask, 0.0, results["radii"])
+            env = results["envelope"]
+            bridge_zones.write_zones(part, env.control_points(), radii, mask, results["mm_per_unit"])
+        verb = "frozen" if self.freeze else "unfrozen"
+        self.report({"INFO"}, f"{len(picked)} control points {verb} ({int(mask.sum())} frozen in all); "
+                              "recompute the zones to use them")
+        return {"FINISHED"}
+
+
+class PSE_OT_points_freeze(_FreezeBase, bpy.types.Operator):
+    """Freeze the selected envelope points: they will not move (local variation)"""
+
+    bl_idname = "pse.points_freeze"
+    bl_label = "Freeze Points"
+    freeze = True
+
+
+class PSE_OT_points_unfreeze(_FreezeBase, bpy.types.Operator):
+    """Let the selected envelope points move again"""
+
+    bl_idname = "pse.points_unfreeze"
+    bl_label = "Unfreeze Points"
+    freeze = False
+
+
+class PSE_OT_preset_apply(_PSEOperator, bpy.types.Operator):
+    """Load study settings from a preset"""
+
+    bl_idname = "pse.preset_apply"
+    bl_label = "Apply Preset"
+
+    filepath: StringProperty(name="Preset", subtype="FILE_PATH")
+
+    @classmethod
+    def poll(cls, context):
+        return _mesh_poll(context)
+
+    def run(self, context, progress):
+        part = runner.part_from_context(context)
+        cfg = presets.apply_preset(part, self.filepath)
+        self.report({"INFO"}, f"preset '{cfg.name}' applied")
+        return {"FINISHED"}
+
+
+class PSE_OT_preset_save(_PSEOperator, bpy.types.Operator):
+    """Save the current study settings as a preset of your own"""
+
+    bl_idname = "pse.preset_save"
+    bl_label = "Save Preset"
+
+    name: StringProperty(name="Name", default="my_preset")
+    overwrite: BoolProperty(name="Overwrite", default=False)
+
+    @classmethod
+    def poll(cls, context):
+        return _mesh_poll(context)
+
+    def invoke(self, context, event):
+        return context.window_manager.invoke_props_dialog(self)
+
+    def run(self, context, progress):
+        part = runner.part_from_context(context)
+        safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in self.name.strip())
+        if not safe:
+            raise ValueError("give the preset a name")
+        path = presets.user_dir(create=True) / f"{safe}.toml"
+        if path.exists() and not self.overwrite:
+            raise ValueError(f"a preset named '{safe}' exists; tick Overwrite to replace it")
+        text = presets.preset_text(part, safe)
+        core.StudyConfig.from_dict(tomllib.loads(text))   # what we write must load back
+        path.write_text(text, encoding="utf-8")
+        self.report({"INFO"}, f"preset saved: {path}")
+        return {"FINISHED"}
+
+
+class PSE_OT_measured_fit(_PSEOperator, bpy.types.Operator):
+    """Fit the zones to a measured part: select the measured object, then the part (active)"""
+
+    bl_idname = "pse.measured_fit"
+    bl_label = "Fit Measured Part"
+
+    noise: FloatProperty(name="Noise (mm)", default=0.01, min=0.0, description="Measurement noise, mm")
+    register: BoolProperty(name="Register", default=False,
+                           description="Also find the measured part's rigid placement (a scan not aligned to the part)")
+
+    @classmethod
+    def poll(cls, context):
+        return _mesh_poll(context) and len(context.selected_objects) >= 2
+
+    def run(self, context, progress):
+        part = runner.part_from_context(context)
+        others = [o for o in context.selected_objects if o is not part and o.type == "MESH"]
+        if len(others) != 1:
+            raise ValueError("select exactly one measured mesh, then the part (active)")
+        fit = runner.measured_fit(context, part, others[0], self.noise, self.register)
+        self.report({"INFO"} if fit.captured else {"WARNING"},
+                    f"{fit.verdict}: {fit.reason}; shape key {names.FIT_KEY}")
+        for v in fit.violations[:3]:
+            self.report({"WARNING"}, f"zone of P{''.join(map(str, v['ijk']))} exceeded: "
+                                     f"{v['displacement_mm']:.3f} > {v['radius_mm']:.3f} mm")
+        return {"FINISHED"}
+
+
+class PSE_OT_operation_variants(_PSEOperator, bpy.types.Operator):
+    """Variants of a manufacturing operation (bend, twist, stretch, punch) inside the zones, on the timeline"""
+
+    bl_idname = "pse.operation_variants"
+    bl_label = "Operation Variants"
+
+    pattern: EnumProperty(name="Operation", items=[(k, k.title(), f"{k} pattern of the control net")
+                                                    for k in core.sampling.operations.PATTERNS])
+    count: IntProperty(name="Variants", default=9, min=1, max=200)
+    to_limit: BoolProperty(name="To the tolerance limit", default=False,
+                           description="Scale to where the part reaches its tolerance (rho = 1), not to the zones")
+
+    @classmethod
+    def poll(cls, context):
+        return _mesh_poll(context)
+
+    def run(self, context, progress):
+        part = runner.part_from_context(context)
+        to_limit = self.to_limit if self.properties.is_property_set("to_limit") else part.pse.operations_to_limit
+        amps, rho = runner.operation_variants(context, part, config_store.config_of(part), self.pattern, self.count,
+                                              to_limit=to_limit)
+        self.report({"INFO"}, f"{self.count} {self.pattern} variants on frames 1-{self.count}, amplitude up to "
+                              f"{amps[-1]:.3f} mm (largest deviation {rho.max():.2f} of the limit)")
+        return {"FINISHED"}
+
+
+class PSE_OT_import_cae(_PSEOperator, ImportHelper, bpy.types.Operator):
+    """Import a shell mesh from an Abaqus (.inp) or Nastran (.bdf, .nas) deck"""
+
+    bl_idname = "pse.import_cae"
+    bl_label = "Import CAE Shell Mesh"
+    bl_options = {"REGISTER", "UNDO"}
+
+    filepath: StringProperty(subtype="FILE_PATH", options={"SKIP_SAVE"})
+    filter_glob: StringProperty(default="*.inp;*.bdf;*.nas", options={"HIDDEN"})
+    unit: EnumProperty(name="Deck unit", default="mm",
+                       items=[("mm", "Millimetres", ""), ("m", "Metres", ""), ("in", "Inches", "")])
+
+    def invoke(self, context, event):
+        if self.filepath:                       # dropped on the viewport: no file browser
+            return self.execute(context)
+        return ImportHelper.invoke(self, context, event)
+
+    def run(self, context, progress):
+        from ..jobs import cae, importers
+        from ..scene import mesh
+        vertices, faces, notes, node_ids = cae.read_deck(self.filepath, with_ids=True)
+        scene = context.scene
+        mm = importers.UNITS_MM[self.unit]
+        obj = mesh.create_part_object(Path(self.filepath).stem, vertices * mm, faces, scene,
+                                             collection=context.collection)
+        importers.mark_deck(obj, self.filepath, node_ids, mm)
+        context.view_layer.objects.active = obj
+        obj.select_set(True)
+        self.note(notes)
+        self.report({"INFO"}, f"imported {len(vertices)} nodes, {sum(len(f) for f in faces)} shell elements")
+        return {"FINISHED"}
+
+
+class PSE_OT_import_scan(_PSEOperator, ImportHelper, bpy.types.Operator):
+    """Import a measured scan (points: .xyz, .csv, .txt, .npy) as a point-cloud mesh, to fit with Fit Measured Part"""
+
+    bl_idname = "pse.import_scan"
+    bl_label = "Import Scan Points"
+    bl_options = {"REGISTER", "UNDO"}
+
+    filepath: StringProperty(subtype="FILE_PATH", options={"SKIP_SAVE"})
+    filter_glob: StringProperty(default="*.xyz;*.csv;*.txt;*.npy", options={"HIDDEN"})
+    unit: EnumProperty(name="Scan unit", default="mm",
+                       items=[("mm", "Millimetres", ""), ("m", "Metres", ""), ("in", "Inches", "")])
+
+    def invoke(self, context, event):
+        if self.filepath:
+            return self.execute(context)
+        return ImportHelper.invoke(self, context, event)
+
+    def run(self, context, progress):
+        from ..scene import mesh
+        from ..jobs import importers
+        pts = importers.read_points(self.filepath, importers.UNITS_MM[self.unit])
+        scene = context.scene
+        me = mesh.new_mesh(Path(self.filepath).stem, pts / (1000.0 * scene.unit_settings.scale_length),
+                                  np.zeros((0, 3), dtype=np.int64))
+        obj = bpy.data.objects.new(Path(self.filepath).stem, me)
+        context.collection.objects.link(obj)
+        self.report({"INFO"}, f"imported {len(pts)} scan points as '{obj.name}': select it, then the part, "
+                              "and press Fit Measured Part")
+        return {"FINISHED"}
+
+
+class _DropOnViewport:
+    """Files dropped on a 3D viewport."""
+
+    @classmethod
+    def poll_drop(cls, context):
+        return context.area is not None and context.area.type == "VIEW_3D"
+
+
+class PSE_FH_cae(_DropOnViewport, bpy.types.FileHandler):
+    bl_idname = "PSE_FH_cae"
+    bl_label = "CAE shell deck"
+    bl_import_operator = "pse.import_cae"
+    bl_file_extensions = ".inp;.bdf;.nas"
+
+
+class PSE_FH_scan(_DropOnViewport, bpy.types.FileHandler):
+    bl_idname = "PSE_FH_scan"
+    bl_label = "Scan points"
+    bl_import_operator = "pse.import_scan"
+    bl_file_extensions = ".xyz;.csv;.npy"
+
+
+class PSE_FH_preset(_DropOnViewport, bpy.types.FileHandler):
+    """A preset applies to the active part."""
+
+    bl_idname = "PSE_FH_preset"
+    bl_label = "PSE study preset"
+    bl_import_operator = "pse.preset_apply"
+    bl_file_extensions = ".toml"
+
+    @classmethod
+    def poll_drop(cls, context):
+        return super().poll_drop(context) and _mesh_poll(context)
+
+
+def menu_import(self, context):
+    self.layout.operator(PSE_OT_import_cae.bl_idname, text="CAE Shell Mesh (.inp, .bdf, .nas)")
+    self.layout.operator(PSE_OT_import_scan.bl_idname, text="Scan Points (.xyz, .csv, .npy)")
+
+
+class PSE_OT_results_clear(_PSEOperator, bpy.types.Operator):
+    """Remove the envelope, zones, variants and heat maps of the active part"""
+
+    bl_idname = "pse.results_clear"
+    bl_label = "Clear Results"
+
+    @classmethod
+    def poll(cls, context):
+        return _mesh_poll(context)
+
+    def run(self, context, progress):
+        part = runner.part_from_context(context)
+        runner.clear_results(part, bpy.data.scenes)
+        self.report({"INFO"}, f"study results removed from '{part.name}'")
+        return {"FINISHED"}
+
+
+CLASSES = (PSE_OT_envelope_create, PSE_OT_zones_compute, PSE_OT_variants_generate,
+           PSE_OT_points_freeze, PSE_OT_points_unfreeze, PSE_OT_preset_apply, PSE_OT_preset_save,
+           PSE_OT_measured_fit, PSE_OT_operation_variants, PSE_OT_import_cae, PSE_OT_import_scan,
+           PSE_OT_results_clear, PSE_FH_cae, PSE_FH_scan, PSE_FH_preset)
