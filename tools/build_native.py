@@ -86,10 +86,31 @@ def build(force: bool = False) -> list[Path]:
             if junk.suffix in (".lib", ".pdb", ".o"):
                 junk.unlink()
         built.append(out)
+    check_exports(built)
     total = sum(p.stat().st_size for p in built)
     print(f"compiled kernels: {len(built)} libraries for {len({t[0] for t in TARGETS})} platforms, "
           f"{total / 1024:.0f} KiB in all", flush=True)
     return built
+
+
+def exported_names() -> list[str]:
+    """Every function the loader sets up (``core/native/loader.py``: its export and version tables)."""
+    sys.path.insert(0, str(ROOT / "core" / "native"))
+    try:
+        import loader                     # self-contained: the standard library and numpy
+    finally:
+        sys.path.pop(0)
+    return sorted([*loader.EXPORTS, *loader.VERSIONS])
+
+
+def check_exports(paths) -> None:
+    """Refuse a build that lacks a function the loader expects (a source left out, a renamed export)."""
+    names = exported_names()
+    for path in paths:
+        data = Path(path).read_bytes()
+        missing = [n for n in names if n.encode() not in data]
+        if missing:
+            raise SystemExit(f"{path.relative_to(ROOT)} lacks {', '.join(missing)}")
 
 
 def main():

@@ -11,8 +11,8 @@ float32 (1 and ``-ratio``, or -1 when symmetric, where required; 0 elsewhere), `
 (any vertex required) and ``block_unit`` [bool] (all required and symmetric).
 
 ``kernel`` is the compiled one-pass fold (:func:`core.native.fold_kernel`) or None for numpy's four
-passes; both give the same bits. ``fused`` is the compiled library whose ``pse_gemm_fold`` computes
-a dense tile and folds it in registers (:func:`core.native.gemm_fold_kernel`), taken for blocks of
+passes; both give the same bits. ``fused`` is the pair ``(pse_gemm_fold, pse_gemm_fold_work)``, whose
+first computes a dense tile and folds it in registers (:func:`core.native.gemm_fold_kernel`), taken for blocks of
 at most :data:`FUSED_MAX_K` coordinates: its sums run in another order than numpy's GEMM (results
 within float32 rounding of the unfused path's), and in the same order for every element, so they do
 not depend on the tiles, the chunks or the workers either.
@@ -123,8 +123,11 @@ def native_folder(plan: dict, kernel, totals, buf: np.ndarray, pos: np.ndarray, 
     ``buf``. The addresses are taken once here: a tile then costs one foreign call, which releases
     the GIL, instead of a dozen array lookups."""
     vmax, vmin, exceed = totals
-    assert buf.dtype == pos.dtype == neg.dtype == vmax.dtype == vmin.dtype == np.float32 and buf.strides[1] == 4
-    assert exceed.dtype == np.int64 and all(a.flags.c_contiguous for a in (vmax, vmin, exceed, pos, neg))
+    _check_fold_arrays(plan, totals, pos, neg)
+    _require(isinstance(buf, np.ndarray) and buf.dtype == np.float32 and buf.ndim == 2 and buf.strides[1] == 4
+             and buf.flags.writeable and buf.shape[0] >= len(pos) and buf.shape[1] >= max(
+                 (hi - lo for lo, hi in plan["blocks"]), default=0),
+             "buf: the fold needs a writable float32 (q, block) array with unit stride along a row")
     blocks, block_any, unit = plan["blocks"], plan["block_any"], plan["block_unit"]
     d_p, ld = buf.ctypes.data, buf.strides[0] // 4
     vmax_p, vmin_p, exc_p = vmax.ctypes.data, vmin.ctypes.data, exceed.ctypes.data
@@ -155,9 +158,43 @@ def plan_g(plan: dict) -> int:
     return plan["A_blocks"][0].shape[0] // 3 if plan["A_blocks"] else 0
 
 
+class KernelArgumentError(ValueError):
+    """An array handed to a compiled kernel is not what it reads or writes (the same error as
+    :class:`core.native.kernels.KernelArgumentError`; this module stays self-contained)."""
+
+
+def _require(ok: bool, what: str) -> None:
+    """The checks of an array before its address reaches C: a real error (asserts vanish under -O)."""
+    if not ok:
+        raise KernelArgumentError(what)
+
+
+def _floats(name: str, a, n: int | None = None, writable: bool = True) -> None:
+    _require(isinstance(a, np.ndarray) and a.dtype == np.float32 and a.flags.c_contiguous
+             and (a.flags.writeable or not writable) and (n is None or a.shape == (n,)),
+             f"{name}: the kernel needs a C-contiguous float32 array" + (f" of {n}" if n else "")
+             + (" it can write" if writable else ""))
+
+
+def _check_fold_arrays(plan: dict, totals, pos: np.ndarray, neg: np.ndarray) -> None:
+    """What both compiled folds read and write: the plan's weights and the per-vertex and
+    per-sample accumulators."""
+    vmax, vmin, exceed = totals
+    V = plan["V"]
+    for name, a in (("vmax", vmax), ("vmin", vmin)):
+        _floats(name, a, V)
+    for name in ("wpos", "wneg"):
+        _floats(name, plan[name], V, writable=False)
+    _floats("pos", pos)
+    _floats("neg", neg, len(pos))
+    _require(isinstance(exceed, np.ndarray) and exceed.dtype == np.int64 and exceed.shape == (V,)
+             and exceed.flags.c_contiguous, f"exceed: the kernel needs a C-contiguous int64 array of {V}")
+    _require(all(0 <= lo <= hi <= V for lo, hi in plan["blocks"]), f"blocks must lie in 0..{V}")
+
+
 def fused_work(fused, q: int, k: int) -> np.ndarray:
     """Work space of the fused kernel for ``q`` samples of ``k`` coordinates (one per thread)."""
-    return np.empty(int(fused.pse_gemm_fold_work(q, k)), dtype=np.float32)
+    return np.empty(int(fused[1](q, k)), dtype=np.float32)
 
 
 def fused_folder(plan: dict, fused, totals, X: np.ndarray, work: np.ndarray, pos: np.ndarray, neg: np.ndarray):
@@ -166,21 +203,26 @@ def fused_folder(plan: dict, fused, totals, X: np.ndarray, work: np.ndarray, pos
     vmax, vmin, exceed = totals
     X = np.ascontiguousarray(X, dtype=np.float32)
     q, k = X.shape
-    assert work.dtype == np.float32 and len(work) >= fused.pse_gemm_fold_work(q, k)
-    assert pos.dtype == neg.dtype == vmax.dtype == vmin.dtype == np.float32 and exceed.dtype == np.int64
-    assert all(a.flags.c_contiguous for a in (vmax, vmin, exceed, pos, neg))
+    call, work_size = fused
+    _check_fold_arrays(plan, totals, pos, neg)
+    _require(len(pos) == q, f"pos: {len(pos)} samples, X has {q}")
+    _floats("work", work)
+    _require(len(work) >= work_size(q, k), f"work: {len(work)} floats, the kernel needs {work_size(q, k)}")
     blocks, block_any, unit, A_blocks = plan["blocks"], plan["block_any"], plan["block_unit"], plan["A_blocks"]
+    for b, A in enumerate(A_blocks):
+        lo, hi = blocks[b]
+        _require(sp.issparse(A) or (A.dtype == np.float32 and A.flags.c_contiguous and A.shape == (k, hi - lo)),
+                 f"block {b}: the fused kernel needs a C-contiguous float32 ({k}, {hi - lo}) array")
     vmax_p, vmin_p, exc_p = vmax.ctypes.data, vmin.ctypes.data, exceed.ctypes.data
     wpos_p, wneg_p = plan["wpos"].ctypes.data, plan["wneg"].ctypes.data
     # A block without required vertices has weights 0: its terms would put 0 into a sample's rho,
     # so they go to scratch instead (its counts stay 0: 0 > 1 is false).
     scratch = np.empty(2 * q, dtype=np.float32)
-    x_p, work_p, call = X.ctypes.data, work.ctypes.data, fused.pse_gemm_fold
+    x_p, work_p = X.ctypes.data, work.ctypes.data
 
     def fold_fused(b):
         lo, hi = blocks[b]
         A = A_blocks[b]
-        assert A.dtype == np.float32 and A.flags.c_contiguous and A.shape == (k, hi - lo)
         p, n = (pos.ctypes.data, neg.ctypes.data) if block_any[b] else (scratch.ctypes.data, scratch.ctypes.data + 4 * q)
         call(x_p, q, k, A.ctypes.data, hi - lo, hi - lo, vmax_p + 4 * lo, vmin_p + 4 * lo, wpos_p + 4 * lo,
              wneg_p + 4 * lo, p, n, exc_p + 8 * lo, unit[b], work_p)
@@ -190,7 +232,8 @@ def fused_folder(plan: dict, fused, totals, X: np.ndarray, work: np.ndarray, pos
 
 
 def worker_library(plan: dict):
-    """``(library, description)``: the compiled kernels for a Dask worker's :func:`reduce_group`.
+    """``(fold kernel, fused pair, description)``: the compiled kernels for a Dask worker's
+    :func:`reduce_group`.
 
     This package's own where the worker can import it (a worker on the machine of the run, or of
     the same installation); else the libraries the client sent with the plan (``plan["native"]``:
@@ -202,16 +245,18 @@ def worker_library(plan: dict):
     except ImportError:
         shipped = plan.get("native")
         if shipped is None:
-            return None, "numpy (this package is not importable here)"
+            return None, None, "numpy (this package is not importable here)"
         install, packed = shipped
         lib, name = install(packed)
-        return (lib, f"native ({name}, sent by the client)") if lib is not None else (None, f"numpy ({name})")
-    return native.gemm_fold_kernel(), native.describe()
+        if lib is None:
+            return None, None, f"numpy ({name})"
+        return lib.pse_fold_tile, (lib.pse_gemm_fold, lib.pse_gemm_fold_work), f"native ({name}, sent by the client)"
+    return native.fold_kernel(), native.gemm_fold_kernel(), native.describe()
 
 
 def worker_fold(plan: dict | None = None) -> str:
     """Which kernels :func:`reduce_group` runs in this process (``native (...)`` or ``numpy (...)``)."""
-    return worker_library(plan or {})[1]
+    return worker_library(plan or {})[2]
 
 
 def reduce_group(plan: dict, X32: np.ndarray, chunk: int):
@@ -226,8 +271,7 @@ def reduce_group(plan: dict, X32: np.ndarray, chunk: int):
     q = min(chunk, len(X32))
     buf = np.empty((q, plan["vertex_block"]), dtype=np.float32)
     rho = np.empty(len(X32))
-    lib = worker_library(plan)[0]
-    kernel, fused = (None, None) if lib is None else (lib.pse_fold_tile, lib)
+    kernel, fused, _ = worker_library(plan)
     work = fused_work(fused, q, 3 * plan_g(plan)) if uses_fused(plan, fused) else None
     for s in range(0, len(X32), chunk):
         rho[s:s + chunk] = rho_of_blocks(plan, X32[s:s + chunk], totals, buf, kernel=kernel, fused=fused, work=work)

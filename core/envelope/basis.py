@@ -171,10 +171,9 @@ def _bezier_weights_native(kernel, bases, uvw, counts) -> np.ndarray:
     parts = max(1, min(threads.blas_threads() or 1, n * l * m * k // 2**20))   # a thread per million weights
     edges = np.linspace(0, n, parts + 1).astype(np.int64)
     work = np.empty((parts, m * k))
-    ptrs = [r.ctypes.data for r in rows]
 
     def fill(t):
-        kernel(int(edges[t]), int(edges[t + 1]), l, m, k, *ptrs, W.ctypes.data, work[t].ctypes.data)
+        kernel(int(edges[t]), int(edges[t + 1]), *rows, W, work[t])
 
     if parts == 1:
         fill(0)

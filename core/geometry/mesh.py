@@ -141,9 +141,8 @@ def _area_sums(v, tris, owner, n_faces, small2=None):
     acc = np.zeros((len(v), 3))
     used = None if small2 is None else np.zeros(len(v), dtype=np.uint8)
     degenerate = np.zeros(1, dtype=np.int64)
-    lib.pse_area_normals(len(tris), tris.ctypes.data, v.ctypes.data, None if owner is None else owner.ctypes.data,
-                         faces.ctypes.data, acc.ctypes.data, None if used is None else used.ctypes.data, n_faces,
-                         -1.0 if small2 is None else float(small2), None if used is None else degenerate.ctypes.data)
+    lib.area_normals(tris, v, owner, faces, acc, used, -1.0 if small2 is None else float(small2),
+                     None if used is None else degenerate)
     if small2 is None:
         return faces, acc, None, None
     return faces, acc, used.view(bool), int(degenerate[0])
@@ -164,7 +163,7 @@ def _unit_normals(acc):
     if lib is not None:
         ok = np.zeros(len(acc), dtype=np.uint8)
         acc = np.ascontiguousarray(acc, dtype=np.float64)
-        lib.pse_unit_normals(len(acc), acc.ctypes.data, out.ctypes.data, ok.ctypes.data)
+        lib.unit_normals(acc, out, ok)
         return out, ok.view(bool)
     norm = np.sqrt(squared_norms(acc))
     largest = float(np.max(norm)) if len(norm) else 0.0
@@ -329,9 +328,8 @@ def _orientation_native(lib, flat, starts, n_vertices, size: int = 0, checked: b
     entries = np.empty(H, dtype=np.int64)
     bucket = np.zeros(n_vertices + 1, dtype=np.int32)
     counts = np.zeros(4, dtype=np.int64)
-    owner_p = owner.ctypes.data if size == 0 else None
-    lib.pse_orient_pairs(F, n_vertices, size, flat.ctypes.data, starts.ctypes.data, owner_p,
-                         entries.ctypes.data, bucket.ctypes.data, counts.ctypes.data)
+    owner = owner if size == 0 else None
+    lib.pairs(n_vertices, size, flat, starts, owner, entries, bucket, counts)
     inconsistent, boundary, non_manifold, _ = (int(x) for x in counts)
     flipped, orientable = 0, True
     if inconsistent:
@@ -339,9 +337,7 @@ def _orientation_native(lib, flat, starts, n_vertices, size: int = 0, checked: b
         queue = np.empty(F, dtype=np.int32)
         parity = np.full(F, -1, dtype=np.int32)
         walk = np.zeros(3, dtype=np.int64)
-        lib.pse_orient_walk(F, n_vertices, size, starts.ctypes.data, owner_p, entries.ctypes.data,
-                            bucket.ctypes.data, adj.ctypes.data, queue.ctypes.data, parity.ctypes.data,
-                            walk.ctypes.data)
+        lib.walk(n_vertices, size, starts, owner, entries, bucket, adj, queue, parity, walk)
         flipped, orientable = int(walk[0]), bool(walk[1])
     return OrientationReport(F, inconsistent, flipped, flipped / F, boundary, non_manifold, orientable)
 

@@ -1,8 +1,10 @@
 """The compiled kernels (``gemm_fold.c``: the Monte Carlo's deviation tiles, computed and folded in
 registers; ``fold.c``: the fold of a tile in memory; ``basis.c``: the dense Bezier
 weights; ``mesh.c``: the mesh's area vectors and orientation check; ``sampling.c``: the truncated
-Gaussian's draws with numpy's normals, and its rejection passes), where a library was built for this
-machine.
+Gaussian's rejection passes), where a library was built for this machine. Callers get typed
+wrappers (:mod:`.kernels`) or ctypes functions, never the library; a library that does not load,
+speaks another version or lacks an export is not used (:func:`problem` says why) and numpy
+computes instead.
 
 The libraries live in ``lib/<platform>/``, one set per platform of the extension (``make native``,
 ``tools/build_native.py``): ``pse_native.<ext>`` for x86-64-v2 (SSE4.2, what Blender 4.2+ needs)
@@ -19,11 +21,11 @@ import functools
 import platform
 from pathlib import Path
 
-from . import loader
+from . import kernels, loader
 from .loader import runs_here
 
 __all__ = ["PLATFORM", "fold_kernel", "gemm_fold_kernel", "runs_here", "orient_kernel", "area_kernel",
-           "tensor_kernel", "reject_kernel", "describe", "library_path", "libraries", "load"]
+           "tensor_kernel", "reject_kernel", "describe", "problem", "library_path", "libraries", "load"]
 
 LIB_DIR = Path(__file__).resolve().parent / "lib"
 _EXT = loader.EXT
@@ -77,47 +79,60 @@ def _chosen(lib_dir: Path, setting: str):
         return None
 
 
-def _function(name: str):
-    lib = _library()
-    return None if lib is None else getattr(lib, name)
-
-
 def fold_kernel():
-    """``pse_fold_tile`` as a ctypes function (it releases the GIL), or None: numpy then folds."""
-    return _function("pse_fold_tile")
+    """``pse_fold_tile`` (a ctypes function; it releases the GIL), or None: numpy then folds. Its
+    arguments are checked by :func:`core.analysis.tile_reductions.native_folder` once per plan."""
+    lib = _library()
+    return None if lib is None else lib.pse_fold_tile
 
 
 def gemm_fold_kernel():
-    """The library with ``pse_gemm_fold`` (the tile's products and fold in one pass; it releases
-    the GIL) and ``pse_gemm_fold_work`` (its work space), or None: numpy's GEMM and the fold of
-    :func:`fold_kernel` then run."""
-    return _library()
+    """``(pse_gemm_fold, pse_gemm_fold_work)``: the tile's products and fold in one pass (it releases
+    the GIL) and the size of its work space; or None: numpy's GEMM and the fold of
+    :func:`fold_kernel` then run. Checked by :func:`core.analysis.tile_reductions.fused_folder`."""
+    lib = _library()
+    return None if lib is None else (lib.pse_gemm_fold, lib.pse_gemm_fold_work)
 
 
-def orient_kernel():
-    """The library with ``pse_orient_pairs`` and ``pse_orient_walk``, or None: numpy and scipy then
-    check the orientation."""
-    return _library()
+def orient_kernel() -> kernels.OrientKernels | None:
+    """The orientation check's kernels (typed), or None: numpy and scipy then check it."""
+    lib = _library()
+    return None if lib is None else kernels.OrientKernels(lib)
 
 
-def area_kernel():
-    """The library with ``pse_area_normals`` and ``pse_unit_normals``, or None: numpy then sums the
-    area vectors and normalizes them."""
-    return _library()
+def area_kernel() -> kernels.AreaKernels | None:
+    """The area vectors' and unit normals' kernels (typed), or None: numpy then computes them."""
+    lib = _library()
+    return None if lib is None else kernels.AreaKernels(lib)
 
 
-def tensor_kernel():
-    """``pse_tensor3`` as a ctypes function (it releases the GIL), or None: numpy then builds W."""
-    return _function("pse_tensor3")
+def tensor_kernel() -> kernels.TensorKernel | None:
+    """The dense Bezier weights' kernel (typed; it releases the GIL), or None: numpy then builds W."""
+    lib = _library()
+    return None if lib is None else kernels.TensorKernel(lib)
 
 
-def reject_kernel():
-    """The library with ``pse_reject_draw`` (a block drawn whole with numpy's normals, given the
-    tables of :func:`core.sampling.ziggurat.tables`), ``pse_normal_fill`` (those normals alone),
-    ``pse_reject_scale`` (the pass that finds the points outside the ball and scales a block numpy
-    drew) and ``pse_reject_replace`` (a round of redraws put in place), or None: numpy then does it
-    all."""
-    return _library()
+def reject_kernel() -> kernels.RejectKernels | None:
+    """The truncated Gaussian's rejection passes (typed) over a block numpy drew, or None: numpy
+    then does them."""
+    lib = _library()
+    return None if lib is None else kernels.RejectKernels(lib)
+
+
+def problem() -> str | None:
+    """Why a library built for this machine is not used (it does not load, speaks another version
+    or lacks an export), for the study's notes; None when it is used, or none was built, or
+    ``PSE_NATIVE=0`` asks for numpy."""
+    if _disabled():
+        return None
+    path = library_path()
+    if path is None:
+        return None
+    try:
+        load(path)
+    except OSError as exc:
+        return f"the compiled kernels are not used, numpy computes the same results: {exc}"
+    return None
 
 
 def describe() -> str:

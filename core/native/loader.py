@@ -5,19 +5,38 @@ Dask workers that cannot import this package (:func:`install`).
 
 from __future__ import annotations
 
+import atexit
 import ctypes
 import hashlib
 import os
 import platform
+import shutil
 import sys
 import tempfile
 from pathlib import Path
 
-#: The versions of the calling conventions spoken here (``pse_*_version``).
-VERSIONS = {"pse_fold_version": 2, "pse_orient_version": 5, "pse_area_version": 2, "pse_tensor_version": 1,
-            "pse_reject_version": 3, "pse_gemm_fold_version": 1}
 EXT = {"linux": ".so", "windows": ".dll", "macos": ".dylib"}
-_I64, _PTR = ctypes.c_int64, ctypes.c_void_p
+_I64, _PTR, _F64 = ctypes.c_int64, ctypes.c_void_p, ctypes.c_double
+
+#: The versions of the calling conventions spoken here (``pse_*_version``): a library of another
+#: version is refused whole.
+VERSIONS = {"pse_fold_version": 2, "pse_orient_version": 5, "pse_area_version": 2, "pse_tensor_version": 1,
+            "pse_reject_version": 4, "pse_gemm_fold_version": 1}
+
+#: Every function the libraries export, with its (result type, argument types): the one table the
+#: loader, ``tools/build_native.py`` and the tests read. A library that lacks one is not used.
+EXPORTS = {
+    "pse_fold_tile": (None, [_PTR, _I64, _I64, _I64] + [_PTR] * 7 + [_I64]),
+    "pse_gemm_fold": (None, [_PTR, _I64, _I64, _PTR, _I64, _I64] + [_PTR] * 7 + [_I64, _PTR]),
+    "pse_gemm_fold_work": (_I64, [_I64, _I64]),
+    "pse_orient_pairs": (None, [_I64, _I64, _I64] + [_PTR] * 6),
+    "pse_orient_walk": (None, [_I64, _I64, _I64] + [_PTR] * 8),
+    "pse_area_normals": (None, [_I64] + [_PTR] * 6 + [_I64, _F64, _PTR]),
+    "pse_unit_normals": (None, [_I64] + [_PTR] * 3),
+    "pse_tensor3": (None, [_I64] * 5 + [_PTR] * 5),
+    "pse_reject_scale": (_I64, [_I64, _I64, _PTR, _PTR, _F64, _PTR]),
+    "pse_reject_replace": (_I64, [_I64, _PTR, _PTR, _PTR, _I64, _PTR, _F64]),
+}
 
 
 def platform_name() -> str | None:
@@ -111,39 +130,32 @@ def choose(lib_dir: Path, plat: str | None) -> Path | None:
 
 
 def open_library(path: Path):
-    """The library at ``path`` with its functions' signatures set; OSError if it does not load or
-    speaks another version."""
+    """The library at ``path`` with its functions' signatures set.
+
+    Raises
+    ------
+    OSError
+        If it does not load, speaks another version of a calling convention (:data:`VERSIONS`) or
+        lacks a function of :data:`EXPORTS` (a stale build): the caller then computes with numpy.
+    """
     lib = ctypes.CDLL(str(path))
-    for name, want in VERSIONS.items():
-        f = getattr(lib, name)
+    name = Path(path).name
+    for symbol, want in VERSIONS.items():
+        f = _symbol(lib, name, symbol)
         f.restype, f.argtypes = _I64, []
         if f() != want:
-            raise OSError(f"{Path(path).name}: {name} is {f()}, not {want}: rebuild it (make native)")
-    lib.pse_fold_tile.restype = None
-    lib.pse_fold_tile.argtypes = [_PTR, _I64, _I64, _I64] + [_PTR] * 7 + [_I64]
-    lib.pse_gemm_fold.restype = None
-    lib.pse_gemm_fold.argtypes = [_PTR, _I64, _I64, _PTR, _I64, _I64] + [_PTR] * 7 + [_I64, _PTR]
-    lib.pse_gemm_fold_work.restype = _I64
-    lib.pse_gemm_fold_work.argtypes = [_I64, _I64]
-    lib.pse_orient_pairs.restype = None
-    lib.pse_orient_pairs.argtypes = [_I64, _I64, _I64] + [_PTR] * 6
-    lib.pse_orient_walk.restype = None
-    lib.pse_orient_walk.argtypes = [_I64, _I64, _I64] + [_PTR] * 8
-    lib.pse_area_normals.restype = None
-    lib.pse_area_normals.argtypes = [_I64] + [_PTR] * 6 + [_I64, ctypes.c_double, _PTR]
-    lib.pse_unit_normals.restype = None
-    lib.pse_unit_normals.argtypes = [_I64] + [_PTR] * 3
-    lib.pse_tensor3.restype = None
-    lib.pse_tensor3.argtypes = [_I64] * 5 + [_PTR] * 5
-    lib.pse_reject_scale.restype = _I64
-    lib.pse_reject_scale.argtypes = [_I64, _I64, _PTR, _PTR, ctypes.c_double, _PTR]
-    lib.pse_reject_replace.restype = _I64
-    lib.pse_reject_replace.argtypes = [_I64, _PTR, _PTR, _PTR, _I64, _PTR, ctypes.c_double]
-    lib.pse_normal_fill.restype = None
-    lib.pse_normal_fill.argtypes = [_I64] + [_PTR] * 6
-    lib.pse_reject_draw.restype = _I64
-    lib.pse_reject_draw.argtypes = [_I64, _I64, _PTR, _PTR, ctypes.c_double] + [_PTR] * 6
+            raise OSError(f"{name}: {symbol} is {f()}, not {want}: rebuild it (make native)")
+    for symbol, (restype, argtypes) in EXPORTS.items():
+        f = _symbol(lib, name, symbol)
+        f.restype, f.argtypes = restype, argtypes
     return lib
+
+
+def _symbol(lib, name: str, symbol: str):
+    try:
+        return getattr(lib, symbol)
+    except AttributeError:
+        raise OSError(f"{name} lacks {symbol}: a stale build, rebuild it (make native)") from None
 
 
 def pack(lib_dir: Path) -> dict:
@@ -151,14 +163,14 @@ def pack(lib_dir: Path) -> dict:
     return {f"{p.parent.name}/{p.name}": p.read_bytes() for p in sorted(Path(lib_dir).glob("*/pse_native*"))}
 
 
-#: Where :func:`install` keeps what it opened, per process: {digest: (library or None, name)}.
+#: What :func:`install` opened, per process: {digest: (library or None, name)}.
 _INSTALLED: dict = {}
 
 
 def install(packed: dict):
     """On a machine without this package: the library of ``packed`` (:func:`pack`) this CPU should
-    run, written into a folder of the temporary directory named by the bytes' digest (written once
-    per machine, atomically, so worker processes may race) and opened. Returns ``(library, name)``,
+    run, written into a private folder of this process (``tempfile.mkdtemp``: mode 0700, a name no
+    other user can predict or take over, removed at exit) and opened. Returns ``(library, name)``,
     or ``(None, why)``."""
     if disabled():
         return None, "PSE_NATIVE=0"
@@ -166,25 +178,20 @@ def install(packed: dict):
     if digest in _INSTALLED:
         return _INSTALLED[digest]
     plat = platform_name()
-    where = Path(tempfile.gettempdir()) / f"pse_variation_native_{digest}"
     found = (None, f"no compiled kernels for {plat or platform.machine()} were sent")
-    try:
-        for key, data in packed.items():
-            if plat is None or not key.startswith(plat + "/"):
-                continue
-            path = where / key
-            if not path.is_file() or path.read_bytes() != data:
-                path.parent.mkdir(parents=True, exist_ok=True)
-                tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
-                try:
-                    tmp.write_bytes(data)
-                    os.replace(tmp, path)
-                finally:
-                    tmp.unlink(missing_ok=True)         # nothing half-written is left behind
-        path = choose(where, plat)
-        if path is not None:
-            found = (open_library(path), path.name)
-    except OSError as exc:
-        found = (None, f"the kernels sent do not load here: {exc}")
+    mine = [(key, data) for key, data in packed.items() if plat is not None and key.startswith(plat + "/")]
+    if mine:
+        where = Path(tempfile.mkdtemp(prefix="pse_variation_native_"))
+        atexit.register(shutil.rmtree, where, True)
+        try:
+            for key, data in mine:
+                path = where / key
+                path.parent.mkdir(mode=0o700, exist_ok=True)
+                path.write_bytes(data)
+            path = choose(where, plat)
+            if path is not None:
+                found = (open_library(path), path.name)
+        except OSError as exc:
+            found = (None, f"the kernels sent do not load here: {exc}")
     _INSTALLED[digest] = found
     return found

@@ -226,13 +226,10 @@ class Sampler:
         from the block's own stream (deterministic for the block, about 3 % of draws at eta = 3), and
         every point is scaled by its sigma.
 
-        Three paths give the same bits: the compiled draw (``pse_reject_draw``: numpy's normals
-        reproduced, with the tables :mod:`core.sampling.ziggurat` reads from numpy, tested and scaled as they
-        are drawn; ``rng``'s own state is then left as it was); numpy's draw and the compiled passes
-        over it (``pse_reject_scale``, ``pse_reject_replace``); numpy alone.
+        Two paths give the same bits: numpy's draw and the compiled passes over it
+        (``pse_reject_scale``, ``pse_reject_replace``), or numpy alone.
         """
         from .. import native
-        from . import ziggurat
 
         limit = self.eta ** 2
         lib = native.reject_kernel()
@@ -252,18 +249,10 @@ class Sampler:
         if self._idx is None or len(self._idx) < points:
             self._idx = np.empty(points, dtype=np.int64)
         sigma3, idx = self._sigma3, self._idx
-        tables = ziggurat.tables()
-        if tables is not None:
-            words = ziggurat.pcg64_words(rng.bit_generator)
-            lib.pse_reject_draw(Z.shape[0], self.g, Z.ctypes.data, sigma3.ctypes.data, limit, words.ctypes.data,
-                                *tables.args(), idx.ctypes.data)
-            return Z
         rng.standard_normal(out=Z)
-        count = lib.pse_reject_scale(Z.shape[0], self.g, Z.ctypes.data, sigma3.ctypes.data, limit, idx.ctypes.data)
+        count = lib.scale(Z, sigma3, limit, idx)
         while count:
-            new = rng.standard_normal((count, 3))
-            count = lib.pse_reject_replace(count, idx.ctypes.data, new.ctypes.data, Z.ctypes.data, self.g,
-                                           sigma3.ctypes.data, limit)
+            count = lib.replace(count, idx, rng.standard_normal((count, 3)), Z, sigma3, limit)
         return Z
 
     def draw(self, q: int) -> np.ndarray:
@@ -328,14 +317,11 @@ class Sampler:
     def path(self) -> str:
         """Which code draws the samples, for the study's record (``compute.sampling``)."""
         from .. import native
-        from . import ziggurat
         if not self._reject:
             return "numpy"
         if native.reject_kernel() is None:
             return "numpy (rejection)"
-        if ziggurat.tables() is None:
-            return "numpy's draw, then the compiled rejection passes (pse_reject_scale)"
-        return "compiled draw of numpy's normals (pse_reject_draw)"
+        return "numpy's draw, then the compiled rejection passes (pse_reject_scale)"
 
     def describe(self) -> str:
         base = {"gaussian": f"Gaussian sigma = r/{self.eta:g}", "uniform": "uniform in the ball"}[self.distribution]

@@ -27,6 +27,7 @@ from ..runtime.budget import Estimate, estimate_study
 from ..analysis.exact import applies as exact_applies, binomial_check, gaussian_statistics
 from ..reference.measures import contributors as measure_contributors, measure_statistics, resolve_measures
 from ..geometry.mesh import check_mesh, size_warning
+from .. import native
 from ..native import loader as native_loader
 from ..geometry.parts import BUILTIN_MATES
 from ..reference.calculix import Material, influence_coefficients, resolve_fixture
@@ -286,7 +287,7 @@ def prepare_study(config: StudyConfig, vertices, faces, groups=None, progress=No
     config.validate()
     report = progress or (lambda phase, fraction, detail=None: None)
     timings = {} if timings is None else timings
-    messages = []
+    messages = [why] if (why := native.problem()) else []
     t0 = time.perf_counter()
     report("mesh", 0.0)
     V = np.asarray(vertices, dtype=float)

@@ -5,6 +5,7 @@ plain float64 answer within float32 rounding, and the same bits whatever the chu
 threads and wide instruction set; a clear fallback to numpy when no library loads; the libraries
 sent to Dask workers."""
 
+import os
 import sys
 
 import numpy as np
@@ -127,7 +128,7 @@ def test_a_study_monte_carlo_is_the_same_with_and_without_the_compiled_fold(monk
     a, b = _study_runs(monkeypatch, ("1", "0"))
     assert a.compute["fold"].startswith("native") and b.compute["fold"] == "numpy (PSE_NATIVE=0)"
     assert a.compute["tiles"] == b.compute["tiles"] == "numpy's GEMM, then the fold"
-    assert a.compute["sampling"] == "compiled draw of numpy's normals (pse_reject_draw)"
+    assert a.compute["sampling"] == "numpy's draw, then the compiled rejection passes (pse_reject_scale)"
     assert b.compute["sampling"] == "numpy (rejection)"
     for name in ("rho", "dev_min", "dev_max", "exceed_prob", "dev_mean", "dev_std"):
         assert np.array_equal(getattr(a, name), getattr(b, name), equal_nan=True), name
@@ -172,11 +173,8 @@ def test_no_library_or_a_broken_one_falls_back_to_numpy_and_says_why(monkeypatch
 def test_every_platforms_library_is_built_for_its_machine_and_exports_every_kernel():
     """The libraries this machine cannot run: the right file format and CPU, and every function."""
     import struct
-    names = [b"pse_fold_tile", b"pse_orient_pairs", b"pse_orient_walk", b"pse_area_normals",
-             b"pse_unit_normals", b"pse_tensor3", b"pse_fold_version", b"pse_orient_version",
-             b"pse_area_version", b"pse_tensor_version", b"pse_reject_scale", b"pse_reject_replace", b"pse_reject_version",
-             b"pse_reject_draw", b"pse_normal_fill",
-             b"pse_gemm_fold", b"pse_gemm_fold_work", b"pse_gemm_fold_version"]
+    from core.native import loader
+    names = [n.encode() for n in (*loader.EXPORTS, *loader.VERSIONS)]           # the loader's own table
     found = {}
     for path in sorted(native.LIB_DIR.glob("*/pse_native*")):
         data = path.read_bytes()
@@ -210,16 +208,23 @@ def test_libraries_sent_to_a_machine_without_this_package_install_once_and_open(
         assert lib is None
         return
     assert name == native.library_path().name and lib.pse_gemm_fold_work(8, 72) > 0
-    (folder,) = tmp_path.iterdir()                  # one folder, named by the bytes' digest
-    assert folder.name.startswith("pse_variation_native_")
+    (folder,) = tmp_path.iterdir()                  # one private folder of this process
+    assert folder.name.startswith("pse_variation_native_") and (folder.stat().st_mode & 0o777) == 0o700
+    assert folder.stat().st_uid == os.getuid()
     assert sorted(p.name for p in (folder / native.PLATFORM).iterdir()) == [p.name for p in native.libraries()]
     assert loader.install(packed) == (lib, name)    # once a process
+    # another process (or another user) cannot have put its library there first: an install in a
+    # fresh process state takes a new folder of its own
+    installed = loader._INSTALLED
+    monkeypatch.setattr(loader, "_INSTALLED", {})
+    assert loader.install(packed)[1] == name and len(list(tmp_path.iterdir())) == 2
+    monkeypatch.setattr(loader, "_INSTALLED", installed)
     # the fused tiles of the sent library are this process's bits
     rng = np.random.default_rng(5)
     plan, _ = plan_for(250, rng, True, "some")
     X = (rng.normal(size=(9, 24)) * 2.0).astype(np.float32)
     runs = []
-    for fused in (lib, native.gemm_fold_kernel()):
+    for fused in ((lib.pse_gemm_fold, lib.pse_gemm_fold_work), native.gemm_fold_kernel()):
         totals = tile_kernel.empty_totals(plan.V)
         work = tile_kernel.fused_work(fused, len(X), 24)
         buf = np.empty((len(X), plan.vertex_block), dtype=np.float32)
@@ -239,7 +244,8 @@ def test_libraries_sent_to_a_machine_without_this_package_install_once_and_open(
 
 def fused_fold(plan, X, library, chunk=None):
     """rho and totals of samples X through the fused kernel of ``library``, ``chunk`` samples a call."""
-    fused = native.load(library)
+    lib = native.load(library)
+    fused = (lib.pse_gemm_fold, lib.pse_gemm_fold_work)
     totals = tile_kernel.empty_totals(plan.V)
     chunk = chunk or len(X)
     buf = np.empty((chunk, plan.vertex_block), dtype=np.float32)
@@ -325,3 +331,49 @@ def test_the_avx2_and_avx512_builds_give_the_same_bits():
     X = (rng.normal(size=(100, 72)) * 2.0).astype(np.float32)
     (rho_a, tot_a), (rho_b, tot_b) = (fused_fold(plan, X, p) for p in wide)
     assert np.array_equal(rho_a, rho_b) and all(np.array_equal(a, b) for a, b in zip(tot_a, tot_b))
+
+
+def test_a_library_missing_an_export_is_not_used_and_the_study_says_so(monkeypatch, tmp_path):
+    """A stale build (a library that loads but lacks a function the loader expects) falls back to
+    numpy with a note: the study completes with the same results."""
+    import ctypes
+    from core.native import loader
+    path = native.library_path()
+    if path is None:
+        pytest.skip("no compiled kernels for this machine")
+    real_cdll = ctypes.CDLL
+
+    class Stale:                                    # the real library with one export missing
+        def __init__(self, name):
+            self._lib = real_cdll(name)
+
+        def __getattr__(self, symbol):
+            if symbol == "pse_tensor3":
+                raise AttributeError(symbol)
+            return getattr(self._lib, symbol)
+
+    monkeypatch.setattr(ctypes, "CDLL", Stale)
+    with pytest.raises(OSError, match="lacks pse_tensor3: a stale build"):
+        loader.open_library(path)
+    native.load.cache_clear()
+    native._chosen.cache_clear()
+    try:
+        assert native.tensor_kernel() is None and native.fold_kernel() is None
+        assert "lacks pse_tensor3" in native.problem() and "lacks pse_tensor3" in native.describe()
+        from core import StudyConfig, run_study
+        part = hinge_plate(spacing=6.0)
+        cfg = StudyConfig.from_dict({"sampling": {"samples": 400, "variants": 2}})
+        stale = run_study(cfg, part.vertices, part.faces)
+        assert any("compiled kernels are not used" in m and "pse_tensor3" in m for m in stale.messages)
+        assert stale.mc.compute["fold"].startswith("numpy") and "lacks pse_tensor3" in stale.mc.compute["fold"]
+        monkeypatch.setattr(ctypes, "CDLL", real_cdll)
+        native.load.cache_clear()
+        native._chosen.cache_clear()
+        assert native.problem() is None
+        monkeypatch.setenv("PSE_NATIVE", "0")        # numpy by choice: the same bits as the fallback
+        fresh = run_study(cfg, part.vertices, part.faces)
+        assert np.array_equal(stale.radii, fresh.radii) and np.array_equal(stale.mc.rho, fresh.mc.rho)
+    finally:
+        monkeypatch.setattr(ctypes, "CDLL", real_cdll)
+        native.load.cache_clear()
+        native._chosen.cache_clear()

@@ -1,13 +1,13 @@
 """The compiled rejection of the truncated Gaussian (core/native/sampling.c) against a plain
 computation and against numpy's path: the same flagged points and the same samples, bit for bit,
-whatever the chunking, on each of the three paths (the compiled draw with numpy's normals
-reproduced, the compiled passes over numpy's draw, numpy alone)."""
+whatever the chunking, on both paths (the compiled passes over numpy's draw, numpy alone); and
+the typed wrappers refuse arrays the kernels would misread."""
 
 import numpy as np
 import pytest
 
 from core import native
-from core.sampling import ziggurat
+from core.native.kernels import KernelArgumentError
 from core.geometry.mesh import squared_norms
 from core.sampling.sampler import Sampler
 
@@ -37,7 +37,7 @@ def test_the_pass_flags_the_points_outside_the_ball_and_scales_every_point():
     flat = np.empty(n * g, dtype=np.int64)
     sigma3 = np.repeat(sigma, 3)
     lib = native.reject_kernel()
-    count = lib.pse_reject_scale(n, g, Z.ctypes.data, sigma3.ctypes.data, limit, flat.ctypes.data)
+    count = lib.scale(Z, sigma3, limit, flat)
     np.testing.assert_array_equal(flat[:count], want_idx)
     np.testing.assert_array_equal(flat[:count], by_numpy)
     assert 1 * g + 3 in set(flat[:count]) and 0 not in set(flat[:count])
@@ -60,8 +60,7 @@ def test_a_round_of_redraws_takes_the_fresh_points_scaled_and_keeps_those_outsid
     x, y, z = fresh.T
     want_idx = idx[(x * x + y * y) + z * z > limit]
     work = idx.copy()
-    count = native.reject_kernel().pse_reject_replace(len(work), work.ctypes.data, fresh.ctypes.data, Z.ctypes.data,
-                                                      g, np.repeat(sigma, 3).ctypes.data, limit)
+    count = native.reject_kernel().replace(len(work), work, fresh, Z, np.repeat(sigma, 3), limit)
     np.testing.assert_array_equal(work[:count], want_idx)
     assert idx[1] in set(work[:count]) and idx[0] not in set(work[:count])
     assert np.array_equal(Z.reshape(-1, 3), want)      # bit for bit; the points not listed untouched
@@ -71,15 +70,11 @@ def test_a_round_of_redraws_takes_the_fresh_points_scaled_and_keeps_those_outsid
 def test_samples_are_numpys_bit_for_bit_whatever_the_chunking(eta, monkeypatch):
     radii = np.linspace(0.0, 2.0, 40)                  # the first point frozen
     runs = {}
-    assert ziggurat.tables() is not None               # the compiled draw runs here
-    for path in ("draw", "passes", "numpy"):
-        if path == "passes":
-            monkeypatch.setattr(ziggurat, "tables", lambda: None)
+    for path in ("passes", "numpy"):
         if path == "numpy":
             monkeypatch.setenv("PSE_NATIVE", "0")
         s = Sampler(radii, eta=eta, truncate=True, seed=11)
-        assert s._reject and s.path == {"draw": "compiled draw of numpy's normals (pse_reject_draw)",
-                                        "passes": "numpy's draw, then the compiled rejection passes (pse_reject_scale)",
+        assert s._reject and s.path == {"passes": "numpy's draw, then the compiled rejection passes (pse_reject_scale)",
                                         "numpy": "numpy (rejection)"}[path]
         whole = s.draw(3000)                           # whole blocks straight into the output
         s2 = Sampler(radii, eta=eta, truncate=True, seed=11)
@@ -89,34 +84,34 @@ def test_samples_are_numpys_bit_for_bit_whatever_the_chunking(eta, monkeypatch):
         assert np.array_equal(whole, pieces) and np.array_equal(whole, blocks)
         runs[path] = whole
     monkeypatch.undo()
-    assert np.array_equal(runs["draw"].view(np.uint64), runs["numpy"].view(np.uint64))
     assert np.array_equal(runs["passes"].view(np.uint64), runs["numpy"].view(np.uint64))
-    X = runs["draw"]
+    X = runs["passes"]
     assert np.all(np.linalg.norm(X, axis=2) <= radii[None, :] * (1 + 1e-12))   # every sample in its ball
     assert np.all(X[:, 0] == 0.0)
 
 
-def test_the_compiled_draw_counts_the_redraws_numpy_makes():
-    """One block at eta = 1.3 (64 % of the points outside at first: many rounds), drawn by the
-    kernel and by numpy from the same stream: the same samples and as many redraws."""
-    g, n, eta = 9, 256, 1.3
-    sigma = np.linspace(0.1, 1.0, g)
-    sigma3 = np.repeat(sigma, 3)
-    bg = np.random.PCG64(np.random.SeedSequence(4, spawn_key=(2,)))
-    words = ziggurat.pcg64_words(bg)
-    rng = np.random.Generator(bg)
-    Z = rng.standard_normal((n, g, 3))
-    points, redraws = Z.reshape(-1, 3), 0
-    idx = np.flatnonzero(squared_norms(Z) > eta ** 2)
-    while len(idx):
-        redraws += len(idx)
-        points[idx] = rng.standard_normal((len(idx), 3))
-        idx = idx[squared_norms(points[idx]) > eta ** 2]
-    want = Z * sigma[None, :, None]
-    got = np.empty((n, g, 3))
-    room = np.empty(n * g, dtype=np.int64)
-    count = native.reject_kernel().pse_reject_draw(n, g, got.ctypes.data, sigma3.ctypes.data, eta ** 2,
-                                                   words.ctypes.data, *ziggurat.tables().args(), room.ctypes.data)
-    assert count == redraws > n * g
-    assert np.array_equal(got.view(np.uint64), want.view(np.uint64))
-    assert np.array_equal(words, ziggurat.pcg64_words(bg))      # the stream left where numpy left it
+def test_the_wrappers_refuse_arrays_the_kernels_would_misread():
+    lib = native.reject_kernel()
+    n, g = 4, 3
+    Z, sigma3, idx = np.zeros((n, g, 3)), np.ones(3 * g), np.empty(n * g, dtype=np.int64)
+    assert lib.scale(Z, sigma3, 9.0, idx) == 0
+    for args, message in (((Z.astype(np.float32), sigma3, 9.0, idx), "dtype float32"),
+                          ((np.zeros((n, 3, g)).transpose(0, 2, 1), sigma3, 9.0, idx), "C-contiguous"),
+                          ((Z, np.ones(3 * g + 1), 9.0, idx), "sigma3: shape"),
+                          ((Z, sigma3, 9.0, idx[:5]), "room for 12 indices")):
+        with pytest.raises(KernelArgumentError, match=message):
+            lib.scale(*args)
+    frozen = Z.copy()
+    frozen.flags.writeable = False
+    with pytest.raises(KernelArgumentError, match="read-only"):
+        lib.scale(frozen, sigma3, 9.0, idx)
+    with pytest.raises(KernelArgumentError, match="point indices"):
+        lib.replace(1, np.array([n * g], dtype=np.int64), np.zeros((1, 3)), Z, sigma3, 9.0)
+    area = native.area_kernel()
+    with pytest.raises(KernelArgumentError, match="tris: dtype int32"):
+        area.area_normals(np.zeros((1, 3), dtype=np.int32), np.zeros((3, 3)), None, np.zeros((1, 3)),
+                          np.zeros((3, 3)), None, -1.0, None)
+    with pytest.raises(KernelArgumentError, match="corner indices"):
+        native.orient_kernel().pairs(3, 3, np.array([0, 1, 3], dtype=np.int32), np.array([0, 3], dtype=np.int32),
+                                     None, np.empty(3, dtype=np.int64), np.zeros(4, dtype=np.int32),
+                                     np.zeros(4, dtype=np.int64))
