@@ -6,9 +6,13 @@ from __future__ import annotations
 import bpy
 from bpy.props import FloatProperty, IntProperty, StringProperty
 
+#: The extension's package (e.g. ``bl_ext.user_default.pse_variation``): this module is
+#: ``<package>.pse_addon.properties.preferences``.
+EXTENSION = __package__.rsplit(".", 2)[0]
+
 
 class PSE_AddonPreferences(bpy.types.AddonPreferences):
-    bl_idname = __package__.rsplit(".", 1)[0]          # the extension's package, e.g. bl_ext.user_default.pse_variation
+    bl_idname = EXTENSION
 
     ccx_path: StringProperty(name="CalculiX (ccx)", subtype="FILE_PATH", default="",
                              description="The ccx executable for the restrained analysis (empty: the PSE_CCX "
@@ -34,7 +38,7 @@ class PSE_AddonPreferences(bpy.types.AddonPreferences):
 
 def get():
     """The add-on's preferences, or None (e.g. not installed as an extension)."""
-    addon = bpy.context.preferences.addons.get(__package__.rsplit(".", 1)[0])
+    addon = bpy.context.preferences.addons.get(EXTENSION)
     return getattr(addon, "preferences", None) if addon is not None else None
 
 

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent / "support"))
 import blender_env  # noqa: E402  (sets BLENDER_USER_RESOURCES, imports bpy)
 
 blender_env.install_from_repo()

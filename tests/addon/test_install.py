@@ -23,7 +23,7 @@ def linux_zip():
 
 def test_linux_zip_installs_and_runs_from_the_installed_copy_with_bundled_scipy():
     env = {k: v for k, v in os.environ.items() if k != "BLENDER_USER_RESOURCES"}
-    run = subprocess.run([sys.executable, str(ROOT / "tests" / "addon" / "install_check.py"), str(linux_zip())],
+    run = subprocess.run([sys.executable, str(ROOT / "tests" / "addon" / "support" / "install_check.py"), str(linux_zip())],
                          capture_output=True, text=True, timeout=600, env=env)
     line = [ln for ln in run.stdout.splitlines() if ln.startswith("RESULT")]
     assert line, run.stdout[-3000:] + run.stderr[-3000:]

@@ -10,7 +10,7 @@ distributed = pytest.importorskip("distributed")
 from core import StudyConfig, hinge_plate, run_study  # noqa: E402
 from core.analysis.cluster import SchedulerError, client_for  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 ARRAYS = ("rho", "dev_mean", "dev_std", "dev_min", "dev_max", "exceed_prob", "cp", "cpk", "mean_x", "cov_x",
           "displacements", "measure_values")
 

@@ -12,34 +12,10 @@ import numpy as np
 import pytest
 
 from addon_helpers import ROOT, ext, make_part
+from cli_runner import CLI, PRESET, run_cli
+from mesh_files import write_obj, write_stl
 
 core = ext("core")
-CLI = ROOT / "pse_addon" / "cli.py"
-PRESET = ROOT / "presets" / "hinge_plate_six_sigma.toml"
-
-
-def run_cli(*args, cwd, timeout=600):
-    env = {k: v for k, v in os.environ.items() if k != "BLENDER_USER_RESOURCES"}
-    return subprocess.run([sys.executable, str(CLI), *map(str, args)], cwd=cwd, env=env,
-                          capture_output=True, text=True, timeout=timeout)
-
-
-def write_stl(path, vertices, faces):
-    """Binary STL, written out plainly."""
-    tri = vertices[faces]
-    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    n /= np.linalg.norm(n, axis=1, keepdims=True)
-    rec = np.zeros(len(faces), dtype=[("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")])
-    rec["n"], rec["v"] = n, tri
-    with open(path, "wb") as fh:
-        fh.write(b"\0" * 80 + struct.pack("<I", len(faces)))
-        fh.write(rec.tobytes())
-
-
-def write_obj(path, vertices, faces):
-    lines = [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in vertices]
-    lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in faces]
-    path.write_text("\n".join(lines) + "\n")
 
 
 @pytest.fixture(scope="module")

@@ -7,7 +7,9 @@ import numpy as np
 import pytest
 
 from addon_helpers import ROOT, evaluated, ext, make_part
-from test_cli import PRESET, run_cli
+from cli_runner import PRESET, run_cli
+from mesh_files import bdf_deck
+from parts import grid_sheet
 
 core = ext("core")
 names = ext("pse_addon.names")
@@ -28,33 +30,6 @@ plate
 2, 2, 5, 6
 3, 2, 6, 3
 """
-
-
-def bdf_deck(vertices, quads, tris):
-    """Nastran small-field deck, written out plainly."""
-    f8 = lambda x: f"{x:<8.3f}"[:8]  # noqa: E731
-    lines = ["BEGIN BULK"]
-    for i, (x, y, z) in enumerate(vertices, 1):
-        lines.append(f"{'GRID':<8}{i:<8}{'':<8}{f8(x)}{f8(y)}{f8(z)}")
-    e = 1
-    for q in quads:
-        lines.append(f"{'CQUAD4':<8}{e:<8}{1:<8}" + "".join(f"{n + 1:<8}" for n in q))
-        e += 1
-    for t in tris:
-        lines.append(f"{'CTRIA3':<8}{e:<8}{1:<8}" + "".join(f"{n + 1:<8}" for n in t))
-        e += 1
-    lines.append("ENDDATA")
-    return "\n".join(lines) + "\n"
-
-
-def grid_sheet(n=12, size=60.0):
-    x, y = np.meshgrid(np.linspace(0, size, n), np.linspace(0, 0.6 * size, n), indexing="ij")
-    z = 2.0 * np.sin(x / size * np.pi)
-    V = np.column_stack([x.ravel(), y.ravel(), z.ravel()])
-    idx = np.arange(n * n).reshape(n, n)
-    quads = np.stack([idx[:-1, :-1], idx[1:, :-1], idx[1:, 1:], idx[:-1, 1:]], axis=-1).reshape(-1, 4)
-    return V, quads[: len(quads) // 2], np.concatenate([quads[len(quads) // 2:][:, [0, 1, 2]],
-                                                         quads[len(quads) // 2:][:, [0, 2, 3]]])
 
 
 def test_cae_decks_import_with_the_right_nodes_and_faces(tmp_path, scene):

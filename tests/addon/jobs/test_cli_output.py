@@ -34,7 +34,7 @@ def test_verbose_shows_blenders_log_and_quiet_keeps_the_result_and_warnings(tmp_
     assert loud.returncode == 0 and "Saved:" in loud.stdout + loud.stderr
     # a part in metres read as mm: the warning stays even with --quiet
     sys.path.insert(0, str(ROOT / "tests" / "addon"))
-    from test_cli import write_stl
+    from mesh_files import write_stl
     from addon_helpers import ext
     part = ext("core").hinge_plate(spacing=8.0)
     write_stl(tmp_path / "m.stl", part.vertices / 1000.0, part.faces)

@@ -143,7 +143,7 @@ def test_the_engine_command_line_keeps_the_same_rules(tmp_path):
     import sys
     import time
     from pathlib import Path
-    root = Path(__file__).resolve().parents[2]
+    root = Path(__file__).resolve().parents[3]
     preset = root / "presets" / "hinge_plate_six_sigma.toml"
 
     def run(*args, **kw):

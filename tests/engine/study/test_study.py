@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 
 from core import StudyConfig, hinge_plate, load_study, run_study
+from parts import t_joint_part
 from core.zones.tolerance import deviations
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 PRESETS = sorted((ROOT / "presets").glob("*.toml"))
 BUNDLE_KEYS = {"vertices", "normals", "tol_lower", "tol_upper", "frame_origin", "frame_axes", "frame_size",
                "counts", "basis", "degrees", "control_points", "radii", "frozen", "displacements", "rho",
@@ -177,24 +178,6 @@ def test_bad_meshes_get_clear_errors(part):
     extra = np.vstack([part.vertices, [[1.0, 1.0, 1.0]]])
     with pytest.raises(ValueError, match="no normal"):
         run_study(cfg, extra, part.faces)
-
-
-def t_joint_part(n=13, fin_rows=5):
-    """A 120 x 60 mm web (z = 0, quads) with a 20 mm fin standing on its middle line x = 60:
-    every fin edge on that line is shared by three faces (two web quads and one fin quad)."""
-    xs, ys = np.linspace(0, 120, n), np.linspace(0, 60, 7)
-    X, Y = np.meshgrid(xs, ys, indexing="ij")
-    web = np.column_stack([X.ravel(), Y.ravel(), np.zeros(X.size)])
-    idx = np.arange(X.size).reshape(X.shape)
-    quads = [[idx[i, j], idx[i + 1, j], idx[i + 1, j + 1], idx[i, j + 1]]
-             for i in range(n - 1) for j in range(len(ys) - 1)]
-    mid = n // 2
-    zs = np.linspace(0, 20, fin_rows)[1:]
-    fin = np.array([[60.0, y, z] for z in zs for y in ys])
-    fidx = np.vstack([idx[mid], len(web) + np.arange(len(fin)).reshape(len(zs), len(ys))])
-    quads += [[fidx[a, j], fidx[a, j + 1], fidx[a + 1, j + 1], fidx[a + 1, j]]
-              for a in range(len(zs)) for j in range(len(ys) - 1)]
-    return np.vstack([web, fin]), np.array(quads)
 
 
 def test_t_joints_run_with_each_face_on_its_own_side_and_a_note():

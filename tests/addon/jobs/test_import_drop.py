@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from addon_helpers import ROOT, ext
-from test_validation import bdf_deck, grid_sheet
+from mesh_files import bdf_deck
+from parts import grid_sheet
 
 core = ext("core")
 

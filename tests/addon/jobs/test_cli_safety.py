@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from addon_helpers import ROOT, ext
-from test_cli import write_obj, write_stl
+from mesh_files import write_obj, write_stl
 
 core = ext("core")
 CLI = ROOT / "pse_addon" / "cli.py"
@@ -223,7 +223,7 @@ def test_a_part_in_metres_read_as_mm_runs_with_a_warning_naming_size_and_unit(wo
 def write_t_joint_deck(path):
     """An Abaqus deck of a web with a flange standing on an interior line (T-joint), S4 shells."""
     sys.path.insert(0, str(ROOT / "tests" / "engine"))
-    from test_study import t_joint_part
+    from parts import t_joint_part
     V, F = t_joint_part()
     lines = ["*HEADING", "T-joint deck", "*NODE"]
     lines += [f"{i + 1}, {x:.6f}, {y:.6f}, {z:.6f}" for i, (x, y, z) in enumerate(V)]

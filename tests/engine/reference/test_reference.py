@@ -12,7 +12,7 @@ from core.geometry.parts import hinge_mate
 from core.reference.datums import best_fit, locators, resolve_points
 from core.reference.measures import ray_gap
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 GAP = ROOT / "presets" / "hinge_plate_gap.toml"
 LOCATORS = tomllib.loads(GAP.read_text())["reference"]["locators"]
 

@@ -18,7 +18,7 @@ from addon_helpers import ROOT, ext, snapshot
 
 core = ext("core")
 cs = ext("pse_addon.properties.config_store")
-EVERY_KEY = ROOT / "tests" / "addon" / "data" / "every_key.toml"
+EVERY_KEY = ROOT / "tests" / "addon" / "support" / "data" / "every_key.toml"
 CLI = ROOT / "pse_addon" / "cli.py"
 
 

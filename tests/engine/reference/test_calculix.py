@@ -9,7 +9,7 @@ import pytest
 from core import StudyConfig, hinge_plate, run_study, vertex_normals
 from core.reference import calculix as cx
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 PRESET = ROOT / "presets" / "hinge_plate_restrained.toml"
 
 

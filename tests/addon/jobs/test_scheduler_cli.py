@@ -11,7 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from test_cli import PRESET, run_cli, write_stl
+from cli_runner import PRESET, run_cli
+from mesh_files import write_stl
 from addon_helpers import ext
 
 pytest.importorskip("distributed")

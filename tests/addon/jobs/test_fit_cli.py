@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from addon_helpers import ext
-from test_export import cli, PRESET
+from cli_runner import PRESET
+from cli_runner import run_cli as cli
 
 # The command line and the engine only: run on the main Blender (make test skips it on the LTS runs).
 pytestmark = pytest.mark.main_blender_only

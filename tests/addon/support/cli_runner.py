@@ -1,0 +1,17 @@
+"""The command line run as a user runs it: a subprocess with the bpy module."""
+
+import os
+import subprocess
+import sys
+
+from blender_env import ROOT
+
+CLI = ROOT / "pse_addon" / "cli.py"
+PRESET = ROOT / "presets" / "hinge_plate_six_sigma.toml"
+
+
+def run_cli(*args, cwd, timeout=600):
+    """``pse_addon/cli.py ARGS`` in ``cwd``, in a Blender user folder of its own."""
+    env = {k: v for k, v in os.environ.items() if k != "BLENDER_USER_RESOURCES"}
+    return subprocess.run([sys.executable, str(CLI), *map(str, args)], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=timeout)
