@@ -12,7 +12,6 @@ rows, no early end of a round, no columns held at their caps): the log-volumes m
 """
 
 import time
-from contextlib import contextmanager
 
 import numpy as np
 
@@ -21,18 +20,6 @@ from core import Envelope, hinge_plate, solve_radii, vertex_normals
 from core.zones import solvers as zone_solvers
 from core.runtime.budget import estimate_study
 
-
-
-@contextmanager
-def previous_strategy():
-    saved = {k: getattr(zone_solvers, k) for k in zone_solvers.PREVIOUS_STRATEGY}
-    try:
-        for k, v in zone_solvers.PREVIOUS_STRATEGY.items():
-            setattr(zone_solvers, k, v)
-        yield
-    finally:
-        for k, v in saved.items():
-            setattr(zone_solvers, k, v)
 
 
 def main():
@@ -48,8 +35,7 @@ def main():
             res = solve_radii(env, pts, normals, 1.0, mode=mode, max_radius=10.0)
             total = time.perf_counter() - t0
             t0 = time.perf_counter()
-            with previous_strategy():
-                before = solve_radii(env, pts, normals, 1.0, mode=mode, max_radius=10.0)
+            before = solve_radii(env, pts, normals, 1.0, mode=mode, max_radius=10.0, strategy=zone_solvers.PLAIN)
             t_before = time.perf_counter() - t0
             out["cases"].append({
                 "g": env.g, "mode": mode, "seconds": total, "weights_floor_s": t_w,
@@ -60,11 +46,11 @@ def main():
                 "max_utilization": float(np.nanmax(res.utilization)), "status": res.status,
                 "radius_min": float(res.radii.min()), "radius_max": float(res.radii.max()),
                 "log_volume": res.objective_value,
-                "previous_strategy_log_volume": before.objective_value,
+                "plain_strategy_log_volume": before.objective_value,
                 "log_volume_difference": abs(res.objective_value - before.objective_value),
                 "log_volume_tolerance": 1e-6,
-                "previous_strategy_s": t_before, "previous_strategy_rounds": before.rounds,
-                "previous_strategy_ipm_iterations": before.iterations,
+                "plain_strategy_s": t_before, "plain_strategy_rounds": before.rounds,
+                "plain_strategy_ipm_iterations": before.iterations,
                 "budget_estimate_s": estimate_study(len(pts), counts, mode).seconds,
                 "estimate_over_measured": estimate_study(len(pts), counts, mode).seconds / (total + t_w),
             })

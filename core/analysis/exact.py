@@ -20,7 +20,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy import stats
 
-from ..zones.solvers import _correlated_quadratic
+from ..zones.solvers import correlated_quadratic
 
 __all__ = ["applies", "gaussian_statistics", "binomial_check"]
 
@@ -60,7 +60,7 @@ def gaussian_statistics(W, normals, points, limits, sigma, correlation=None, ref
             sq = rows**2 if rows.ndim == 2 else np.sum(rows**2, axis=2)
             var[lo:hi] = sq @ sigma**2
         else:
-            var[lo:hi] = _correlated_quadratic(rows, np.asarray(sigma, dtype=float), correlation)
+            var[lo:hi] = correlated_quadratic(rows, np.asarray(sigma, dtype=float), correlation)
     std = np.sqrt(np.maximum(var, 0.0))
     req = limits.required
     with np.errstate(divide="ignore", invalid="ignore"):

@@ -35,7 +35,8 @@ import scipy.sparse as sp
 from scipy import stats
 
 from .tolerance import Tolerance, unit_normals
-from .solvers import _correlated, _correlated_quadratic, _dense, _matvec, _max_min, _max_volume, _uniform
+from . import solvers
+from .solvers import dense, matvec
 
 __all__ = ["solve_radii", "RadiiResult", "eta_table", "resolve_frozen", "PSEWarning",
            "MODES", "OBJECTIVES"]
@@ -190,7 +191,8 @@ def resolve_frozen(frozen, counts) -> np.ndarray:
 
 def solve_radii(envelope, points, normals, tolerance, mode="worst_case", eta=3.0,
                 objective="max_volume", frozen=None, max_radius=None, sample_points=None,
-                weights=None, correlation=None, progress=None, reference=None) -> RadiiResult:
+                weights=None, correlation=None, progress=None, reference=None,
+                strategy=solvers.DEFAULT) -> RadiiResult:
     """Largest influence zones that keep the part within tolerance.
 
     Parameters
@@ -230,6 +232,9 @@ def solve_radii(envelope, points, normals, tolerance, mode="worst_case", eta=3.0
     progress : callable(detail: str), optional
         Called at every constraint round and Newton step of the solver
         (e.g. ``"round 2: 310 constraints, Newton step 14"``).
+    strategy : core.zones.solvers.Strategy, optional
+        How the log-volume solver generates its rows and columns (the same optimum whatever it is;
+        the default is the fastest measured).
 
     Returns
     -------
@@ -242,6 +247,66 @@ def solve_radii(envelope, points, normals, tolerance, mode="worst_case", eta=3.0
         zero-length normals, shape mismatches, all control points frozen.
     """
     t0 = time.perf_counter()
+    p = _checked_problem(envelope, points, normals, tolerance, mode, eta, objective, frozen, max_radius,
+                         sample_points, weights, correlation, reference)
+    G, x, uninfluenced, messages = _constraints(envelope, p)
+    active = ~(G.column_max <= 0)
+    info = {"iterations": 0, "rounds": 0, "n_constraints": 0, "kkt": 0.0, "status": "optimal",
+            "lam_rows": np.zeros(0, dtype=np.int64), "lam": np.zeros(0)}
+    if np.any(active):
+        G = G.restrict(active)
+        cap = np.full(G.shape[1], np.inf if p.max_radius is None else p.max_radius ** p.power)
+        solver = {"uniform": solvers.uniform, "max_min": solvers.max_min, "max_volume": solvers.max_volume}[objective]
+        x[active], info = solver(G, cap, report=progress, strategy=strategy)
+    C = _correlation(correlation, p, objective) if correlation is not None and mode == "statistical" else None
+    if C is not None:
+        x[active], info = _solve_correlated(p, C, x, active, objective, progress)
+    radii, capped = _radii_of(p, x, uninfluenced)
+    util, slack = _utilization(p, radii, C, messages)
+    if C is not None:
+        binding = _binding_by_utilization(p.W, radii, util, p.frozen)
+    elif np.any(active):
+        binding = _binding(G, x[active], p.rows, info, p.free[active], p.g)
+    else:
+        binding = [np.zeros(0, dtype=np.int64) for _ in range(p.g)]
+    obj = float(np.sum(np.log(radii[p.free]))) if np.all(radii[p.free] > 0) else -np.inf
+    return RadiiResult(radii, mode, objective, p.eta, p.frozen, capped, uninfluenced, binding, obj,
+                       info["status"], slack, util, info["kkt"], info["iterations"], info["rounds"],
+                       info["n_constraints"], messages, time.perf_counter() - t0)
+
+
+@dataclass
+class _Problem:
+    """The checked inputs of :func:`solve_radii`, and what its stages share."""
+
+    points: np.ndarray          # (V, 3) mm
+    normals: np.ndarray         # (V, 3) unit
+    limits: object              # core.zones.tolerance.Limits
+    eta: float
+    frozen: np.ndarray          # (g,) bool
+    max_radius: float | None
+    W: object                   # (V, g) weights, or B = |a_sJ| for a linear reference
+    A3: np.ndarray | None       # (V, g, 3) a_sJ, for correlated statistical zones with a reference
+    rows: np.ndarray            # the sample rows
+    power: int                  # 1: x = r (worst case); 2: x = r^2 (statistical)
+    Wp: object = None           # W ** power over every row (set by _constraints)
+
+    @property
+    def g(self) -> int:
+        return self.W.shape[1]
+
+    @property
+    def free(self) -> np.ndarray:
+        return np.flatnonzero(~self.frozen)
+
+    @property
+    def all_rows(self) -> bool:
+        return len(self.rows) == len(self.points)
+
+
+def _checked_problem(envelope, points, normals, tolerance, mode, eta, objective, frozen, max_radius,
+                     sample_points, weights, correlation, reference) -> _Problem:
+    """The inputs checked and resolved (ValueError naming the first bad one)."""
     if mode not in MODES:
         raise ValueError(f"unknown mode {mode!r}; valid: {', '.join(MODES)}")
     if objective not in OBJECTIVES:
@@ -255,7 +320,6 @@ def solve_radii(envelope, points, normals, tolerance, mode="worst_case", eta=3.0
     V, g = len(pts), envelope.g
     N = unit_normals(normals, V)
     limits = Tolerance.coerce(tolerance).resolve(V)
-    t = limits.t
     frozen_mask = resolve_frozen(frozen, envelope.counts)
     if frozen_mask.all():
         raise ValueError("all control points are frozen: nothing may move, so there is no zone to compute")
@@ -272,85 +336,84 @@ def solve_radii(envelope, points, normals, tolerance, mode="worst_case", eta=3.0
         if correlation is not None and mode == "statistical":
             A3 = reference.rows(W, N, pts)                 # (V, g, 3): the correlated form needs a_sJ
         W = reference.magnitudes(W, N, pts)                # B_sJ = |a_sJ| in place of W_sJ
+    return _Problem(pts, N, limits, eta, frozen_mask, max_radius, W, A3, rows, 1 if mode == "worst_case" else 2)
 
-    free = np.flatnonzero(~frozen_mask)
-    # Constraints G x <= 1 with x = r (worst case) or r^2 (statistical), over
-    # the sample rows and the free columns; G is never copied in full.
-    power = 1 if mode == "worst_case" else 2
-    Wp = _power(W, power)
-    all_rows = len(rows) == V
-    G = _Constraints(Wp if all_rows else Wp[rows], 1.0 / t[rows] ** power, free)
+
+def _constraints(envelope, p: _Problem):
+    """Constraints ``G x <= 1`` with x = r (worst case) or r^2 (statistical), over the sample rows
+    and the free columns (G is never copied in full); the start ``x`` (the uninfluenced columns at
+    their cap), the uninfluenced control points (g,) and the messages so far."""
+    t = p.limits.t
+    Wp = p.Wp = _power(p.W, p.power)
+    free = p.free
+    G = Constraints(Wp if p.all_rows else Wp[p.rows], 1.0 / t[p.rows] ** p.power, free)
     no_inf = G.column_max <= 0
     messages = []
-    uninfluenced = np.zeros(g, dtype=bool)
-    cap_value = max_radius if max_radius is not None else UNINFLUENCED_CAP_FACTOR * float(t[limits.required].max())
+    uninfluenced = np.zeros(p.g, dtype=bool)
+    cap_value = p.max_radius if p.max_radius is not None else UNINFLUENCED_CAP_FACTOR * float(t[p.limits.required].max())
     if np.any(no_inf):
         uninfluenced[free[no_inf]] = True
         ijk = [tuple(int(a) for a in envelope.ijk(J)) for J in free[no_inf]]
         msg = (f"{int(no_inf.sum())} control points influence no sample point and were capped at "
                f"{cap_value:g} mm: {ijk[:8]}{' ...' if len(ijk) > 8 else ''}")
         messages.append(msg)
-        warnings.warn(msg, PSEWarning, stacklevel=2)
+        warnings.warn(msg, PSEWarning, stacklevel=3)
     x = np.zeros(len(free))
-    x[no_inf] = cap_value ** power
-    info = {"iterations": 0, "rounds": 0, "n_constraints": 0, "kkt": 0.0, "status": "optimal",
-            "lam_rows": np.zeros(0, dtype=np.int64), "lam": np.zeros(0)}
-    active = ~no_inf
-    if np.any(active):
-        G = G.restrict(active)
-        cap = np.full(G.shape[1], np.inf if max_radius is None else max_radius ** power)
-        solver = {"uniform": _uniform, "max_min": _max_min, "max_volume": _max_volume}[objective]
-        x[active], info = solver(G, cap, report=progress)
-    correlated = correlation is not None and mode == "statistical"
-    if correlated:
-        C = np.asarray(correlation, dtype=float)
-        if C.shape != (g, g):
-            raise ValueError(f"correlation must have shape ({g}, {g}), got {C.shape}")
-        if objective == "max_min":
-            raise ValueError("objective 'max_min' is not available with a spatial correlation; "
-                             "use 'max_volume' or 'uniform'")
-        cols = free[active]
-        Wc = _dense(_columns_of(W, cols)) if A3 is None else A3[:, cols, :]
-        Wc = Wc if all_rows else Wc[rows]
-        r_cap = np.full(len(cols), np.inf if max_radius is None else max_radius)
-        r_act, info = _correlated(Wc, t[rows], C[np.ix_(cols, cols)], r_cap, np.sqrt(x[active]), objective,
-                                  report=progress)
-        x[active] = r_act**2
-    radii = np.zeros(g)
-    radii[free] = x ** (1.0 / power)
-    capped = np.zeros(g, dtype=bool)
-    if max_radius is not None:
-        capped[free] = radii[free] >= max_radius * (1 - 1e-9)
-        radii = np.minimum(radii, max_radius)
-    capped |= uninfluenced
+    x[no_inf] = cap_value ** p.power
+    return G, x, uninfluenced, messages
 
-    # Utilization at every point (not only the sampled ones).
-    if correlated:
-        dev = np.sqrt(_correlated_quadratic(W if A3 is None else A3, radii, C))
+
+def _correlation(correlation, p: _Problem, objective: str) -> np.ndarray:
+    C = np.asarray(correlation, dtype=float)
+    if C.shape != (p.g, p.g):
+        raise ValueError(f"correlation must have shape ({p.g}, {p.g}), got {C.shape}")
+    if objective == "max_min":
+        raise ValueError("objective 'max_min' is not available with a spatial correlation; "
+                         "use 'max_volume' or 'uniform'")
+    return C
+
+
+def _solve_correlated(p: _Problem, C, x, active, objective, progress):
+    """Statistical zones under a spatial correlation, started from the independent solution."""
+    cols = p.free[active]
+    Wc = dense(_columns_of(p.W, cols)) if p.A3 is None else p.A3[:, cols, :]
+    Wc = Wc if p.all_rows else Wc[p.rows]
+    r_cap = np.full(len(cols), np.inf if p.max_radius is None else p.max_radius)
+    r_act, info = solvers.correlated(Wc, p.limits.t[p.rows], C[np.ix_(cols, cols)], r_cap, np.sqrt(x[active]),
+                                     objective, report=progress)
+    return r_act**2, info
+
+
+def _radii_of(p: _Problem, x, uninfluenced):
+    """The radii (g,) mm from the solution x, and which are at their cap (g,) bool."""
+    radii = np.zeros(p.g)
+    radii[p.free] = x ** (1.0 / p.power)
+    capped = np.zeros(p.g, dtype=bool)
+    if p.max_radius is not None:
+        capped[p.free] = radii[p.free] >= p.max_radius * (1 - 1e-9)
+        radii = np.minimum(radii, p.max_radius)
+    return radii, capped | uninfluenced
+
+
+def _utilization(p: _Problem, radii, C, messages):
+    """Utilization and slack at every point (V,), not only the sampled ones (NaN where nothing is
+    required); a message where an unsampled point is over its limit."""
+    if C is not None:
+        dev = np.sqrt(solvers.correlated_quadratic(p.W if p.A3 is None else p.A3, radii, C))
     else:
-        Wp_all = Wp if all_rows or power == 1 else _power(W, power)
-        dev = _matvec(Wp_all, radii ** power) ** (1.0 / power)
+        dev = matvec(p.Wp, radii ** p.power) ** (1.0 / p.power)
+    t, required = p.limits.t, p.limits.required
     with np.errstate(divide="ignore", invalid="ignore"):
-        util = np.where(limits.required, dev / t, np.nan)
-    slack = np.where(limits.required, t - dev, np.nan)
+        util = np.where(required, dev / t, np.nan)
+    slack = np.where(required, t - dev, np.nan)
     worst_unsampled = np.nanmax(util)
     if worst_unsampled > 1 + 1e-9:
         messages.append(f"sampled constraints hold, but the utilization reaches {worst_unsampled:.4f} "
                         "at points that were not sampled; use more sample points")
-
-    if correlated:
-        binding = _binding_by_utilization(W, radii, util, frozen_mask)
-    elif np.any(active):
-        binding = _binding(G, x[active], rows, info, free[active], g)
-    else:
-        binding = [np.zeros(0, dtype=np.int64) for _ in range(g)]
-    obj = float(np.sum(np.log(radii[free]))) if np.all(radii[free] > 0) else -np.inf
-    return RadiiResult(radii, mode, objective, eta, frozen_mask, capped, uninfluenced, binding, obj,
-                       info["status"], slack, util, info["kkt"], info["iterations"], info["rounds"],
-                       info["n_constraints"], messages, time.perf_counter() - t0)
+    return util, slack
 
 
-class _Constraints:
+class Constraints:
     """The scaled constraint matrix ``G = diag(scale) M[:, cols]`` as an operator.
 
     ``M`` (m, g) is W or W o W over the sample rows (dense or sparse). Only
@@ -374,8 +437,8 @@ class _Constraints:
     def column_argmax(self):
         return self._colargmax[self.cols]
 
-    def restrict(self, mask) -> "_Constraints":
-        out = object.__new__(_Constraints)
+    def restrict(self, mask) -> "Constraints":
+        out = object.__new__(Constraints)
         out.M, out.scale, out.g = self.M, self.scale, self.g
         out.cols = self.cols[mask]
         out._colmax, out._colargmax = self._colmax, self._colargmax
@@ -384,10 +447,10 @@ class _Constraints:
     def matvec(self, x) -> np.ndarray:
         full = np.zeros(self.g)
         full[self.cols] = x
-        return _matvec(self.M, full) * self.scale
+        return matvec(self.M, full) * self.scale
 
     def rows(self, idx) -> np.ndarray:
-        return _dense(self.M[idx])[:, self.cols] * self.scale[idx, None]
+        return dense(self.M[idx])[:, self.cols] * self.scale[idx, None]
 
 
 def _binding_by_utilization(W, radii, util, frozen, top=5):
@@ -397,7 +460,7 @@ def _binding_by_utilization(W, radii, util, frozen, top=5):
     active = np.flatnonzero(np.nan_to_num(util, nan=0.0) >= 1 - 1e-6)
     if not len(active):
         return binding
-    Wa = _dense(W[active]) * radii
+    Wa = dense(W[active]) * radii
     for J in np.flatnonzero(~frozen):
         nz = np.flatnonzero(Wa[:, J] > 0)
         binding[J] = active[nz[np.argsort(-Wa[nz, J], kind="stable")][:top]]
@@ -441,7 +504,7 @@ def _column_max_argmax(M, scale, chunk=1024):
     best = np.zeros(g)
     arg = np.zeros(g, dtype=np.int64)
     for lo in range(0, m, chunk):
-        block = _dense(M[lo:lo + chunk]) * scale[lo:lo + chunk, None]
+        block = dense(M[lo:lo + chunk]) * scale[lo:lo + chunk, None]
         i = np.argmax(block, axis=0)
         v = block[i, np.arange(g)]
         better = v > best

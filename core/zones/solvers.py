@@ -1,20 +1,22 @@
 """The convex programs behind :func:`core.zones.radii.solve_radii`.
 
 All solve ``maximize objective(x)  s.t.  G x <= 1, x <= cap`` over a
-constraint operator ``G`` (``core.zones.radii._Constraints``: rows formed on
+constraint operator ``G`` (:class:`core.zones.radii.Constraints`: rows formed on
 demand) with constraint generation:
 
-* :func:`_uniform` — one radius, closed form;
-* :func:`_max_volume` — ``max sum log x`` by a primal-dual interior point
-  method (:func:`_ipm_log`);
-* :func:`_max_min` — ``max min x`` then ``max sum x`` (HiGHS linear programs);
-* :func:`_correlated` — statistical zones with spatially correlated moves,
+* :func:`uniform` — one radius, closed form;
+* :func:`max_volume` — ``max sum log x`` by a primal-dual interior point
+  method (:func:`ipm_log`), its rows and columns generated as a :class:`Strategy` says;
+* :func:`max_min` — ``max min x`` then ``max sum x`` (HiGHS linear programs);
+* :func:`correlated` — statistical zones with spatially correlated moves,
   ``||W_s o r||_C <= t_s``, by Kelley cutting planes over the interior point method.
 
 Each takes ``report(detail: str)`` for progress and returns ``(x, info)``.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg as sla
@@ -24,57 +26,74 @@ from scipy.optimize import linprog
 #: Relative violation below which a constraint counts as satisfied during
 #: constraint generation; the final radii are scaled to satisfy every
 #: constraint exactly.
-_VIOLATION = 1e-9
-
-#: Working-set rows with a utilization below this are dropped between rounds.
-_PRUNE_BELOW = 0.99
-
-#: Rows outside the working set at or above this utilization (but not violated) join it with the
-#: violated ones: they are the next to bind, and each round they would otherwise cost is a whole
-#: interior point solve.
-_NEAR_ACTIVE = 0.99
-
-#: The first working set of the log-volume solver: an even subsample of this many rows per column
-#: (with the largest row sums and each column's most influenced row). Small, because every row of it
-#: is in every Newton step of the first round; the rounds after it add what binds.
-_SPREAD_MAX_VOLUME = 2
-
-#: Restarting the interior point after a round: the last solution shrunk by this fraction (strictly
-#: feasible for the rows added) with the last multipliers, centred at this complementarity.
-_WARM_START = True
-_WARM_SHRINK = 1e-3
-_WARM_MU = 1e-5
-
-#: Duality gap per variable below which a constraint-generation round may stop as soon as its iterate
-#: violates rows outside the working set by more than ``_EARLY_VIOLATION``.
-_EARLY_GAP = 1e-4
-_EARLY_VIOLATION = 1e-3
-
-#: Columns within this fraction of their cap after a round are held there in the next ones (their
-#: multipliers are checked: a held column comes down when ``(1/cap - G^T lam) cap < -_RELEASE``).
-_HOLD_COLUMNS = True
-_AT_CAP = 1e-4
-_RELEASE = 1e-9
-
-#: Holding columns is given up for a round when it leaves a working row less room than this.
-_HELD_ROOM = 0.05
-
-#: Columns held from the first round: those whose cap times their largest entry is below this.
-_HOLD_FIRST = 0.01
-
-#: The constraint-generation strategy of before issue 17 (8 rows per column first, pruning below 0.9,
-#: cold restarts, no near-active rows, no early end of a round, no held columns), as settings of
-#: this module: ``bench_zones`` and the tests solve with it to check the optimum is unchanged.
-PREVIOUS_STRATEGY = {"_SPREAD_MAX_VOLUME": 8, "_PRUNE_BELOW": 0.9, "_NEAR_ACTIVE": np.inf,
-                     "_WARM_START": False, "_EARLY_GAP": 0.0, "_HOLD_COLUMNS": False}
+VIOLATION = 1e-9
 
 #: Rows whose Newton weight ``lam / s`` is below this fraction of the largest are left out of the
 #: Newton matrix (they add nothing at double precision). Much larger values make the directions
 #: inexact enough to stall the method.
-_LIVE_W = 1e-12
+LIVE_WEIGHT = 1e-12
 
 
-def _uniform(G, cap, report=None):
+@dataclass(frozen=True)
+class Strategy:
+    """How the log-volume solver generates its constraints and columns (it reaches the same optimum
+    whatever the strategy; the defaults are the fastest measured). Passed in, never set on the module.
+
+    Attributes
+    ----------
+    prune_below : float
+        Working-set rows with a utilization below this are dropped between rounds.
+    near_active : float
+        Rows outside the working set at or above this utilization (but not violated) join it with
+        the violated ones: they are the next to bind, and each round they would otherwise cost is a
+        whole interior point solve.
+    spread : int
+        The first working set: an even subsample of this many rows per column (with the largest row
+        sums and each column's most influenced row). Small, because every row of it is in every
+        Newton step of the first round; the rounds after it add what binds.
+    warm_start : bool
+        Restart the interior point after a round from the last solution shrunk by ``warm_shrink``
+        (strictly feasible for the rows added) with the last multipliers, centred at ``warm_mu``.
+    warm_shrink, warm_mu : float
+    early_gap, early_violation : float
+        Duality gap per variable below which a round may stop as soon as its iterate violates rows
+        outside the working set by more than ``early_violation`` (0: rounds are never ended early).
+    hold_columns : bool
+        Columns within ``at_cap`` of their cap after a round are held there in the next ones (a held
+        column comes down when ``(1/cap - G^T lam) cap < -release``).
+    at_cap, release : float
+    held_room : float
+        Holding columns is given up for a round when it leaves a working row less room than this.
+    hold_first : float
+        Columns held from the first round: those whose cap times their largest entry is below this.
+    """
+
+    prune_below: float = 0.99
+    near_active: float = 0.99
+    spread: int = 2
+    warm_start: bool = True
+    warm_shrink: float = 1e-3
+    warm_mu: float = 1e-5
+    early_gap: float = 1e-4
+    early_violation: float = 1e-3
+    hold_columns: bool = True
+    at_cap: float = 1e-4
+    release: float = 1e-9
+    held_room: float = 0.05
+    hold_first: float = 0.01
+
+
+#: The fastest measured strategy (the default of :func:`core.zones.radii.solve_radii`).
+DEFAULT = Strategy()
+
+#: A plain constraint generation (8 rows per column first, pruning below 0.9, cold restarts, no
+#: near-active rows, no early end of a round, no held columns): ``bench_zones`` and the tests solve
+#: with it to check that the default strategy reaches the same optimum, faster.
+PLAIN = Strategy(spread=8, prune_below=0.9, near_active=np.inf, warm_start=False, early_gap=0.0,
+                 hold_columns=False)
+
+
+def uniform(G, cap, report=None, strategy=DEFAULT):
     """One radius: x = 1 / max row sum (limited by the caps)."""
     rowsum = G.matvec(np.ones(G.shape[1]))
     s = int(np.argmax(rowsum))
@@ -84,7 +103,7 @@ def _uniform(G, cap, report=None):
     return x, info
 
 
-def _max_volume(G, cap, tol=1e-10, max_rounds=60, report=None):
+def max_volume(G, cap, tol=1e-10, max_rounds=60, report=None, strategy=DEFAULT):
     """maximize sum log x  s.t.  G x <= 1, x <= cap  (constraint generation + IPM).
 
     Rows are generated (the working set grows by the violated and near-active rows, loses the slack
@@ -92,26 +111,11 @@ def _max_volume(G, cap, tol=1e-10, max_rounds=60, report=None):
     the Newton systems (at g = 1000 a third to two thirds of them), until their multiplier
     ``1 / cap_j - (G^T lam)_j`` says one should come down. The answer satisfies the full problem's
     KKT conditions: every row within 1e-9, every held column with a non-negative multiplier.
+    ``strategy`` (:class:`Strategy`) says how the rows and columns are generated.
     """
-    m, n = G.shape
-    rows = _initial_rows(G, spread=_SPREAD_MAX_VOLUME)
-    rowsum = G.matvec(np.ones(n))
-    x0 = np.minimum(np.full(n, 0.5 / rowsum.max()), 0.5 * cap)
-    held = np.zeros(n, dtype=bool)
-    Gn = None
-    if _HOLD_COLUMNS and _HOLD_FIRST > 0:
-        # Columns that at their cap take little of any row's room most likely end there: held from
-        # the first round on (their multipliers decide, as for any held column).
-        held = np.asarray(G.column_max) * cap < _HOLD_FIRST
-        Gn = G.rows(rows)
-        room = 1.0 - Gn[:, held] @ cap[held]
-        if held.any() and room.min() > _HELD_ROOM:
-            free = ~held
-            x0[held] = cap[held]
-            x0[free] = np.minimum(0.5 * room.min() / max(float((Gn[:, free] @ np.ones(free.sum())).max()), 1e-300),
-                                  0.5 * cap[free])
-        else:
-            held[:] = False
+    n = G.shape[1]
+    rows = _initial_rows(G, spread=strategy.spread)
+    x0, held, Gn = _first_start(G, cap, rows, strategy)
     lam0 = None
     total_it = 0
     status = f"stopped after {max_rounds} constraint rounds (feasible after scaling)"
@@ -121,48 +125,83 @@ def _max_volume(G, cap, tol=1e-10, max_rounds=60, report=None):
             f"round {r}: {m} constraints, {int((~held).sum())} free columns, Newton step {k}"))
         Gs = G.rows(solved) if Gn is None else Gn
         x, lam, it, kkt = _round_with_held_columns(
-            Gs, cap, x0, held, tol, step, lam0, leaves=lambda x: G.matvec(x).max() > 1 + _EARLY_VIOLATION)
+            Gs, cap, x0, held, tol, step, lam0, leaves=lambda x: G.matvec(x).max() > 1 + strategy.early_violation,
+            strategy=strategy)
         total_it += it
         u = G.matvec(x)
-        over = np.setdiff1d(np.flatnonzero(u > 1 + _VIOLATION), solved)
+        over = np.setdiff1d(np.flatnonzero(u > 1 + VIOLATION), solved)
         # A held column whose cap no longer pushes (negative multiplier) must come down.
-        release = held & ((1.0 / cap - Gs.T @ lam) * cap < -_RELEASE)
+        release = held & ((1.0 / cap - Gs.T @ lam) * cap < -strategy.release)
         if len(over) == 0 and not release.any():
             status = "optimal"
             break
         if len(over):
-            # Drop rows far from active (they cost Newton time and cannot bind soon); add the
-            # violated ones and the unviolated ones about to bind.
-            near = np.setdiff1d(np.flatnonzero(u >= _NEAR_ACTIVE), solved)
-            near = near[np.argsort(-u[near], kind="stable")[: 2 * n]]
-            rows = np.union1d(solved[u[solved] > _PRUNE_BELOW],
-                              np.union1d(_most_violated(G, u, over, n), near))
-        x0 = x.copy()
-        x0[release] *= 1 - _WARM_SHRINK
-        held = (held & ~release) | (_HOLD_COLUMNS & ~held & (x >= cap * (1 - _AT_CAP)))
-        Gn = G.rows(rows)
-        room = 1.0 - Gn[:, held] @ cap[held]
-        if held.any() and room.min() <= _HELD_ROOM:
-            held[:] = False          # the held columns would leave a new row no room: free them all
-            room = np.ones(len(rows))
-        x0[held] = cap[held]
-        # Strictly feasible for the next working set: the free columns scaled into the room left.
-        free = ~held
-        scale = (1 - _WARM_SHRINK) * min(1.0, float(np.min(room / np.maximum(Gn[:, free] @ x0[free], 1e-300))))
-        if _WARM_START:
-            lam_all = np.zeros(m)
-            lam_all[solved] = lam
-            lam0 = lam_all[rows]
-            x0[free] *= scale
-        else:
-            lam0 = None
-            x0[free] *= min(scale, 0.9)
+            rows = _next_rows(G, u, over, solved, n, strategy)
+        x0, held, Gn, lam0 = _next_start(G, cap, x, lam, solved, rows, held, release, strategy)
     x = x / max(1.0, float(u.max()))
     return x, {"iterations": total_it, "rounds": rnd, "n_constraints": len(solved), "kkt": kkt,
                "status": status, "lam_rows": solved, "lam": lam}
 
 
-def _round_with_held_columns(Gs, cap, x0, held, tol, report, lam0, leaves):
+def _first_start(G, cap, rows, strategy):
+    """The first round's strictly feasible start ``x0``, its held columns and their working rows
+    (None when nothing is held from the start)."""
+    n = G.shape[1]
+    rowsum = G.matvec(np.ones(n))
+    x0 = np.minimum(np.full(n, 0.5 / rowsum.max()), 0.5 * cap)
+    held = np.zeros(n, dtype=bool)
+    Gn = None
+    if strategy.hold_columns and strategy.hold_first > 0:
+        # Columns that at their cap take little of any row's room most likely end there: held from
+        # the first round on (their multipliers decide, as for any held column).
+        held = np.asarray(G.column_max) * cap < strategy.hold_first
+        Gn = G.rows(rows)
+        room = 1.0 - Gn[:, held] @ cap[held]
+        if held.any() and room.min() > strategy.held_room:
+            free = ~held
+            x0[held] = cap[held]
+            x0[free] = np.minimum(0.5 * room.min() / max(float((Gn[:, free] @ np.ones(free.sum())).max()), 1e-300),
+                                  0.5 * cap[free])
+        else:
+            held[:] = False
+    return x0, held, Gn
+
+
+def _next_rows(G, u, over, solved, n, strategy):
+    """The next working set: drop rows far from active (they cost Newton time and cannot bind soon);
+    add the violated ones and the unviolated ones about to bind."""
+    near = np.setdiff1d(np.flatnonzero(u >= strategy.near_active), solved)
+    near = near[np.argsort(-u[near], kind="stable")[: 2 * n]]
+    return np.union1d(solved[u[solved] > strategy.prune_below], np.union1d(_most_violated(G, u, over, n), near))
+
+
+def _next_start(G, cap, x, lam, solved, rows, held, release, strategy):
+    """The next round's start: ``(x0, held, working rows, lam0)``, strictly feasible for ``rows``
+    with the columns at their caps held (all freed when they would leave a row no room)."""
+    x0 = x.copy()
+    x0[release] *= 1 - strategy.warm_shrink
+    held = (held & ~release) | (strategy.hold_columns & ~held & (x >= cap * (1 - strategy.at_cap)))
+    Gn = G.rows(rows)
+    room = 1.0 - Gn[:, held] @ cap[held]
+    if held.any() and room.min() <= strategy.held_room:
+        held[:] = False          # the held columns would leave a new row no room: free them all
+        room = np.ones(len(rows))
+    x0[held] = cap[held]
+    # Strictly feasible for the next working set: the free columns scaled into the room left.
+    free = ~held
+    scale = (1 - strategy.warm_shrink) * min(1.0, float(np.min(room / np.maximum(Gn[:, free] @ x0[free], 1e-300))))
+    if strategy.warm_start:
+        lam_all = np.zeros(G.shape[0])
+        lam_all[solved] = lam
+        lam0 = lam_all[rows]
+        x0[free] *= scale
+    else:
+        lam0 = None
+        x0[free] *= min(scale, 0.9)
+    return x0, held, Gn, lam0
+
+
+def _round_with_held_columns(Gs, cap, x0, held, tol, report, lam0, leaves, strategy=DEFAULT):
     """One interior point solve over the working rows ``Gs`` with the ``held`` columns at their caps.
 
     The free columns see ``Gs[:, free] x_f <= 1 - Gs[:, held] cap_held``, each row divided by its
@@ -170,7 +209,7 @@ def _round_with_held_columns(Gs, cap, x0, held, tol, report, lam0, leaves):
     x, the row multipliers in the original scaling, the Newton steps and the KKT residual.
     """
     if not held.any():
-        x, lam, nu, it, kkt = _ipm_log(Gs, cap, x0, tol, report=report, lam0=lam0, leaves=leaves)
+        x, lam, nu, it, kkt = ipm_log(Gs, cap, x0, tol, report=report, lam0=lam0, leaves=leaves, strategy=strategy)
         return x, lam, it, kkt
     free = ~held
     room = 1.0 - Gs[:, held] @ cap[held]
@@ -180,20 +219,21 @@ def _round_with_held_columns(Gs, cap, x0, held, tol, report, lam0, leaves):
         x[free] = xf
         return x
 
-    xf, lam_r, nu, it, kkt = _ipm_log(Gs[:, free] / room[:, None], cap[free], x0[free], tol, report=report,
-                                      lam0=None if lam0 is None else lam0 * room,
-                                      leaves=lambda xf: leaves(full(xf)))
+    xf, lam_r, nu, it, kkt = ipm_log(Gs[:, free] / room[:, None], cap[free], x0[free], tol, report=report,
+                                     lam0=None if lam0 is None else lam0 * room,
+                                     leaves=lambda xf: leaves(full(xf)), strategy=strategy)
     return full(xf).copy(), lam_r / room, it, kkt
 
 
-def _ipm_log(G, cap, x0, tol, max_iter=300, report=None, lam0=None, leaves=None):
+def ipm_log(G, cap, x0, tol, max_iter=300, report=None, lam0=None, leaves=None, strategy=DEFAULT):
     """Primal-dual interior point for: min -sum log x  s.t.  G x <= 1, x <= cap.
 
     Starts from a strictly feasible x0 and stays primal feasible; ``lam0`` (per row of G), the
-    multipliers of a neighbouring problem, starts it warm (near the end of the central path).
-    ``leaves(x) -> bool``, asked once the duality gap is below ``_EARLY_GAP`` per variable (and
-    again at each further hundredfold drop), ends the solve early when the iterate already leaves a
-    wider problem (constraint generation: this round's optimum would not be the answer anyway).
+    multipliers of a neighbouring problem, starts it warm (near the end of the central path, at
+    ``strategy.warm_mu``). ``leaves(x) -> bool``, asked once the duality gap is below
+    ``strategy.early_gap`` per variable (and again at each further hundredfold drop), ends the solve
+    early when the iterate already leaves a wider problem (constraint generation: this round's
+    optimum would not be the answer anyway).
 
     Returns x, lam (per row of G), nu (per capped column), iterations, KKT residual.
     """
@@ -207,13 +247,11 @@ def _ipm_log(G, cap, x0, tol, max_iter=300, report=None, lam0=None, leaves=None)
         lam = (n / max(m, 1)) * s.mean() / s
         nu = np.full(len(capped), 1e-3) / np.maximum(z, 1e-300) * (z.mean() if len(z) else 1.0)
     else:
-        lam = np.maximum(lam0, _WARM_MU / s)
-        nu = _WARM_MU / np.maximum(z, 1e-300)
-    n_dual = m + len(capped)
-    check_gap = _EARLY_GAP * n
+        lam = np.maximum(lam0, strategy.warm_mu / s)
+        nu = strategy.warm_mu / np.maximum(z, 1e-300)
+    check_gap = strategy.early_gap * n
     # The weighted rows and the Newton matrix are rebuilt each step into buffers made once.
-    Gd_buf = np.empty((m, n))
-    H_buf = np.empty((n, n))
+    buffers = (np.empty((m, n)), np.empty((n, n)))
     for it in range(1, max_iter + 1):
         if report is not None:
             report(it)
@@ -227,61 +265,77 @@ def _ipm_log(G, cap, x0, tol, max_iter=300, report=None, lam0=None, leaves=None)
             if leaves(x):
                 break
             check_gap = gap / 100      # each check reads the whole problem: a few per solve
-        mu = gap / n_dual
-        # Predictor (affine) step to choose the centring parameter (Mehrotra).
-        # Rows whose weight lam / s has fallen below _LIVE_W of the largest add nothing to H at
-        # double precision; left in, they cost the product and, once tiny, subnormal arithmetic.
-        w = lam / s
-        live = w > _LIVE_W * w.max() if len(w) else np.zeros(0, dtype=bool)
-        k = int(live.sum())
-        if 2 * k > m:             # scaling every row (dead ones by 0) streams; gathering does not
-            Gd = np.multiply(G, np.sqrt(np.where(live, w, 0.0))[:, None], out=Gd_buf)
-        else:
-            keep = np.flatnonzero(live)
-            Gd = np.take(G, keep, axis=0, out=Gd_buf[:k], mode="clip")   # "raise" would buffer
-            Gd *= np.sqrt(w[keep])[:, None]
-        H = np.matmul(Gd.T, Gd, out=H_buf)            # symmetric rank-k update
-        H[np.diag_indices(n)] += 1.0 / x**2
-        H[capped, capped] += nu / z
-        try:
-            # numpy's LAPACK, like the product before it: scipy's own BLAS threads would compete
-            # with numpy's, still spinning after the product (3-4x slower on 2 cores).
-            # Its lower factor is C-ordered: the transpose, upper and Fortran-ordered, needs no copy.
-            cho = (np.linalg.cholesky(H).T, False)
-        except np.linalg.LinAlgError:
-            cho = None
-
-        def direction(sigma_mu):
-            rhs = -grad - G.T @ ((sigma_mu - lam * s) / s)
-            rhs[capped] -= (sigma_mu - nu * z) / z
-            dx = sla.cho_solve(cho, rhs, check_finite=False) if cho is not None else np.linalg.lstsq(H, rhs, rcond=None)[0]
-            ds = -(G @ dx)
-            dz = -dx[capped]
-            dlam = (sigma_mu - lam * s - lam * ds) / s
-            dnu = (sigma_mu - nu * z - nu * dz) / z
-            return dx, ds, dz, dlam, dnu
-
-        dx, ds, dz, dlam, dnu = direction(0.0)
-        ap = _max_step((x, dx), (s, ds), (z, dz))
-        ad = _max_step((lam, dlam), (nu, dnu))
-        mu_aff = ((lam + ad * dlam) @ (s + ap * ds) + (nu + ad * dnu) @ (z + ap * dz)) / n_dual
-        sigma = min(1.0, max(1e-4, (mu_aff / mu) ** 3))
-        dx, ds, dz, dlam, dnu = direction(sigma * mu)
-        ap = min(1.0, 0.995 * _max_step((x, dx), (s, ds), (z, dz)))
-        ad = min(1.0, 0.995 * _max_step((lam, dlam), (nu, dnu)))
-        x_new = x + ap * dx
-        s_new = 1.0 - G @ x_new   # recomputed, not updated, to avoid drift
-        if s_new.min() <= 0 or x_new.min() <= 0:
+        state = _ipm_step(G, capped, c, (x, s, z, lam, nu), grad, gap / (m + len(capped)), buffers)
+        if state is None:
             break                 # round-off floor reached: keep the last interior iterate
-        x, s = x_new, s_new
-        z = c - x[capped]
-        lam = lam + ad * dlam
-        nu = nu + ad * dnu
+        x, s, z, lam, nu = state
     grad = -1.0 / x + G.T @ lam
     grad[capped] += nu
     kkt = float(max(np.max(np.abs(x * grad)), np.max(lam * s, initial=0.0),
                     np.max(nu * z, initial=0.0)))
     return x, lam, nu, it, kkt
+
+
+def _newton_matrix(G, x, s, lam, capped, nu, z, buffers):
+    """The Newton matrix ``G^T diag(lam / s) G + diag(1 / x^2) + diag(nu / z)`` (capped columns),
+    into ``buffers`` (made once a solve), and its Cholesky factor (None where it is not definite)."""
+    Gd_buf, H_buf = buffers
+    m, n = G.shape
+    # Rows whose weight lam / s has fallen below LIVE_WEIGHT of the largest add nothing to H at
+    # double precision; left in, they cost the product and, once tiny, subnormal arithmetic.
+    w = lam / s
+    live = w > LIVE_WEIGHT * w.max() if len(w) else np.zeros(0, dtype=bool)
+    k = int(live.sum())
+    if 2 * k > m:             # scaling every row (dead ones by 0) streams; gathering does not
+        Gd = np.multiply(G, np.sqrt(np.where(live, w, 0.0))[:, None], out=Gd_buf)
+    else:
+        keep = np.flatnonzero(live)
+        Gd = np.take(G, keep, axis=0, out=Gd_buf[:k], mode="clip")   # "raise" would buffer
+        Gd *= np.sqrt(w[keep])[:, None]
+    H = np.matmul(Gd.T, Gd, out=H_buf)            # symmetric rank-k update
+    H[np.diag_indices(n)] += 1.0 / x**2
+    H[capped, capped] += nu / z
+    try:
+        # numpy's LAPACK, like the product before it: scipy's own BLAS threads would compete
+        # with numpy's, still spinning after the product (3-4x slower on 2 cores).
+        # Its lower factor is C-ordered: the transpose, upper and Fortran-ordered, needs no copy.
+        cho = (np.linalg.cholesky(H).T, False)
+    except np.linalg.LinAlgError:
+        cho = None
+    return H, cho
+
+
+def _ipm_step(G, capped, c, state, grad, mu, buffers):
+    """One Mehrotra predictor-corrector step from ``state = (x, s, z, lam, nu)`` at complementarity
+    ``mu``; the next state, or None where the step would leave the interior (round-off floor)."""
+    x, s, z, lam, nu = state
+    n_dual = len(lam) + len(capped)
+    H, cho = _newton_matrix(G, x, s, lam, capped, nu, z, buffers)
+
+    def direction(sigma_mu):
+        rhs = -grad - G.T @ ((sigma_mu - lam * s) / s)
+        rhs[capped] -= (sigma_mu - nu * z) / z
+        dx = sla.cho_solve(cho, rhs, check_finite=False) if cho is not None else np.linalg.lstsq(H, rhs, rcond=None)[0]
+        ds = -(G @ dx)
+        dz = -dx[capped]
+        dlam = (sigma_mu - lam * s - lam * ds) / s
+        dnu = (sigma_mu - nu * z - nu * dz) / z
+        return dx, ds, dz, dlam, dnu
+
+    # Predictor (affine) step to choose the centring parameter (Mehrotra).
+    dx, ds, dz, dlam, dnu = direction(0.0)
+    ap = _max_step((x, dx), (s, ds), (z, dz))
+    ad = _max_step((lam, dlam), (nu, dnu))
+    mu_aff = ((lam + ad * dlam) @ (s + ap * ds) + (nu + ad * dnu) @ (z + ap * dz)) / n_dual
+    sigma = min(1.0, max(1e-4, (mu_aff / mu) ** 3))
+    dx, ds, dz, dlam, dnu = direction(sigma * mu)
+    ap = min(1.0, 0.995 * _max_step((x, dx), (s, ds), (z, dz)))
+    ad = min(1.0, 0.995 * _max_step((lam, dlam), (nu, dnu)))
+    x_new = x + ap * dx
+    s_new = 1.0 - G @ x_new   # recomputed, not updated, to avoid drift
+    if s_new.min() <= 0 or x_new.min() <= 0:
+        return None
+    return x_new, s_new, c - x_new[capped], lam + ad * dlam, nu + ad * dnu
 
 
 def _max_step(*pairs) -> float:
@@ -294,7 +348,7 @@ def _max_step(*pairs) -> float:
     return a
 
 
-def _max_min(G, cap, max_rounds=60, report=None):
+def max_min(G, cap, max_rounds=60, report=None, strategy=DEFAULT):
     """maximize min x, then sum x, s.t. G x <= 1, x <= cap (HiGHS, constraint generation)."""
     m, n = G.shape
     ub = [(None if not np.isfinite(c) else float(c)) for c in cap]
@@ -324,7 +378,7 @@ def _max_min(G, cap, max_rounds=60, report=None):
         return linprog(np.r_[np.zeros(n), -1.0], A_ub=A, b_ub=b,
                        bounds=[(0, u) for u in ub] + [(0, None)], method="highs")
 
-    r1, rounds1, ok1 = generate(stage1, _VIOLATION)
+    r1, rounds1, ok1 = generate(stage1, VIOLATION)
     zmin = float(r1.x[-1]) * (1 - 1e-9)
 
     def stage2(Gs):  # max sum x s.t. Gs x <= 1, x >= zmin
@@ -344,14 +398,14 @@ def _max_min(G, cap, max_rounds=60, report=None):
                "kkt": 0.0, "status": status, "lam_rows": rows, "lam": lam}
 
 
-def _correlated_quadratic(W, r, C, block=8192):
+def correlated_quadratic(W, r, C, block=8192):
     """``sum_c (W_sc o r)^T C (W_sc o r)`` for every row s of W, in blocks.
 
     ``W`` is (m, n) — the nominal reference, one component along the normal — or
     (m, n, k) with the k components of ``a_sJ`` (a linear deviation reference)."""
     out = np.empty(W.shape[0])
     for lo in range(0, W.shape[0], block):
-        Wb = _dense(W[lo:lo + block]) if np.ndim(W) == 2 else np.asarray(W[lo:lo + block])
+        Wb = dense(W[lo:lo + block]) if np.ndim(W) == 2 else np.asarray(W[lo:lo + block])
         Wr = Wb * (r if Wb.ndim == 2 else r[:, None])
         if Wr.ndim == 2:
             out[lo:lo + block] = np.einsum("vj,vj->v", Wr @ C, Wr)
@@ -360,7 +414,7 @@ def _correlated_quadratic(W, r, C, block=8192):
     return np.maximum(out, 0.0)
 
 
-def _correlated(W, t, C, cap, r_start, objective, max_rounds=200, tol=1e-7, report=None):
+def correlated(W, t, C, cap, r_start, objective, max_rounds=200, tol=1e-7, report=None):
     """maximize sum log r  s.t.  ||W_s o r||_C <= t_s, r <= cap  (Kelley cutting planes + IPM).
 
     ``g_s(r) = ||W_s o r||_C / t_s`` is a norm of r, so at any r_bar the cut
@@ -372,7 +426,7 @@ def _correlated(W, t, C, cap, r_start, objective, max_rounds=200, tol=1e-7, repo
     m, n = W.shape[:2]
 
     def util(r):
-        return np.sqrt(_correlated_quadratic(W, r, C)) / t
+        return np.sqrt(correlated_quadratic(W, r, C)) / t
 
     def cuts(r, idx):
         Wr = W[idx] * r[:, None]
@@ -398,7 +452,7 @@ def _correlated(W, t, C, cap, r_start, objective, max_rounds=200, tol=1e-7, repo
         x0 = np.minimum(0.5 * r / max(1.0, util(r).max()), 0.5 * cap)
         step = None if report is None else (lambda k, r_=rnd, m=len(A): report(
             f"cutting-plane round {r_}: {m} cuts, Newton step {k}"))
-        r_new, lam, nu, it, kkt = _ipm_log(A, cap, x0, 1e-10, report=step)
+        r_new, lam, nu, it, kkt = ipm_log(A, cap, x0, 1e-10, report=step)
         total_it += it
         u = util(r_new)
         worst = float(u.max())
@@ -442,10 +496,12 @@ def _initial_rows(G, by_sum=64, spread=8):
 
 
 
-def _dense(M):
+def dense(M):
+    """``M`` as a dense array (a sparse matrix converted)."""
     return M.toarray() if sp.issparse(M) else np.asarray(M)
 
 
 
-def _matvec(M, x):
+def matvec(M, x):
+    """``M @ x`` as a flat array, for dense and sparse ``M``."""
     return np.asarray(M @ x).ravel()

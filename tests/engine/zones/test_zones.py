@@ -106,15 +106,17 @@ def test_constraint_generation_reaches_the_optimum_over_every_constraint(mode, a
     columns held at their caps) end at the optimum of one interior point solve over all 19k
     constraints at once. With ``at_cap = 0.5`` columns are held that must come down again; the
     strategy of before (cold restarts, nothing held) ends there too."""
+    from dataclasses import replace
+
     from core.zones import solvers as zone_solvers
-    from core.zones.solvers import _ipm_log
+    from core.zones.solvers import ipm_log
     released = []
+    strategy = zone_solvers.DEFAULT
     if at_cap == "previous strategy":
-        for key, value in zone_solvers.PREVIOUS_STRATEGY.items():
-            monkeypatch.setattr(zone_solvers, key, value)
+        strategy = zone_solvers.PLAIN
         at_cap = None
     elif at_cap is not None:
-        monkeypatch.setattr(zone_solvers, "_AT_CAP", at_cap)
+        strategy = replace(zone_solvers.DEFAULT, at_cap=at_cap)
         held_round = zone_solvers._round_with_held_columns
 
         def spy(Gs, cap, x0, held, *args, **kw):
@@ -124,14 +126,14 @@ def test_constraint_generation_reaches_the_optimum_over_every_constraint(mode, a
     part = hinge_plate(spacing=1.0)
     N = vertex_normals(part.vertices, part.faces)
     env = Envelope.around(part.vertices, counts=(5, 5, 4), padding=0.02)
-    res = solve_radii(env, part.vertices, N, 1.0, mode=mode, max_radius=10.0)
+    res = solve_radii(env, part.vertices, N, 1.0, mode=mode, max_radius=10.0, strategy=strategy)
     assert res.status == "optimal" and res.rounds >= 3
     assert res.n_constraints < len(part.vertices) // 10
     p = 1 if mode == "worst_case" else 2
     G = dense(env.weights(part.vertices)) ** p
     cap = np.full(env.g, 10.0**p)
     x0 = np.minimum(np.full(env.g, 0.5 / G.sum(axis=1).max()), 0.5 * cap)
-    x, *_ = _ipm_log(G, cap, x0, 1e-12)
+    x, *_ = ipm_log(G, cap, x0, 1e-12)
     x /= max(1.0, (G @ x).max())
     assert res.objective_value == pytest.approx(np.log(x).sum() / p, abs=1e-7)
     np.testing.assert_allclose(res.radii, x ** (1 / p), rtol=1e-5)
