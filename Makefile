@@ -1,6 +1,7 @@
 # PSE Variation — developer entry points.
 #   make test       set up .venv (Blender 5.0), .venv42 (Blender 4.2 LTS) and .venv45 (Blender 4.5 LTS),
-#                   build the extension zips, run every test on 5.0 and the add-on tests on 4.2 and 4.5
+#                   build the extension zips, lint (ruff), run every test on 5.0 and, on 4.2 and 4.5,
+#                   the tests of what can differ between Blender versions (LTS_TESTS)
 #   make demo       set up .venv and run the main study on the built-in demo part into out/demo/
 #   make extension  download the scipy wheels and build the per-platform zips into dist/
 #   make native     compile the kernels in core/native/ (the Monte Carlo's tiles, W, the mesh checks,
@@ -18,7 +19,7 @@ PY45   := $(VENV45)/bin/python
 STAMP45 := $(VENV45)/.installed
 PIP_FLAGS := --quiet --disable-pip-version-check
 
-.PHONY: test demo bench extension native venv clean ccx
+.PHONY: test lint demo bench extension native venv clean ccx
 
 venv: $(STAMP)
 
@@ -54,10 +55,23 @@ ccx:
 	    echo "CalculiX (ccx) is missing: install it (Debian/Ubuntu: sudo apt-get install calculix-ccx; FreeCAD ships it on Windows/macOS) or set PSE_CCX"; \
 	  fi; }
 
-test: $(STAMP) $(STAMP42) $(STAMP45) native extension ccx
-	$(PY) -m pytest
-	$(PY42) -m pytest tests/addon -m "not main_blender_only"
-	$(PY45) -m pytest tests/addon -m "not main_blender_only"
+# What can differ between Blender versions, run on the LTS releases too: installing the built zip,
+# registering, the operators' API, drawing every panel, the preferences, what the scene writes
+# (keys, actions, Geometry Nodes, legends, saving), Edit Control Net, and a study written by the
+# command line and re-read in a plain Blender of that version. The engine and the command line's
+# own flows run once, on 5.0.
+LTS_TESTS := tests/addon/test_install.py tests/addon/operators tests/addon/panels tests/addon/properties \
+             tests/addon/scene tests/addon/edit tests/addon/jobs/test_lossless.py
+# Two workers: the tests are independent (each has its own scene, user folder and temp folders).
+PYTEST := -m pytest -n 2 --durations=15
+
+lint: $(STAMP)
+	$(PY) -m ruff check .
+
+test: $(STAMP) $(STAMP42) $(STAMP45) native extension ccx lint
+	$(PY) $(PYTEST)
+	$(PY42) $(PYTEST) $(LTS_TESTS) -m "not main_blender_only"
+	$(PY45) $(PYTEST) $(LTS_TESTS) -m "not main_blender_only"
 
 demo: $(STAMP) native ccx
 	$(PY) pse_addon/cli.py run presets/hinge_plate_six_sigma.toml --out out/demo --overwrite

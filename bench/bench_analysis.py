@@ -23,7 +23,6 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
-
 from _common import write
 
 CASES = {"100k_g64": (100_000, (4, 4, 4)), "1M_g24": (1_000_000, (4, 3, 2))}
@@ -55,16 +54,16 @@ def floor_tiles(A, X, workers, chunk=1024, block=2048):
     with threads.limited(1 if workers > 1 else None), ThreadPoolExecutor(workers) as pool:
         for s in range(0, len(X), chunk):
             Xc = X[s:s + chunk]
-            list(pool.map(lambda w: work(w, Xc), range(workers)))
+            list(pool.map(lambda w, Xc=Xc: work(w, Xc), range(workers)))
     return time.perf_counter() - t0
 
 
 def child(case: str, Q: int) -> dict:
     from core import Envelope, Tolerance, deformation_matrix, solve_radii
-    from core.runtime import threads
     from core.analysis import tile_reductions as tile_kernel
     from core.analysis.monte_carlo import monte_carlo
     from core.analysis.tiles import DENSE_BLOCK, TilePlan, worker_count
+    from core.runtime import threads
     from core.sampling.sampler import Sampler
 
     V_count, counts = CASES[case]

@@ -7,14 +7,12 @@ Target (DESIGN.md section 5): under 3 s, and within 3.5x of the floor.
 """
 
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "addon"))
 import blender_env  # noqa: E402  (isolated user folder, then bpy)
-
 from _common import best_time, best_times, write  # noqa: E402
 
 K = 100

@@ -9,7 +9,6 @@ On one 2-core machine the cluster cannot be faster than the process; the figure 
 import time
 
 import numpy as np
-
 from _common import write
 
 

@@ -16,7 +16,6 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "addon"))
 import blender_env  # noqa: E402  (isolated user folder, then bpy)
-
 from _common import best_times, write  # noqa: E402
 
 

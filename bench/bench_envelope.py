@@ -14,9 +14,9 @@ Targets: W within 1.2x of (a) and faster than (b); a variant within 1.2x of (c).
 import time
 
 import numpy as np
+from _common import best_times, write
 from scipy import special
 
-from _common import best_times, write
 from core.envelope.volume import Envelope
 
 CASES = [(100_000, (4, 3, 2)), (100_000, (4, 4, 4)), (100_000, (8, 8, 8)),

@@ -16,7 +16,6 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-
 from _common import ROOT, write
 
 CASES = {"1M": 0.134, "2M": 0.0948}

@@ -11,7 +11,6 @@ import time
 import tomllib
 
 import numpy as np
-
 from _common import ROOT, write
 
 

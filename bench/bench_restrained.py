@@ -9,14 +9,13 @@ import time
 import tomllib
 
 import numpy as np
-
 from _common import ROOT, write
 
 
 def main():
-    from core import Tolerance, hinge_plate, vertex_normals, Envelope, solve_radii
-    from core.reference import calculix as cx
+    from core import Envelope, Tolerance, hinge_plate, solve_radii, vertex_normals
     from core.analysis.monte_carlo import monte_carlo
+    from core.reference import calculix as cx
     from core.reference.datums import restrained
     from core.sampling.sampler import Sampler
 

@@ -12,13 +12,11 @@ import os
 from unittest import mock
 
 import numpy as np
-
 from _common import best_time, best_times, write
 
 
 def main():
     import core
-    from core import native
     from core.sampling.sampler import Sampler, correlation_matrix
 
     g, Q = 64, 10_000

@@ -13,7 +13,6 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "addon"))
 import blender_env  # noqa: E402  (isolated user folder, then bpy)
-
 from _common import write  # noqa: E402
 
 FRAMES = 6

@@ -14,12 +14,11 @@ rows, no early end of a round, no columns held at their caps): the log-volumes m
 import time
 
 import numpy as np
-
 from _common import best_time, write
-from core import Envelope, hinge_plate, solve_radii, vertex_normals
-from core.zones import solvers as zone_solvers
-from core.runtime.budget import estimate_study
 
+from core import Envelope, hinge_plate, solve_radii, vertex_normals
+from core.runtime.budget import estimate_study
+from core.zones import solvers as zone_solvers
 
 
 def main():
@@ -29,7 +28,7 @@ def main():
     out = {"vertices": len(pts), "cases": []}
     for counts in [(4, 4, 4), (8, 8, 8), (10, 10, 10)]:
         env = Envelope.around(pts, counts=counts, padding=0.02)
-        t_w = best_time(lambda: env.weights(pts), repeat=2)
+        t_w = best_time(lambda env=env: env.weights(pts), repeat=2)
         for mode in ("worst_case", "statistical"):
             t0 = time.perf_counter()
             res = solve_radii(env, pts, normals, 1.0, mode=mode, max_radius=10.0)

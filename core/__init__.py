@@ -3,11 +3,10 @@
 numpy + scipy only; never imports bpy. Lengths are millimetres throughout.
 """
 
-from .version import __version__
-
 from .envelope.volume import Envelope
-from .geometry.mesh import check_mesh, face_areas, vertex_normals, orientation_report
+from .geometry.mesh import check_mesh, face_areas, orientation_report, vertex_normals
 from .geometry.parts import hinge_plate
+from .version import __version__ as __version__
 
 __all__ = [
     "Envelope",
@@ -18,29 +17,32 @@ __all__ = [
     "hinge_plate",
 ]
 
-from .zones.tolerance import Tolerance, Limits, deformation_matrix, deviations, unit_normals
-from .zones.radii import solve_radii, eta_table, resolve_frozen, RadiiResult, PSEWarning
+from .zones.radii import PSEWarning, RadiiResult, eta_table, resolve_frozen, solve_radii
+from .zones.tolerance import Limits, Tolerance, deformation_matrix, deviations, unit_normals
 
 __all__ += ["Tolerance", "Limits", "deformation_matrix", "deviations", "unit_normals",
             "solve_radii", "eta_table", "resolve_frozen", "RadiiResult", "PSEWarning"]
 
+from .analysis.monte_carlo import MonteCarloResult, calibration_factor, clopper_pearson, monte_carlo, variance_shares
 from .sampling.sampler import Sampler, correlation_matrix
-from .analysis.monte_carlo import monte_carlo, MonteCarloResult, clopper_pearson, calibration_factor, variance_shares
 from .study.config import StudyConfig
-from .study.pipeline import run_study, load_study, StudyResult, StudyBundle
+from .study.pipeline import StudyBundle, StudyResult, load_study, run_study
 
 __all__ += ["Sampler", "correlation_matrix", "monte_carlo", "MonteCarloResult", "clopper_pearson",
             "calibration_factor", "variance_shares", "StudyConfig", "run_study", "load_study",
             "StudyResult", "StudyBundle"]
 
-from .runtime import budget, memory, threads
-from .geometry import decks, mesh_files as meshfiles
-from .analysis import cluster as distributed
-from .study import export, folders as output
-from .validation import fitting, sweep
-from .sampling import learned as learning, operations
-from .reference import measures
 from . import reference
-from .validation.fitting import fit_measured, FitResult
+from .analysis import cluster as distributed
+from .geometry import decks
+from .geometry import mesh_files as meshfiles
+from .reference import measures
+from .runtime import budget, memory, threads
+from .sampling import learned as learning
+from .sampling import operations
+from .study import export
+from .study import folders as output
+from .validation import fitting, sweep
+from .validation.fitting import FitResult, fit_measured
 
 __all__ += ["budget", "decks", "distributed", "export", "fitting", "learning", "memory", "threads", "measures", "meshfiles", "operations", "output", "reference", "sweep", "fit_measured", "FitResult"]

@@ -66,8 +66,8 @@ def _private_temp() -> Path | None:
 
 def _bootstrap(root: Path | None):
     """Import bpy and make sure the extension is enabled; returns the extension's package name."""
-    import bpy
     import addon_utils
+    import bpy
 
     for mod in list(sys.modules):
         if mod.startswith("bl_ext.") and mod.endswith(".pse_variation") and hasattr(bpy.types.Object, "pse"):

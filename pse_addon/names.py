@@ -28,6 +28,7 @@ LEGEND = "pse_legend"                    # ID property: what the render legends 
 STASH = "pse_stash"                      # ID property: scene settings a study changed, restored by Clear
 MARK = "pse_variation"                   # ID property on every datablock the extension creates
 MADE_BASIS = "pse_made_basis"            # ID property: the extension added the part's Basis shape key
+PART = "pse_part"                        # ID property of a part's helper objects (lattices, zones, nets...): its name
 
 
 def lattice_name(part_name: str) -> str:

@@ -18,10 +18,12 @@ import bpy
 import numpy as np
 
 from .. import core
-from .scene import (ghost, lattice as bridge_lattice, markers, mesh, net, variants as bridge_variants,
-                    zones as bridge_zones, heatmap, legend, made, stash, store)
-from .properties import config_store, preferences
 from . import names
+from .properties import config_store, preferences
+from .scene import ghost, heatmap, legend, made, markers, mesh, net, stash, store
+from .scene import lattice as bridge_lattice
+from .scene import variants as bridge_variants
+from .scene import zones as bridge_zones
 
 #: Role of the fitted part's shape key in the record of :mod:`.made`.
 FIT_KEYS = "fit"
@@ -56,17 +58,6 @@ class Progress:
     def end(self):
         if self.wm is not None:
             self.wm.progress_end()
-
-
-def part_from_context(context):
-    obj = context.active_object
-    if obj is None:
-        raise ValueError("no active object: select the part (a mesh object)")
-    if obj.type != "MESH":
-        raise ValueError(f"'{obj.name}' is a {obj.type.lower()}, not a mesh: select the part (a mesh object)")
-    if obj.mode != "OBJECT":
-        raise ValueError("switch the part to Object Mode first")
-    return obj
 
 
 def _prepare(context, part, cfg, progress=None, allow_large=False):
@@ -373,7 +364,7 @@ def clear_results(part, scenes=None) -> None:
     mesh.remove_influence_groups(part)
     bridge_zones.remove_zones(part)
     bridge_lattice.remove_lattice(part)
-    if (obj := legend.find_legend()) is not None and obj.get("pse_part") == part.name:
+    if (obj := legend.find_legend()) is not None and obj.get(names.PART) == part.name:
         legend.remove_legend()
     for key in (names.RESULTS, names.LEGEND):
         if key in part:

@@ -97,7 +97,7 @@ def exported_names() -> list[str]:
     """Every function the loader sets up (``core/native/loader.py``: its export and version tables)."""
     sys.path.insert(0, str(ROOT / "core" / "native"))
     try:
-        import loader                     # self-contained: the standard library and numpy
+        import loader  # self-contained: the standard library and numpy
     finally:
         sys.path.pop(0)
     return sorted([*loader.EXPORTS, *loader.VERSIONS])

@@ -17,7 +17,6 @@ import blender_env  # noqa: E402  (isolated user folder, then bpy)
 blender_env.install_from_repo()
 
 import bpy  # noqa: E402
-
 from addon_helpers import ext, make_part  # noqa: E402
 from recording_layout import RecordingLayout, _Holder  # noqa: E402
 

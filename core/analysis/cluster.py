@@ -20,8 +20,8 @@ import itertools
 import numpy as np
 
 from .. import native
-from . import tile_reductions
 from ..native import loader
+from . import tile_reductions
 from .tiles import TilePlan, Totals
 
 __all__ = ["SchedulerError", "reduce_on_cluster", "client_for", "check_address"]
@@ -91,9 +91,8 @@ def reduce_on_cluster(address, plan: TilePlan, chunks, samples: int, rho: np.nda
         ``{"scheduler": address, "workers": n, "tasks": count, "fold": [...]}``, the tile folds the
         workers ran (each ``native (...)`` or ``numpy (...)``, see :mod:`core.native`).
     """
-    from distributed import as_completed
-
     import cloudpickle
+    from distributed import as_completed
 
     client = client_for(address)
     n_workers = len(client.scheduler_info()["workers"])
@@ -158,7 +157,7 @@ def _groups(chunks, task_samples):
         start, X = first
         parts = [X]
         size = len(X)
-        for s, Xn in itertools.islice(it, max(0, task_samples // max(len(X), 1) - 1)):
+        for _, Xn in itertools.islice(it, max(0, task_samples // max(len(X), 1) - 1)):
             parts.append(Xn)
             size += len(Xn)
         yield start, parts[0] if len(parts) == 1 else np.concatenate(parts), len(X)

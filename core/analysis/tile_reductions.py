@@ -23,7 +23,6 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-
 #: The largest 3g the fused kernel takes. Measured (1024 samples x blocks of 512 vertices, one core,
 #: AVX-512 against numpy's AVX-512 GEMM + the compiled fold): 3g = 72 1.02x vs 1.48x the bare GEMM,
 #: 192 1.06x vs 1.26x, 768 1.08x vs 1.09x, 1536 1.11x vs 1.03x: past a few hundred products per

@@ -20,8 +20,8 @@ import scipy.sparse as sp
 
 from .. import native
 from ..runtime import threads
-from . import tile_reductions
 from ..zones.tolerance import deformation_matrix
+from . import tile_reductions
 
 __all__ = ["TilePlan", "Totals", "worker_count", "vertex_groups"]
 
@@ -163,7 +163,7 @@ class TilePlan:
                 rho = np.empty(len(X32))
                 for s in range(0, len(X32), chunk):
                     X = X32[s:s + chunk]
-                    parts = [tiles(0, X)] if pool is None else list(pool.map(lambda w: tiles(w, X), range(workers)))
+                    parts = [tiles(0, X)] if pool is None else list(pool.map(lambda w, X=X: tiles(w, X), range(workers)))
                     rho[s:s + len(X)] = np.max(parts, axis=0)
                 return rho
 

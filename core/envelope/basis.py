@@ -185,7 +185,7 @@ def _bezier_weights_native(kernel, bases, uvw, counts) -> np.ndarray:
 
 def bernstein(count: int) -> Basis1D:
     """Bernstein basis of degree ``count - 1`` (a single-span clamped B-spline)."""
-    count = _check_count(count)
+    count = check_count(count)
     p = count - 1
     knots = np.r_[np.zeros(p + 1), np.ones(p + 1)]
     return Basis1D(count, p, knots)
@@ -205,7 +205,7 @@ def bspline(count: int, degree: int, knots=None) -> Basis1D:
         inside ``(0, 1)``, or the full clamped vector, shape
         (count + degree + 1,). Default: uniform interior knots.
     """
-    count = _check_count(count)
+    count = check_count(count)
     if isinstance(degree, (bool, np.bool_)) or int(degree) != degree:
         raise ValueError(f"degree must be an integer, got {degree!r}")
     degree = int(degree)
@@ -311,7 +311,8 @@ def tensor_weights(
     return W
 
 
-def _check_count(count) -> int:
+def check_count(count) -> int:
+    """A number of control points along one axis, checked: an integer of at least 2."""
     if isinstance(count, (bool, np.bool_)) or int(count) != count:
         raise ValueError(f"control point count must be an integer, got {count!r}")
     count = int(count)

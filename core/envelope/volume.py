@@ -74,9 +74,9 @@ class Envelope:
         if basis not in _basis.BASES:
             raise ValueError(f"unknown basis {basis!r}; valid: {', '.join(_basis.BASES)}")
         self.basis = basis
-        self.bases = _make_bases(self.counts, basis, degree, knots)
+        self.bases = make_bases(self.counts, basis, degree, knots)
         self.degrees = tuple(b.degree for b in self.bases)
-        self.control_weights = _check_weights(weights, self.counts, basis)
+        self.control_weights = check_weights(weights, self.counts, basis)
 
     # ------------------------------------------------------------------ build
     @classmethod
@@ -331,7 +331,7 @@ def _check_counts(counts) -> tuple:
         raise ValueError(f"counts must be three integers, got {counts!r}") from None
     if len(counts) != 3:
         raise ValueError(f"counts must be three integers (u, v, w), got {counts!r}")
-    return tuple(_basis._check_count(c) for c in counts)
+    return tuple(_basis.check_count(c) for c in counts)
 
 
 def _per_axis(value, name):
@@ -343,7 +343,7 @@ def _per_axis(value, name):
     return value
 
 
-def _make_bases(counts, basis, degree, knots):
+def make_bases(counts, basis, degree, knots):
     degrees = _per_axis(degree, "degree")
     if basis == "bezier":
         if knots is not None:
@@ -367,7 +367,7 @@ def _make_bases(counts, basis, degree, knots):
     )
 
 
-def _check_weights(weights, counts, basis):
+def check_weights(weights, counts, basis):
     g = int(np.prod(counts))
     if basis != "nurbs":
         if weights is not None:

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components, breadth_first_order
+from scipy.sparse.csgraph import breadth_first_order, connected_components
 
 from .. import native
 

@@ -107,6 +107,7 @@ def _check_pieces(fixture, X, faces) -> None:
     """Every connected piece of the mesh must be held on its own (else its stiffness is singular)."""
     import scipy.sparse as sp
     from scipy.sparse.csgraph import connected_components
+
     from ..geometry.mesh import triangulate
 
     tris, _ = triangulate(faces, len(X))

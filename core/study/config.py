@@ -10,13 +10,13 @@ from __future__ import annotations
 
 import copy
 import tomllib
-from dataclasses import dataclass, field, fields, asdict
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 from ..envelope.basis import BASES
-from ..sampling.sampler import METHODS, DISTRIBUTIONS
-from ..envelope.volume import _check_weights, _make_bases
+from ..envelope.volume import check_weights, make_bases
 from ..reference.datums import MODES as REFERENCE_MODES
+from ..sampling.sampler import DISTRIBUTIONS, METHODS
 from ..zones.radii import MODES, OBJECTIVES, resolve_frozen
 
 __all__ = ["StudyConfig", "EnvelopeConfig", "ToleranceConfig", "ZonesConfig", "SamplingConfig",
@@ -470,8 +470,8 @@ def _check_basis(e) -> None:
     """The envelope's basis as the engine builds it: degree, knots and weights checked."""
     degree = tuple(e.degree) if isinstance(e.degree, list) else e.degree
     try:
-        _make_bases(tuple(e.counts), e.basis, degree, e.knots)
-        _check_weights(e.weights, tuple(e.counts), e.basis)
+        make_bases(tuple(e.counts), e.basis, degree, e.knots)
+        check_weights(e.weights, tuple(e.counts), e.basis)
     except ValueError as exc:
         raise ValueError(f"envelope: {exc}") from None
 

@@ -16,28 +16,31 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .bundle import StudyBundle, load_study
-from .result import StudyResult
-from ..analysis.tiles import TilePlan
-from ..analysis.monte_carlo import (calibration_factor, clopper_pearson, monte_carlo, riskiest_vertices,
-                                    variance_shares)
-from .config import StudyConfig
-from ..envelope.volume import Envelope
-from ..runtime.budget import Estimate, estimate_study
-from ..analysis.exact import applies as exact_applies, binomial_check, gaussian_statistics
-from ..reference.measures import contributors as measure_contributors, measure_statistics, resolve_measures
-from ..geometry.mesh import check_mesh, size_warning
 from .. import native
-from ..native import loader as native_loader
+from ..analysis.exact import applies as exact_applies
+from ..analysis.exact import binomial_check, gaussian_statistics
+from ..analysis.monte_carlo import calibration_factor, clopper_pearson, monte_carlo, riskiest_vertices, variance_shares
+from ..analysis.tiles import TilePlan
+from ..envelope.volume import Envelope
+from ..geometry.mesh import check_mesh, size_warning
 from ..geometry.parts import BUILTIN_MATES
+from ..native import loader as native_loader
 from ..reference.calculix import Material, influence_coefficients, resolve_fixture
-from ..reference.datums import Reference, best_fit as best_fit_reference, locators as locator_reference
+from ..reference.datums import Reference, resolve_points
+from ..reference.datums import best_fit as best_fit_reference
+from ..reference.datums import locators as locator_reference
+from ..reference.datums import nominal as nominal_reference
 from ..reference.datums import restrained as restrained_reference
-from ..reference.datums import nominal as nominal_reference, resolve_points
+from ..reference.measures import contributors as measure_contributors
+from ..reference.measures import measure_statistics, resolve_measures
+from ..runtime.budget import Estimate, estimate_study
 from ..sampling.learned import LearnedSampler, load_model, outside_zones_share
 from ..sampling.sampler import Sampler, correlation_matrix
-from ..zones.tolerance import Limits, Tolerance
 from ..zones.radii import PSEWarning, eta_table, solve_radii
+from ..zones.tolerance import Limits, Tolerance
+from .bundle import StudyBundle, load_study
+from .config import StudyConfig
+from .result import StudyResult
 
 __all__ = ["run_study", "prepare_study", "resolve_limits", "auto_exaggeration", "solve_study_zones", "PreparedStudy", "StudyResult", "StudyBundle",
            "load_study", "ETA_TABLE"]

@@ -10,14 +10,15 @@ from pathlib import Path
 import numpy as np
 import scipy
 
-from ..version import __version__
 from ..analysis.monte_carlo import MonteCarloResult
+from ..envelope.volume import Envelope
+from ..reference.datums import Reference
+from ..reference.datums import nominal as nominal_reference
+from ..version import __version__
+from ..zones.radii import RadiiResult
+from ..zones.tolerance import Limits
 from .bundle import StudyBundle
 from .config import StudyConfig
-from ..envelope.volume import Envelope
-from ..reference.datums import Reference, nominal as nominal_reference
-from ..zones.tolerance import Limits
-from ..zones.radii import RadiiResult
 
 __all__ = ["StudyResult"]
 

@@ -29,8 +29,8 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
-from . import scan_fit as sf
 from ..zones.tolerance import unit_normals
+from . import scan_fit as sf
 
 __all__ = ["FitResult", "fit_measured"]
 

@@ -17,12 +17,12 @@ import warnings
 
 import numpy as np
 
-from ..runtime.budget import variant_chunks
 from ..envelope.volume import Envelope
-from .fitting import fit_measured
+from ..runtime.budget import variant_chunks
 from ..sampling.sampler import Sampler
-from ..zones.tolerance import deviations
 from ..zones.radii import solve_radii
+from ..zones.tolerance import deviations
+from .fitting import fit_measured
 
 __all__ = ["default_envelopes", "study_envelopes", "around_study", "reference_deformation", "resolution_sweep"]
 

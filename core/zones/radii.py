@@ -34,9 +34,9 @@ import numpy as np
 import scipy.sparse as sp
 from scipy import stats
 
-from .tolerance import Tolerance, unit_normals
 from . import solvers
 from .solvers import dense, matvec
+from .tolerance import Tolerance, unit_normals
 
 __all__ = ["solve_radii", "RadiiResult", "eta_table", "resolve_frozen", "PSEWarning",
            "MODES", "OBJECTIVES"]

@@ -121,8 +121,8 @@ def max_volume(G, cap, tol=1e-10, max_rounds=60, report=None, strategy=DEFAULT):
     status = f"stopped after {max_rounds} constraint rounds (feasible after scaling)"
     for rnd in range(1, max_rounds + 1):
         solved = rows
-        step = None if report is None else (lambda k, r=rnd, m=len(solved): report(
-            f"round {r}: {m} constraints, {int((~held).sum())} free columns, Newton step {k}"))
+        step = None if report is None else (lambda k, r=rnd, m=len(solved), free=int((~held).sum()): report(
+            f"round {r}: {m} constraints, {free} free columns, Newton step {k}"))
         Gs = G.rows(solved) if Gn is None else Gn
         x, lam, it, kkt = _round_with_held_columns(
             Gs, cap, x0, held, tol, step, lam0, leaves=lambda x: G.matvec(x).max() > 1 + strategy.early_violation,

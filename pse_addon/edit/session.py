@@ -23,10 +23,11 @@ from bpy.app.handlers import persistent
 from mathutils import Matrix
 
 from ... import core
-from ..scene import lattice as bridge_lattice, mesh, variants, zones, colormaps, made, store
-from ..properties import config_store
-from . import live
 from .. import names, runner
+from ..properties import config_store
+from ..scene import colormaps, made, mesh, store, variants, zones
+from ..scene import lattice as bridge_lattice
+from . import live
 
 EDIT_KEY = "PSE_edit"                    # the live edit (temporary)
 EDIT_KEYS = "edit"                       # its role in the record of .made
@@ -153,7 +154,7 @@ def _edit_lattice(part, env, mm_per_unit):
     lat.points.foreach_set("co_deform", pts.astype(np.float32).ravel())
     obj.show_in_front = True
     obj[names.MARK] = True
-    obj["pse_part"] = part.name
+    obj[names.PART] = part.name
     return obj
 
 

@@ -7,10 +7,10 @@ from __future__ import annotations
 from pathlib import Path
 
 from ... import core
-from ..scene import mesh, store
-from ..properties import config_store
-from . import importers
 from .. import runner, units
+from ..properties import config_store
+from ..scene import mesh, store
+from . import importers
 
 
 def deck_spec(part, scene, fmt: str, n_vertices: int):

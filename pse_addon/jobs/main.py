@@ -22,11 +22,11 @@ from pathlib import Path
 import bpy
 
 from ... import core
-from ..scene import mesh as bridge_mesh, saving
-from . import cae, importers, tools, render, report
 from .. import runner, units
-
-from .output import _OUTPUT, EXIT_INTERNAL, EXIT_OK, EXIT_USAGE, _Bar, say
+from ..scene import mesh as bridge_mesh
+from ..scene import saving
+from . import cae, importers, render, report, tools
+from .output import EXIT_INTERNAL, EXIT_OK, EXIT_USAGE, OUTPUT, Bar, say
 
 
 class UsageError(ValueError):
@@ -141,7 +141,7 @@ def main(argv) -> int:
     t0 = time.perf_counter()
     try:
         args = parser().parse_args(argv)
-        _OUTPUT["quiet"] = bool(getattr(args, "quiet", False))
+        OUTPUT["quiet"] = bool(getattr(args, "quiet", False))
         if args.command == "run":
             if args.frames < 1:
                 raise UsageError("--frames must be >= 1")
@@ -203,7 +203,7 @@ def _run(args, t0) -> int:
     part.select_set(True)
     with core.study.folders.staging_folder(out, kind="study", overwrite=args.overwrite, inputs=inputs) as tmp:
         say(f"  study: Q = {cfg.sampling.samples}, K = {cfg.sampling.variants}, {cfg.zones.mode}")
-        progress = runner.Progress(None, echo=not _OUTPUT["quiet"])
+        progress = runner.Progress(None, echo=not OUTPUT["quiet"])
         mates = _load_mates(cfg, args, scene)
         compliant = {"ccx": args.ccx, "keep": tmp / "ccx",
                      "deck_material": cae.deck_material(args.mesh) if args.mesh else None}
@@ -322,7 +322,7 @@ def _render(args, scene, part, result, tmp: Path) -> dict:
     render.setup_turntable(scene, part, frames=frames, engine=args.engine, resolution=args.resolution,
                            show_envelope=args.show_envelope)
     scene.frame_start, scene.frame_end = 1, max(frames, len(result.displacements))
-    bar = _Bar("turntable", frames)
+    bar = Bar("turntable", frames)
     bar(0)                                      # the phase starts (a line, or the empty bar on a terminal)
     paths = render.render_frames(scene, tmp / "turntable", frames, progress=bar)
     say("  encoding turntable.mp4")

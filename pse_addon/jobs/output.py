@@ -10,22 +10,22 @@ EXIT_OK, EXIT_INTERNAL, EXIT_USAGE = 0, 1, 2
 
 
 #: Command-line output: "quiet" keeps warnings, errors and the result (set by main for this process).
-_OUTPUT = {"quiet": False}
+OUTPUT = {"quiet": False}
 
 
 def say(text: str, result: bool = False) -> None:
     """One line of the command line's output (dropped with --quiet unless it is a result or a warning)."""
-    if _OUTPUT["quiet"] and not result and not text.startswith(("warning", "note")):
+    if OUTPUT["quiet"] and not result and not text.startswith(("warning", "note")):
         return
     print(text, flush=True)
 
 
-class _Bar:
+class Bar:
     """A progress line for a long phase: redrawn in place on a terminal, a few lines otherwise."""
 
     def __init__(self, label, total):
         self.label, self.total, self.t0, self.next = label, max(1, int(total)), time.perf_counter(), 0.5
-        self.tty = sys.stdout.isatty() and not _OUTPUT["quiet"]
+        self.tty = sys.stdout.isatty() and not OUTPUT["quiet"]
 
     def __call__(self, done, total=None):
         frac = done / self.total

@@ -11,8 +11,10 @@ import bpy
 import numpy as np
 from mathutils import Vector
 
-from ..scene import ghost as bridge_ghost, mesh, net, zones as bridge_zones, heatmap, legend, store
 from .. import compat, names
+from ..scene import ghost as bridge_ghost
+from ..scene import heatmap, legend, mesh, net, store
+from ..scene import zones as bridge_zones
 from . import framing
 
 CAMERA = "PSE_camera"

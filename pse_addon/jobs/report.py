@@ -18,7 +18,7 @@ except ImportError:  # pragma: no cover - a Blender without matplotlib
     plt = None
 
 
-_STYLE = ("body{font-family:sans-serif;max-width:980px;margin:2em auto;color:#222}"
+STYLE = ("body{font-family:sans-serif;max-width:980px;margin:2em auto;color:#222}"
           "table{border-collapse:collapse;margin:0.5em 0}td,th{border:1px solid #ccc;padding:3px 8px;"
           "text-align:right}th{background:#eee}img{max-width:100%}.big{font-size:1.3em}"
           ".small{color:#777;font-size:0.85em}.hero{border:1px solid #ddd}"
@@ -47,7 +47,7 @@ def contact_sheet(images, rho, path: Path, columns=4, exaggeration=1.0) -> Path 
     return path
 
 
-def _png(fig) -> str:
+def figure_png(fig) -> str:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=100, bbox_inches="tight")
     plt.close(fig)
@@ -69,7 +69,7 @@ def _rho_histogram(rho) -> str | None:
     ax.set_xlabel("ρ = max deviation / limit over the part")
     ax.set_ylabel("variants")
     ax.legend()
-    return _png(fig)
+    return figure_png(fig)
 
 
 def _measure_histogram(name, values, m) -> str | None:
@@ -83,7 +83,7 @@ def _measure_histogram(name, values, m) -> str | None:
     ax.set_xlabel(f"{name} ({'gap' if m['kind'] == 'gap' else 'deviation'}, mm)")
     ax.set_ylabel("variants")
     ax.legend(fontsize=8)
-    return _png(fig)
+    return figure_png(fig)
 
 
 def _measures_section(summary, bundle) -> str:
@@ -101,10 +101,10 @@ def _measures_section(summary, bundle) -> str:
                      f"{m['mean']:.4f}", f"{m['std']:.4f}", f"{m['min']:.3f} … {m['max']:.3f}",
                      f"{m['cp']:.2f}", f"{m['cpk']:.2f}",
                      f"{100 * m['out_of_spec']:.3f} % ({100 * lo:.3f} – {100 * hi:.3f} %), {m['ppm']:.0f} ppm"))
-    parts.append(_table(["measure", "kind", "nominal", "LSL / USL", "mean", "std", "min … max", "Cp", "Cpk",
+    parts.append(html_table(["measure", "kind", "nominal", "LSL / USL", "mean", "std", "min … max", "Cp", "Cpk",
                          "out of spec (95 % CI)"], rows))
     names = [str(n) for n in bundle.arrays.get("measure_names", [])]
-    for i, (name, m) in enumerate(measures.items()):
+    for name, m in measures.items():
         parts.append(f"<h3>{html.escape(name)}</h3>")
         if name in names:
             img = _measure_histogram(name, bundle.arrays["measure_values"][:, names.index(name)], m)
@@ -132,7 +132,7 @@ def _states_section(s, images) -> str:
              f"{sum(f['kind'] == 'locator' for f in fix)} locators, {sum(f['kind'] == 'clamp' for f in fix)} clamps; "
              f"shells t = {mat.get('thickness', 0):g} mm, E = {mat.get('E', 0):g} MPa, ν = {mat.get('nu', 0):g}; "
              "CalculiX influence coefficients). The same variants in both states:</p>",
-             _table(["state", "part-level yield", "95 % CI", "ρ max", "ρ mean", "ρ p99", "largest exceedance"], [
+             html_table(["state", "part-level yield", "95 % CI", "ρ max", "ρ mean", "ρ p99", "largest exceedance"], [
                  (name, f"{100 * st['yield']:.2f} %", f"{100 * st['ci95'][0]:.2f} – {100 * st['ci95'][1]:.2f} %",
                   f"{st['rho_max']:.3f}", f"{st['rho_mean']:.3f}", f"{st['rho_p99']:.3f}",
                   f"{100 * st['max_exceed_prob']:.3f} %") for name, st in (("free", free), ("restrained", held))])]
@@ -148,7 +148,7 @@ def _states_section(s, images) -> str:
                          f'style="max-width:470px"><br>{caption}</td>')
     if cells:
         parts.append("<table><tr>" + "".join(cells) + "</tr></table>")
-    parts.append(_table(["fixture DOF", "kind", "point (mm)", "direction", "snap (mm)"], [
+    parts.append(html_table(["fixture DOF", "kind", "point (mm)", "direction", "snap (mm)"], [
         (html.escape(f["name"]), f["kind"], ", ".join(f"{x:.2f}" for x in f["point"]),
          "xyz"[int(np.argmax(np.abs(f["direction"])))] + ("+" if max(f["direction"]) > 0 else "−"),
          f"{f['snap_mm']:.2f}") for f in fix]))
@@ -174,10 +174,10 @@ def _statistics_note(s, bundle) -> str:
     Q = s["yield"]["samples"]
     rows = [(int(v), f"{100 * exact[v]:.4f} %", f"{100 * sampled[v]:.4f} %",
              f"± {196 * np.sqrt(max(exact[v] * (1 - exact[v]), 0) / Q):.4f} %") for v in order]
-    return note + _table(["vertex", "exceedance (exact)", "sampled", "95 % sampling band"], rows)
+    return note + html_table(["vertex", "exceedance (exact)", "sampled", "95 % sampling band"], rows)
 
 
-def _table(headers, rows) -> str:
+def html_table(headers, rows) -> str:
     head = "".join(f"<th>{html.escape(str(h))}</th>" for h in headers)
     body = "".join("<tr>" + "".join(f"<td>{c}</td>" for c in r) + "</tr>" for r in rows)
     return f"<table><tr>{head}</tr>{body}</table>"
@@ -189,7 +189,7 @@ def radii_table(counts, radii, frozen) -> str:
     R = np.asarray(radii).reshape(counts)
     F = np.asarray(frozen).reshape(counts)
     headers = []
-    for j in range(m1):
+    for _ in range(m1):
         headers += ["CP", "Radius (mm)"]
     rows = []
     for i in range(l1):
@@ -198,7 +198,7 @@ def radii_table(counts, radii, frozen) -> str:
             for j in range(m1):
                 row += [f"P<sub>{i}{j}{k}</sub>", "frozen" if F[i, j, k] else f"{R[i, j, k]:.3f}"]
             rows.append(row)
-    return _table(headers, rows)
+    return html_table(headers, rows)
 
 
 def sweep_plot(rows, path: Path) -> Path | None:
@@ -239,7 +239,7 @@ def _sweep_section(rows, plot_path) -> str:
              "variants, and how closely it can reproduce a smooth reference deformation (unconstrained fit).</p>"]
     parts.append("<p>First the study's own envelope (★), then its neighbours with one control point more and "
                  "one less along each axis, then the default sweep.</p>")
-    parts.append(_table(["envelope", "g", "radius min / mean / max (mm)", "variation RMS (mm)",
+    parts.append(html_table(["envelope", "g", "radius min / mean / max (mm)", "variation RMS (mm)",
                          "reference fit RMS (mm)"], [
         (("<b>★ " if r.get("role") == "study" else "") + html.escape(r["label"])
          + ("</b>" if r.get("role") == "study" else ""), r["g"],
@@ -258,12 +258,12 @@ def _labels_section(labels) -> str:
         rows.append([f"{q + 1}"] + [f"{100 * v:.0f} %" for v in sh] + [f"{100 * max(ex, 0):.0f} %"])
     return ("<h2>Variants by manufacturing operation</h2><p>Share of each variant's deviation field "
             "explained by the bend, twist, stretch and punch patterns of the control net (least squares on "
-            "the shape).</p>" + _table(["variant"] + names + ["explained"], rows))
+            "the shape).</p>" + html_table(["variant"] + names + ["explained"], rows))
 
 
 def write_sweep_report(path: Path, rows, plot_path) -> Path:
     path.write_text("<!DOCTYPE html><html><head><meta charset='utf-8'><title>PSE resolution sweep</title>"
-                    f"<style>{_STYLE}</style></head><body><h1>PSE Variation — resolution sweep</h1>"
+                    f"<style>{STYLE}</style></head><body><h1>PSE Variation — resolution sweep</h1>"
                     f"{_sweep_section(rows, plot_path)}</body></html>", encoding="utf-8")
     return path
 
@@ -298,7 +298,7 @@ def write_report(path: Path, summary: dict, bundle, images: dict, extras=None) -
         parts.append(f'<img class="hero" src="data:image/png;base64,{img}" alt="a variant">')
     st = s["settings"]
     tol = st["tolerance"]
-    parts.append("<h2>Settings</h2>" + _table(["setting", "value"], [
+    parts.append("<h2>Settings</h2>" + html_table(["setting", "value"], [
         ("part", f"{s['part']['vertices']} vertices, {s['part']['faces']} faces, "
                  f"{' × '.join(f'{x:.1f}' for x in s['part']['size_mm'])} mm"),
         ("tolerance", f"{tol['lower']:g} mm ≤ d ≤ {tol['upper']:g} mm along the normal"),
@@ -333,7 +333,7 @@ def write_report(path: Path, summary: dict, bundle, images: dict, extras=None) -
     parts.append(_envelope_section(images, s))
     parts.append("<h2>η table</h2><p>Per-point rate 2Φ(η) − 1 against the measured part-level yield "
                  "when every control point moves as N(0, (r/η)²).</p>")
-    parts.append(_table(["η", "per-point rate", "part-level yield (measured)", "95 % CI", "samples"], [
+    parts.append(html_table(["η", "per-point rate", "part-level yield (measured)", "95 % CI", "samples"], [
         (f"{row['eta']:g}", f"{100 * row['per_point_rate']:.4f} %", f"{100 * row['part_yield_measured']:.2f} %",
          f"{100 * row['part_yield_ci95'][0]:.2f} – {100 * row['part_yield_ci95'][1]:.2f} %", row["samples"])
         for row in s["eta_table"]]))
@@ -351,7 +351,7 @@ def write_report(path: Path, summary: dict, bundle, images: dict, extras=None) -
         parts.append(f'<img src="data:image/png;base64,{img}" alt="risk map"><p class="small">{caption}</p>')
     contrib = s["contributors"]
     parts.append("<h2>Contributors</h2><p>Share of the deviation variance at the riskiest vertices.</p>")
-    parts.append(_table(["control point", "share of variance"], [
+    parts.append(html_table(["control point", "share of variance"], [
         (f"P<sub>{''.join(map(str, c['ijk']))}</sub>", f"{100 * c['share']:.1f} %") for c in contrib["ranking"]]))
     parts.append(_states_section(s, images))
     parts.append(_measures_section(s, bundle))
@@ -370,5 +370,5 @@ def write_report(path: Path, summary: dict, bundle, images: dict, extras=None) -
     parts.append(f"<p class='small'>PSE Variation {sw['pse_variation']}, Python {sw['python']}, numpy "
                  f"{sw['numpy']}, scipy {sw['scipy']}; total {s['timings_s']['total']:.1f} s.</p>")
     path.write_text(f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>PSE Variation report</title>"
-                    f"<style>{_STYLE}</style></head><body>{''.join(parts)}</body></html>", encoding="utf-8")
+                    f"<style>{STYLE}</style></head><body>{''.join(parts)}</body></html>", encoding="utf-8")
     return path

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .report import _STYLE, _png, _table, plt
+from .report import STYLE, figure_png, html_table, plt
 
 
 def mode_figure(vertices, deviation_mm, title) -> str | None:
@@ -27,7 +27,7 @@ def mode_figure(vertices, deviation_mm, title) -> str | None:
     ax.set_ylabel(f"{'xyz'[axes[1]]} (mm)")
     ax.set_title(title + " (top view)", fontsize=10)
     fig.colorbar(sc, ax=ax, label="deviation along the normal (mm)")
-    return _png(fig)
+    return figure_png(fig)
 
 
 def write_learn_report(path: Path, model, mode_fields, parts: list, info: dict) -> Path:
@@ -50,11 +50,11 @@ def write_learn_report(path: Path, model, mode_fields, parts: list, info: dict) 
         if img:
             out.append(f'<img src="data:image/png;base64,{img}" alt="mode {i + 1}">')
     out.append("<h2>Parts</h2>")
-    out.append(_table(["file", "verdict", "residual RMS (mm)", "coverage"],
+    out.append(html_table(["file", "verdict", "residual RMS (mm)", "coverage"],
                       [(html.escape(p["file"]), html.escape(p["verdict"]), f"{p['residual_rms_mm']:.4f}",
                         f"{100 * p['coverage']:.0f} %") for p in parts]))
     if plt is None:
         out.append("<p><em>matplotlib is not available: the mode plots are left out.</em></p>")
     path.write_text(f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>PSE Variation: learned modes</title>"
-                    f"<style>{_STYLE}</style></head><body>{''.join(out)}</body></html>", encoding="utf-8")
+                    f"<style>{STYLE}</style></head><body>{''.join(out)}</body></html>", encoding="utf-8")
     return path

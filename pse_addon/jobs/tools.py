@@ -13,7 +13,7 @@ import numpy as np
 from ... import core
 from ..scene import mesh
 from . import importers
-from .output import EXIT_OK, _Bar, say
+from .output import EXIT_OK, Bar, say
 
 
 def read_points(spec, unit, scene):
@@ -127,7 +127,7 @@ def export(args, t0) -> int:
 
     def bar(done, total):                   # the export knows how many files it writes
         if not bars:
-            bars.append(_Bar("export", total))
+            bars.append(Bar("export", total))
         bars[0](done)
     out, files = core.study.export.export_variants(study, args.format, args.variants,
                                              Path(args.out).resolve() if args.out else None,
@@ -164,7 +164,7 @@ def learn(args, t0) -> int:
         say(f"note: not measured parts, left out: {', '.join(skipped[:5])}{' ...' if len(skipped) > 5 else ''}")
     limit = core.validation.fitting.tolerance_scale(bundle.tol_lower, bundle.tol_upper, bundle.required)
     W = bundle.envelope.weights(bundle.vertices)
-    bar = _Bar("fits", len(files))
+    bar = Bar("fits", len(files))
     bar(0)
     fits, rows = [], []
     for n, path in enumerate(files):

@@ -5,14 +5,10 @@ from __future__ import annotations
 
 import bpy
 
-from ..properties import config_store
 from .. import names
+from ..active import active_part
+from ..properties import config_store
 from ..units import mm_per_unit
-
-
-def _part(context):
-    from ..panels.sidebar import _part as part_of
-    return part_of(context)
 
 
 class _ConfigEdit:
@@ -22,7 +18,7 @@ class _ConfigEdit:
     bl_options = {"REGISTER", "UNDO"}
 
     def execute(self, context):
-        part = _part(context)
+        part = active_part(context)
         if part is None:
             self.report({"ERROR"}, "select the part first")
             return {"CANCELLED"}
@@ -126,7 +122,7 @@ class PSE_OT_config_key_reset(bpy.types.Operator):
     key: bpy.props.StringProperty()
 
     def execute(self, context):
-        part = _part(context)
+        part = active_part(context)
         if part is None or (self.section, self.key) not in config_store.NO_WIDGET:
             self.report({"ERROR"}, f"not a setting that can be reset here: {self.section}.{self.key}")
             return {"CANCELLED"}

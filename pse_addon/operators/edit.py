@@ -5,20 +5,12 @@ from __future__ import annotations
 import bpy
 from bpy.props import BoolProperty
 
+from ..active import active_part
 from ..edit import session as edit_net
-from .. import names
-from .study import _PSEOperator
+from .study import PSEOperator
 
 
-def edited_part(context):
-    """The part being edited or about to be: the active mesh, or the part of the active edit lattice."""
-    obj = context.active_object
-    if obj is not None and obj.type == "LATTICE" and obj.get(names.MARK) and obj.get("pse_part"):
-        return bpy.data.objects.get(obj["pse_part"])
-    return obj if obj is not None and obj.type == "MESH" else None
-
-
-class PSE_OT_edit_begin(_PSEOperator, bpy.types.Operator):
+class PSE_OT_edit_begin(PSEOperator, bpy.types.Operator):
     """Make the envelope the part's live control: moving a lattice point deforms the part by the
     exact PSE map, with its rho and a red sphere for a point outside its zone"""
 
@@ -28,11 +20,11 @@ class PSE_OT_edit_begin(_PSEOperator, bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        part = edited_part(context)
+        part = active_part(context)
         return part is not None and part.mode == "OBJECT" and part.pse.has_zones and not part.pse.editing
 
     def run(self, context, progress):
-        part = edited_part(context)
+        part = active_part(context)
         if part is None:
             raise ValueError("select the part (a mesh object with zones)")
         edit_net.begin(context, part)
@@ -41,7 +33,7 @@ class PSE_OT_edit_begin(_PSEOperator, bpy.types.Operator):
         return {"FINISHED"}
 
 
-class PSE_OT_edit_end(_PSEOperator, bpy.types.Operator):
+class PSE_OT_edit_end(PSEOperator, bpy.types.Operator):
     """Stop editing the control net: keep the edit as a shape key PSE_edit_NNN, or discard it and
     leave the part as it was"""
 
@@ -54,11 +46,11 @@ class PSE_OT_edit_end(_PSEOperator, bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        part = edited_part(context)
+        part = active_part(context)
         return part is not None and part.pse.editing
 
     def run(self, context, progress):
-        part = edited_part(context)
+        part = active_part(context)
         if part is None or edit_net.session_of(part) is None:
             if part is not None:
                 part.pse.editing = False            # a session lost with a reloaded file

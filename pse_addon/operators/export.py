@@ -6,10 +6,10 @@ from __future__ import annotations
 import bpy
 from bpy.props import BoolProperty, EnumProperty, StringProperty
 
+from ..active import active_part
 from ..jobs import export
 from ..properties import preferences
-from .study import _PSEOperator
-from .edit import edited_part
+from .study import PSEOperator
 
 FORMAT_ITEMS = [("stl", "STL", "Binary STL, the study's triangles"),
                 ("ply", "PLY", "Binary PLY, double precision, vertex order kept"),
@@ -19,7 +19,7 @@ FORMAT_ITEMS = [("stl", "STL", "Binary STL, the study's triangles"),
                 ("bdf", "Nastran deck", "The part's own .bdf with new node coordinates (a part imported from a deck)")]
 
 
-class PSE_OT_export_variants(_PSEOperator, bpy.types.Operator):
+class PSE_OT_export_variants(PSEOperator, bpy.types.Operator):
     """Write the nominal and the variants of the active part, one file each, into a new folder
     <part>_<format> inside the folder you choose"""
 
@@ -37,7 +37,7 @@ class PSE_OT_export_variants(_PSEOperator, bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        part = edited_part(context)
+        part = active_part(context)
         return part is not None and part.pse.has_variants
 
     def invoke(self, context, event):
@@ -55,7 +55,7 @@ class PSE_OT_export_variants(_PSEOperator, bpy.types.Operator):
         layout.prop(self, "overwrite")
 
     def run(self, context, progress):
-        part = edited_part(context)
+        part = active_part(context)
         if not self.directory:
             raise ValueError("choose a folder to export into")
         out, files = export.export_part(context, part, self.directory, self.format, self.variants,

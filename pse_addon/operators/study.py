@@ -13,12 +13,15 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, St
 from bpy_extras.io_utils import ImportHelper
 
 from ... import core
-from ..scene import lattice as bridge_lattice, zones as bridge_zones, store
-from ..properties import config_store, presets
 from .. import names, runner
+from ..active import required_part
+from ..properties import config_store, presets
+from ..scene import lattice as bridge_lattice
+from ..scene import store
+from ..scene import zones as bridge_zones
 
 
-class _PSEOperator:
+class PSEOperator:
     bl_options = {"REGISTER", "UNDO"}
 
     def execute(self, context):
@@ -50,7 +53,7 @@ class _Background:
         if bpy.app.background or context.window is None:
             return self.execute(context)
         try:
-            part = runner.part_from_context(context)
+            part = required_part(context)
             start, self._apply = self.start(context, part)
         except ValueError as exc:
             self.report({"ERROR"}, str(exc))
@@ -112,7 +115,7 @@ def _mesh_poll(context):
     return obj is not None and obj.type == "MESH" and obj.mode == "OBJECT"
 
 
-class PSE_OT_envelope_create(_PSEOperator, bpy.types.Operator):
+class PSE_OT_envelope_create(PSEOperator, bpy.types.Operator):
     """Embed the active mesh in a space envelope (a lattice) with the study settings"""
 
     bl_idname = "pse.envelope_create"
@@ -123,7 +126,7 @@ class PSE_OT_envelope_create(_PSEOperator, bpy.types.Operator):
         return _mesh_poll(context)
 
     def run(self, context, progress):
-        part = runner.part_from_context(context)
+        part = required_part(context)
         lattice, env, notes = runner.create_envelope(context, part, config_store.config_of(part))
         self.note(notes)
         self.report({"INFO"}, f"envelope {env.counts[0]}x{env.counts[1]}x{env.counts[2]} {env.basis}, "
@@ -131,7 +134,7 @@ class PSE_OT_envelope_create(_PSEOperator, bpy.types.Operator):
         return {"FINISHED"}
 
 
-class PSE_OT_zones_compute(_Background, _PSEOperator, bpy.types.Operator):
+class PSE_OT_zones_compute(_Background, PSEOperator, bpy.types.Operator):
     """Turn the tolerance into an influence radius per control point"""
 
     bl_idname = "pse.zones_compute"
@@ -145,7 +148,7 @@ class PSE_OT_zones_compute(_Background, _PSEOperator, bpy.types.Operator):
         return _mesh_poll(context)
 
     def run(self, context, progress):
-        part = runner.part_from_context(context)
+        part = required_part(context)
         return self.finish(context, runner.compute_zones(context, part, config_store.config_of(part), progress,
                                                          allow_large=self.allow_large))
 
@@ -163,7 +166,7 @@ class PSE_OT_zones_compute(_Background, _PSEOperator, bpy.types.Operator):
         return {"FINISHED"}
 
 
-class PSE_OT_variants_generate(_Background, _PSEOperator, bpy.types.Operator):
+class PSE_OT_variants_generate(_Background, PSEOperator, bpy.types.Operator):
     """Analyse Q variants and keep K on the timeline (frame f shows variant f)"""
 
     bl_idname = "pse.variants_generate"
@@ -177,7 +180,7 @@ class PSE_OT_variants_generate(_Background, _PSEOperator, bpy.types.Operator):
         return _mesh_poll(context)
 
     def run(self, context, progress):
-        part = runner.part_from_context(context)
+        part = required_part(context)
         return self.finish(context, runner.generate_variants(context, part, config_store.config_of(part), progress,
                                                              allow_large=self.allow_large,
                                                              exaggerate=runner.preferences_exaggeration()))
@@ -202,7 +205,7 @@ def _envelope_edit_poll(context):
             and obj.parent is not None and obj.name == names.lattice_name(obj.parent.name))
 
 
-class _FreezeBase(_PSEOperator):
+class _FreezeBase(PSEOperator):
     freeze = True
 
     @classmethod
@@ -245,7 +248,7 @@ class PSE_OT_points_unfreeze(_FreezeBase, bpy.types.Operator):
     freeze = False
 
 
-class PSE_OT_preset_apply(_PSEOperator, bpy.types.Operator):
+class PSE_OT_preset_apply(PSEOperator, bpy.types.Operator):
     """Load study settings from a preset"""
 
     bl_idname = "pse.preset_apply"
@@ -258,13 +261,13 @@ class PSE_OT_preset_apply(_PSEOperator, bpy.types.Operator):
         return _mesh_poll(context)
 
     def run(self, context, progress):
-        part = runner.part_from_context(context)
+        part = required_part(context)
         cfg = presets.apply_preset(part, self.filepath)
         self.report({"INFO"}, f"preset '{cfg.name}' applied")
         return {"FINISHED"}
 
 
-class PSE_OT_preset_save(_PSEOperator, bpy.types.Operator):
+class PSE_OT_preset_save(PSEOperator, bpy.types.Operator):
     """Save the current study settings as a preset of your own"""
 
     bl_idname = "pse.preset_save"
@@ -281,7 +284,7 @@ class PSE_OT_preset_save(_PSEOperator, bpy.types.Operator):
         return context.window_manager.invoke_props_dialog(self)
 
     def run(self, context, progress):
-        part = runner.part_from_context(context)
+        part = required_part(context)
         safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in self.name.strip())
         if not safe:
             raise ValueError("give the preset a name")
@@ -295,7 +298,7 @@ class PSE_OT_preset_save(_PSEOperator, bpy.types.Operator):
         return {"FINISHED"}
 
 
-class PSE_OT_measured_fit(_PSEOperator, bpy.types.Operator):
+class PSE_OT_measured_fit(PSEOperator, bpy.types.Operator):
     """Fit the zones to a measured part: select the measured object, then the part (active)"""
 
     bl_idname = "pse.measured_fit"
@@ -310,7 +313,7 @@ class PSE_OT_measured_fit(_PSEOperator, bpy.types.Operator):
         return _mesh_poll(context) and len(context.selected_objects) >= 2
 
     def run(self, context, progress):
-        part = runner.part_from_context(context)
+        part = required_part(context)
         others = [o for o in context.selected_objects if o is not part and o.type == "MESH"]
         if len(others) != 1:
             raise ValueError("select exactly one measured mesh, then the part (active)")
@@ -323,7 +326,7 @@ class PSE_OT_measured_fit(_PSEOperator, bpy.types.Operator):
         return {"FINISHED"}
 
 
-class PSE_OT_operation_variants(_PSEOperator, bpy.types.Operator):
+class PSE_OT_operation_variants(PSEOperator, bpy.types.Operator):
     """Variants of a manufacturing operation (bend, twist, stretch, punch) inside the zones, on the timeline"""
 
     bl_idname = "pse.operation_variants"
@@ -340,7 +343,7 @@ class PSE_OT_operation_variants(_PSEOperator, bpy.types.Operator):
         return _mesh_poll(context)
 
     def run(self, context, progress):
-        part = runner.part_from_context(context)
+        part = required_part(context)
         to_limit = self.to_limit if self.properties.is_property_set("to_limit") else part.pse.operations_to_limit
         amps, rho = runner.operation_variants(context, part, config_store.config_of(part), self.pattern, self.count,
                                               to_limit=to_limit)
@@ -349,7 +352,7 @@ class PSE_OT_operation_variants(_PSEOperator, bpy.types.Operator):
         return {"FINISHED"}
 
 
-class PSE_OT_import_cae(_PSEOperator, ImportHelper, bpy.types.Operator):
+class PSE_OT_import_cae(PSEOperator, ImportHelper, bpy.types.Operator):
     """Import a shell mesh from an Abaqus (.inp) or Nastran (.bdf, .nas) deck"""
 
     bl_idname = "pse.import_cae"
@@ -382,7 +385,7 @@ class PSE_OT_import_cae(_PSEOperator, ImportHelper, bpy.types.Operator):
         return {"FINISHED"}
 
 
-class PSE_OT_import_scan(_PSEOperator, ImportHelper, bpy.types.Operator):
+class PSE_OT_import_scan(PSEOperator, ImportHelper, bpy.types.Operator):
     """Import a measured scan (points: .xyz, .csv, .txt, .npy) as a point-cloud mesh, to fit with Fit Measured Part"""
 
     bl_idname = "pse.import_scan"
@@ -400,8 +403,8 @@ class PSE_OT_import_scan(_PSEOperator, ImportHelper, bpy.types.Operator):
         return ImportHelper.invoke(self, context, event)
 
     def run(self, context, progress):
-        from ..scene import mesh
         from ..jobs import importers
+        from ..scene import mesh
         pts = importers.read_points(self.filepath, importers.UNITS_MM[self.unit])
         scene = context.scene
         me = mesh.new_mesh(Path(self.filepath).stem, pts / (1000.0 * scene.unit_settings.scale_length),
@@ -453,7 +456,7 @@ def menu_import(self, context):
     self.layout.operator(PSE_OT_import_scan.bl_idname, text="Scan Points (.xyz, .csv, .npy)")
 
 
-class PSE_OT_results_clear(_PSEOperator, bpy.types.Operator):
+class PSE_OT_results_clear(PSEOperator, bpy.types.Operator):
     """Remove the envelope, zones, variants and heat maps of the active part"""
 
     bl_idname = "pse.results_clear"
@@ -464,7 +467,7 @@ class PSE_OT_results_clear(_PSEOperator, bpy.types.Operator):
         return _mesh_poll(context)
 
     def run(self, context, progress):
-        part = runner.part_from_context(context)
+        part = required_part(context)
         runner.clear_results(part, bpy.data.scenes)
         self.report({"INFO"}, f"study results removed from '{part.name}'")
         return {"FINISHED"}

@@ -9,17 +9,9 @@ import json
 
 import bpy
 
-from ..properties import config_store, presets
 from .. import names
-
-
-def _part(context):
-    """The part the panels show: the active mesh, or the part of an active lattice (the envelope or
-    the edit net)."""
-    obj = context.active_object
-    if obj is not None and obj.type == "LATTICE" and obj.parent is not None:
-        return obj.parent
-    return obj if obj is not None and obj.type == "MESH" else None
+from ..active import active_part
+from ..properties import config_store, presets
 
 
 def _split(layout):
@@ -48,7 +40,7 @@ class _Panel:
 
     @classmethod
     def poll(cls, context):
-        return _part(context) is not None
+        return active_part(context) is not None
 
 
 # ------------------------------------------------------------------------------- lists
@@ -108,7 +100,7 @@ class PSE_PT_part(_Panel, bpy.types.Panel):
 
     def draw(self, context):
         layout = _split(self.layout)
-        part = _part(context)
+        part = active_part(context)
         if part is None:
             layout.label(text="Select the part (a mesh object)", icon="INFO")
             return
@@ -137,7 +129,7 @@ class PSE_PT_regions(_Panel, bpy.types.Panel):
 
     def draw(self, context):
         layout = _split(self.layout)
-        part = _part(context)
+        part = active_part(context)
         s = part.pse
         r = _list(layout, s, "regions", "region_index", "REGION")
         if r is None:
@@ -176,7 +168,7 @@ class PSE_PT_reference(_Panel, bpy.types.Panel):
 
     def draw(self, context):
         layout = _split(self.layout)
-        part = _part(context)
+        part = active_part(context)
         layout.prop(part.pse, "reference_mode", text="Reference")
         summary = _summary(part)
         for name, m in ((summary or {}).get("measures") or {}).items():
@@ -205,12 +197,12 @@ class PSE_PT_locators(_Panel, bpy.types.Panel):
 
     @classmethod
     def poll(cls, context):
-        part = _part(context)
+        part = active_part(context)
         return part is not None and (part.pse.reference_mode == "locators" or len(part.pse.locators) > 0)
 
     def draw(self, context):
         layout = _split(self.layout)
-        part = _part(context)
+        part = active_part(context)
         item = _list(layout, part.pse, "locators", "locator_index", "LOCATOR")
         layout.label(text=f"{len(part.pse.locators)} locators (at least 6: 3-2-1)")
         if item is not None:
@@ -224,12 +216,12 @@ class PSE_PT_fixture(_Panel, bpy.types.Panel):
 
     @classmethod
     def poll(cls, context):
-        part = _part(context)
+        part = active_part(context)
         return part is not None and (part.pse.reference_mode == "restrained" or len(part.pse.fixture_points) > 0)
 
     def draw(self, context):
         layout = _split(self.layout)
-        part = _part(context)
+        part = active_part(context)
         item = _list(layout, part.pse, "fixture_points", "fixture_index", "FIXTURE")
         if item is not None:
             layout.prop(item, "kind", text="Kind")
@@ -243,7 +235,7 @@ class PSE_PT_measures(_Panel, bpy.types.Panel):
 
     def draw(self, context):
         layout = _split(self.layout)
-        part = _part(context)
+        part = active_part(context)
         item = _list(layout, part.pse, "measures", "measure_index", "MEASURE")
         if item is None:
             return
@@ -260,7 +252,7 @@ class PSE_PT_envelope(_Panel, bpy.types.Panel):
 
     def draw(self, context):
         layout = _split(self.layout)
-        s = _part(context).pse
+        s = active_part(context).pse
         layout.prop(s, "counts", text="Points")
         layout.prop(s, "basis", text="Basis")
         if s.basis != "bezier":
@@ -274,7 +266,7 @@ class PSE_PT_envelope(_Panel, bpy.types.Panel):
         row = layout.row(align=True)
         row.operator("pse.points_freeze", text="Freeze", icon="FREEZE")
         row.operator("pse.points_unfreeze", text="Unfreeze")
-        part = _part(context)
+        part = active_part(context)
         try:
             frozen = int(config_store.frozen_mask(part).sum())
         except ValueError as exc:
@@ -290,7 +282,7 @@ class PSE_PT_zones(_Panel, bpy.types.Panel):
 
     def draw(self, context):
         layout = _split(self.layout)
-        s = _part(context).pse
+        s = active_part(context).pse
         layout.prop(s, "mode", text="Mode")
         layout.prop(s, "eta", text="Eta")
         layout.prop(s, "objective", text="Objective")
@@ -311,11 +303,11 @@ class PSE_PT_edit(_Panel, bpy.types.Panel):
 
     @classmethod
     def poll(cls, context):
-        part = _part(context)
+        part = active_part(context)
         return part is not None and part.pse.has_zones
 
     def draw(self, context):
-        _draw_edit(self.layout, _part(context).pse)
+        _draw_edit(self.layout, active_part(context).pse)
 
 
 def _draw_edit(layout, s) -> None:
@@ -339,7 +331,7 @@ class PSE_PT_variants(_Panel, bpy.types.Panel):
 
     def draw(self, context):
         layout = _split(self.layout)
-        s = _part(context).pse
+        s = active_part(context).pse
         col = layout.column(align=True)
         col.prop(s, "samples", text="Samples")
         col.prop(s, "variants", text="Kept")
@@ -366,7 +358,7 @@ class PSE_PT_analysis(_Panel, bpy.types.Panel):
 
     def draw(self, context):
         layout = _split(self.layout)
-        part = _part(context)
+        part = active_part(context)
         s = part.pse
         layout.prop(s, "heatmap", text="Heat Map")
         if s.has_variants:
@@ -394,12 +386,12 @@ class PSE_PT_risk(_Panel, bpy.types.Panel):
 
     @classmethod
     def poll(cls, context):
-        part = _part(context)
+        part = active_part(context)
         return part is not None and _summary(part) is not None
 
     def draw(self, context):
         layout = self.layout
-        summary = _summary(_part(context))
+        summary = _summary(active_part(context))
         risk = summary.get("risk", {})
         col = layout.column(align=True)
         col.label(text=f"Max exceedance {100 * (risk.get('max_exceed_prob') or 0):.3f}%")

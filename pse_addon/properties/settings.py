@@ -9,8 +9,16 @@ options and a few results for fast drawing are ordinary properties.
 from __future__ import annotations
 
 import bpy
-from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty,
-                       IntProperty, IntVectorProperty, PointerProperty, StringProperty)
+from bpy.props import (
+    BoolProperty,
+    CollectionProperty,
+    EnumProperty,
+    FloatProperty,
+    IntProperty,
+    IntVectorProperty,
+    PointerProperty,
+    StringProperty,
+)
 
 from ... import core
 from . import config_store as cs
@@ -20,7 +28,7 @@ DEFAULTS = core.StudyConfig()
 
 
 def _update_exaggeration(self, context):
-    from ..scene import net, heatmap, legend
+    from ..scene import heatmap, legend, net
     obj = self.id_data
     if obj is not None and obj.type == "MESH":
         heatmap.set_exaggeration(obj, self.exaggeration)

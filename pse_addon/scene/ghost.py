@@ -48,7 +48,7 @@ def write_ghost(part, show: bool = True):
     mod = obj.modifiers.new("PSE ghost outline", "NODES")
     mod.node_group = _outline_tree(0.002 * size)
     obj[names.MARK] = True
-    obj["pse_part"] = part.name
+    obj[names.PART] = part.name
     set_visible(part, show)
     return obj
 
@@ -75,7 +75,7 @@ def _outline_tree(radius):
 
 def find_ghost(part):
     obj = bpy.data.objects.get(names.ghost_name(part.name))
-    return obj if obj is not None and obj.get("pse_part") == part.name and obj.get(names.MARK) else None
+    return obj if obj is not None and obj.get(names.PART) == part.name and obj.get(names.MARK) else None
 
 
 def set_visible(part, show: bool) -> None:

@@ -18,10 +18,10 @@ from __future__ import annotations
 import bpy
 import numpy as np
 
-from . import colormaps
 from .. import names
-from .mesh import remove_pse_attributes, set_color_attribute, set_float_attribute, show_color_attribute
 from ..compat import new_socket
+from . import colormaps
+from .mesh import remove_pse_attributes, set_color_attribute, set_float_attribute, show_color_attribute
 
 HEATMAPS = ("DEVIATION", "RISK", "STD", "NONE")
 EXAGGERATION = "Exaggeration"

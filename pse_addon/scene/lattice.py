@@ -60,14 +60,14 @@ def ensure_lattice(part, env, mm_per_unit, collection=None):
     obj.hide_render = True
     pts = local_points(env)[blender_order(env.counts)]
     lat.points.foreach_set("co_deform", pts.astype(np.float32).ravel())
-    obj["pse_part"] = part.name
+    obj[names.PART] = part.name
     return obj
 
 
 def find_lattice(part):
     """The envelope lattice this extension made for ``part`` (None if there is none)."""
     obj = bpy.data.objects.get(names.lattice_name(part.name))
-    ok = obj is not None and obj.type == "LATTICE" and obj.get("pse_part") == part.name
+    ok = obj is not None and obj.type == "LATTICE" and obj.get(names.PART) == part.name
     return obj if ok else None
 
 

@@ -22,10 +22,10 @@ import bpy
 import numpy as np
 from mathutils import Matrix
 
-from . import colormaps
 from .. import names
-from .mesh import new_mesh, set_color_attribute, set_float_attribute, show_color_attribute
 from ..compat import enable_nodes, new_socket
+from . import colormaps
+from .mesh import new_mesh, set_color_attribute, set_float_attribute, show_color_attribute
 
 OBJECT = "PSE_legend"
 COLOR = "PSE_legend_color"
@@ -370,7 +370,7 @@ def write_legend(scene, camera, part, which="DEVIATION", line=None):
     set_float_attribute(me, RHO, values)
     obj = bpy.data.objects.new(OBJECT, me)
     obj[names.MARK] = True
-    obj["pse_part"] = part.name
+    obj[names.PART] = part.name
     obj["pse_heatmap"] = which
     scene.collection.objects.link(obj)
     cam = camera.data
@@ -400,7 +400,7 @@ def write_legend(scene, camera, part, which="DEVIATION", line=None):
 def refresh(part, which=None, line=None) -> None:
     """Rebuild the legend after the heat map or the exaggeration changed (no-op without one)."""
     obj = find_legend()
-    if obj is None or obj.get("pse_part") != part.name or obj.parent is None:
+    if obj is None or obj.get(names.PART) != part.name or obj.parent is None:
         return
     info = load_info(part)
     if info is None:

@@ -42,7 +42,7 @@ def write_markers(part, locators, measures, mm_per_unit, size_mm) -> list:
         obj.matrix_basis = Matrix.Translation(Vector((np.asarray(point) / mm_per_unit).tolist())) @ \
             rot.to_matrix().to_4x4()
         obj[names.MARK] = True
-        obj["pse_part"] = part.name
+        obj[names.PART] = part.name
         obj["pse_marker"] = kind.lower()
         collection_of(part).objects.link(obj)
         made.append(obj)
@@ -50,7 +50,7 @@ def write_markers(part, locators, measures, mm_per_unit, size_mm) -> list:
 
 
 def find_markers(part) -> list:
-    return [o for o in bpy.data.objects if o.get(names.MARK) and o.get("pse_part") == part.name
+    return [o for o in bpy.data.objects if o.get(names.MARK) and o.get(names.PART) == part.name
             and o.get("pse_marker")]
 
 

@@ -15,8 +15,8 @@ import numpy as np
 from mathutils import Matrix
 
 from .. import names
-from .mesh import collection_of, set_color_attribute
 from ..compat import enable_nodes, new_socket
+from .mesh import collection_of, set_color_attribute
 
 COLOR = "PSE_net_color"
 DP_ATTRIBUTE = "PSE_dP_{}"
@@ -72,7 +72,7 @@ def write_nets(part, env, displacements_mm, mm_per_unit, exaggeration=1.0, show=
         obj.matrix_parent_inverse = Matrix.Identity(4)
         obj.hide_select = True
         obj[names.MARK] = True
-        obj["pse_part"] = part.name
+        obj[names.PART] = part.name
         mod = obj.modifiers.new("PSE net", "NODES")
         mod.node_group = tree
         items = tree.interface.items_tree
@@ -179,7 +179,7 @@ def find_nets(part) -> list:
     out = []
     for displaced in (False, True):
         obj = bpy.data.objects.get(net_name(part.name, displaced))
-        if obj is not None and obj.get(names.MARK) and obj.get("pse_part") == part.name:
+        if obj is not None and obj.get(names.MARK) and obj.get(names.PART) == part.name:
             out.append(obj)
     return out
 

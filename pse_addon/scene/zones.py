@@ -8,8 +8,8 @@ import bpy
 import numpy as np
 from mathutils import Matrix
 
-from . import colormaps
 from .. import names
+from . import colormaps
 from .mesh import collection_of, new_mesh, set_color_attribute, set_float_attribute
 
 
@@ -81,7 +81,7 @@ def write_zones(part, centres_mm, radii_mm, frozen, mm_per_unit, collection=None
     obj.hide_render = True
     obj.show_wire = True
     obj.color = (1.0, 1.0, 1.0, 0.35)
-    obj["pse_part"] = part.name
+    obj[names.PART] = part.name
     return obj
 
 
@@ -110,7 +110,7 @@ def mark_outside(part, outside) -> None:
 def find_zones(part):
     """The zones object this extension made for ``part`` (None if there is none)."""
     obj = bpy.data.objects.get(names.zones_name(part.name))
-    return obj if obj is not None and obj.type == "MESH" and obj.get("pse_part") == part.name else None
+    return obj if obj is not None and obj.type == "MESH" and obj.get(names.PART) == part.name else None
 
 
 def remove_zones(part) -> None:

@@ -7,7 +7,6 @@ import subprocess
 import sys
 
 import bpy
-
 from addon_helpers import ROOT
 
 DIST = ROOT / "dist"

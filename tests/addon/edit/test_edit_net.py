@@ -5,7 +5,6 @@ Keep stores the edit as a shape key, Discard leaves the part exactly as before."
 import bpy
 import numpy as np
 import pytest
-
 from addon_helpers import evaluated, ext, key_coordinates, snapshot
 
 core = ext("core")

@@ -2,17 +2,12 @@
 
 import csv
 import json
-import os
-import struct
-import subprocess
-import sys
 
 import bpy
 import numpy as np
 import pytest
-
-from addon_helpers import ROOT, ext, make_part
-from cli_runner import CLI, PRESET, run_cli
+from addon_helpers import ext, make_part
+from cli_runner import PRESET, run_cli
 from mesh_files import write_obj, write_stl
 
 core = ext("core")

@@ -34,8 +34,8 @@ def test_verbose_shows_blenders_log_and_quiet_keeps_the_result_and_warnings(tmp_
     assert loud.returncode == 0 and "Saved:" in loud.stdout + loud.stderr
     # a part in metres read as mm: the warning stays even with --quiet
     sys.path.insert(0, str(ROOT / "tests" / "addon"))
-    from mesh_files import write_stl
     from addon_helpers import ext
+    from mesh_files import write_stl
     part = ext("core").hinge_plate(spacing=8.0)
     write_stl(tmp_path / "m.stl", part.vertices / 1000.0, part.faces)
     quiet = cli("--mesh", "m.stl", "--out", "quiet", "--quiet", "--no-render", cwd=tmp_path)

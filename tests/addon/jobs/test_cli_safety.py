@@ -12,7 +12,6 @@ import time
 
 import numpy as np
 import pytest
-
 from addon_helpers import ROOT, ext
 from mesh_files import write_obj, write_stl
 

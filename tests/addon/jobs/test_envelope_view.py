@@ -10,7 +10,6 @@ import sys
 
 import bpy
 import numpy as np
-
 from addon_helpers import ROOT, ext
 
 CLI = ROOT / "pse_addon" / "cli.py"

@@ -10,7 +10,6 @@ import sys
 import bpy
 import numpy as np
 import pytest
-
 from addon_helpers import ROOT, ext, key_coordinates
 
 CLI = ROOT / "pse_addon" / "cli.py"

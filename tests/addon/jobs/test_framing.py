@@ -7,7 +7,6 @@ import sys
 
 import bpy
 import numpy as np
-
 from addon_helpers import ROOT, ext
 
 legend = ext("pse_addon.scene.legend")

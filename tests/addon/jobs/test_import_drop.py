@@ -4,7 +4,6 @@ presets, and ImportHelper operators that run directly when a file is dropped."""
 import bpy
 import numpy as np
 import pytest
-
 from addon_helpers import ROOT, ext
 from mesh_files import bdf_deck
 from parts import grid_sheet

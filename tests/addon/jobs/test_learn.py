@@ -6,7 +6,6 @@ import json
 
 import numpy as np
 import pytest
-
 from addon_helpers import ext
 from cli_runner import PRESET
 from cli_runner import run_cli as cli

@@ -13,7 +13,6 @@ import tomllib
 import bpy
 import numpy as np
 import pytest
-
 from addon_helpers import ROOT, ext, snapshot
 
 core = ext("core")

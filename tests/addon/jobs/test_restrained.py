@@ -8,7 +8,6 @@ import sys
 import bpy
 import numpy as np
 import pytest
-
 from addon_helpers import ROOT, evaluated, ext
 
 core = ext("core")

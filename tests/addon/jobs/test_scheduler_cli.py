@@ -10,10 +10,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
+from addon_helpers import ext
 from cli_runner import PRESET, run_cli
 from mesh_files import write_stl
-from addon_helpers import ext
 
 pytest.importorskip("distributed")
 pytestmark = pytest.mark.main_blender_only        # the command line and the engine only

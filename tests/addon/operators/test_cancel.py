@@ -8,7 +8,6 @@ import time
 
 import bpy
 import pytest
-
 from addon_helpers import ext, snapshot
 
 runner = ext("pse_addon.runner")

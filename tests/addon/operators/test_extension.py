@@ -9,7 +9,6 @@ from pathlib import Path
 import bpy
 import numpy as np
 import pytest
-
 from addon_helpers import ROOT, evaluated, ext, make_part, snapshot
 
 core = ext("core")

@@ -4,9 +4,8 @@ panel's lists, and a heat map and rho that follow the reference."""
 import bpy
 import numpy as np
 import pytest
-from mathutils import Vector
-
 from addon_helpers import ROOT, evaluated, ext
+from mathutils import Vector
 
 core = ext("core")
 cs = ext("pse_addon.properties.config_store")

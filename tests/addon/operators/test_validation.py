@@ -5,8 +5,7 @@ import json
 import bpy
 import numpy as np
 import pytest
-
-from addon_helpers import ROOT, evaluated, ext, make_part
+from addon_helpers import evaluated, ext
 from cli_runner import PRESET, run_cli
 from mesh_files import bdf_deck
 from parts import grid_sheet

@@ -4,7 +4,6 @@ heat-map choice exercised."""
 
 import bpy
 import pytest
-
 from addon_helpers import ROOT, ext
 from recording_layout import draw
 

@@ -1,10 +1,9 @@
 """Add-on preferences (issue 16, item 5): the CalculiX executable, the engine's threads, the
 exaggeration of new studies and the default folder, each read where it applies."""
 
+import blender_env
 import bpy
 import pytest
-
-import blender_env
 from addon_helpers import ext
 from recording_layout import RecordingLayout
 

@@ -10,7 +10,6 @@ import sys
 import bpy
 import numpy as np
 import pytest
-
 from addon_helpers import evaluated, ext
 
 core = ext("core")

@@ -9,10 +9,9 @@ import sys
 import bpy
 import numpy as np
 import pytest
+from addon_helpers import ext
 from bpy_extras.object_utils import world_to_camera_view
 from mathutils import Vector
-
-from addon_helpers import ext
 
 legend = ext("pse_addon.scene.legend")
 render = ext("pse_addon.jobs.render")

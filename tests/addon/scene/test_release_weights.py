@@ -5,7 +5,6 @@ same variants as the float64 path's, chunk boundaries included."""
 import bpy
 import numpy as np
 import pytest
-
 from addon_helpers import ext
 
 core = ext("core")

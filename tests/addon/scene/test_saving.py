@@ -5,7 +5,6 @@ as the operator's save: shape keys, window manager and screens, and the open fil
 import bpy
 import numpy as np
 import pytest
-
 from addon_helpers import ext, make_part
 
 saving = ext("pse_addon.scene.saving")

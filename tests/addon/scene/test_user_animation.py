@@ -5,7 +5,6 @@ scene settings the study changed."""
 
 import bpy
 import pytest
-
 from addon_helpers import ext, snapshot
 
 names = ext("pse_addon.names")

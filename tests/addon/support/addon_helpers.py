@@ -2,10 +2,9 @@
 
 import importlib
 
+import blender_env
 import bpy
 import numpy as np
-
-import blender_env
 
 PKG = blender_env.MODULE
 ROOT = blender_env.ROOT

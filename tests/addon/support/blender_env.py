@@ -15,8 +15,8 @@ MODULE = f"bl_ext.{REPO}.pse_variation"
 _user = tempfile.mkdtemp(prefix="pse_blender_user_")
 os.environ["BLENDER_USER_RESOURCES"] = _user   # before bpy is imported
 
-import bpy  # noqa: E402
 import addon_utils  # noqa: E402
+import bpy  # noqa: E402
 
 
 def install_from_repo() -> None:

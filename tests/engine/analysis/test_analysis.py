@@ -5,8 +5,13 @@ import pytest
 from scipy import stats
 
 from core import Envelope, Tolerance, deviations, hinge_plate, solve_radii, vertex_normals
-from core.analysis.monte_carlo import (calibration_factor, clopper_pearson, monte_carlo, riskiest_vertices,
-                           variance_shares)
+from core.analysis.monte_carlo import (
+    calibration_factor,
+    clopper_pearson,
+    monte_carlo,
+    riskiest_vertices,
+    variance_shares,
+)
 from core.sampling.sampler import Sampler
 
 
@@ -112,8 +117,8 @@ def test_results_do_not_depend_on_chunk_size(setup):
 def test_results_do_not_depend_on_the_worker_threads(setup):
     """Tiles are shared out to as many threads as BLAS may use; each vertex block is reduced by one
     thread, so 1, 2 or 3 threads give the same numbers bit for bit (asymmetric, partly required)."""
-    from core.runtime import threads
     from core.analysis.tiles import worker_count
+    from core.runtime import threads
     if not threads.available():
         pytest.skip("threadpoolctl is not installed")
     part, V, N, env, W = setup

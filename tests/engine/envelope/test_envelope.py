@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from core.envelope.volume import Envelope, FLAT_PADDING
+from core.envelope.volume import FLAT_PADDING, Envelope
 
 
 def dense(W):

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from core.geometry import mesh
 from core.envelope.volume import Envelope
+from core.geometry import mesh
 from core.geometry.parts import hinge_plate
 
 

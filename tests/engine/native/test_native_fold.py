@@ -173,6 +173,7 @@ def test_no_library_or_a_broken_one_falls_back_to_numpy_and_says_why(monkeypatch
 def test_every_platforms_library_is_built_for_its_machine_and_exports_every_kernel():
     """The libraries this machine cannot run: the right file format and CPU, and every function."""
     import struct
+
     from core.native import loader
     names = [n.encode() for n in (*loader.EXPORTS, *loader.VERSIONS)]           # the loader's own table
     found = {}
@@ -198,6 +199,7 @@ def test_libraries_sent_to_a_machine_without_this_package_install_once_and_open(
     """core.analysis.cluster sends native.packed() with the plan; a worker that cannot import this
     package opens the library its CPU runs with loader.install (by value, self-contained)."""
     import tempfile
+
     from core.native import loader
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
     monkeypatch.setattr(loader, "_INSTALLED", {})
@@ -337,6 +339,7 @@ def test_a_library_missing_an_export_is_not_used_and_the_study_says_so(monkeypat
     """A stale build (a library that loads but lacks a function the loader expects) falls back to
     numpy with a note: the study completes with the same results."""
     import ctypes
+
     from core.native import loader
     path = native.library_path()
     if path is None:

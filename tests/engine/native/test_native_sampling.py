@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from core import native
-from core.native.kernels import KernelArgumentError
 from core.geometry.mesh import squared_norms
+from core.native.kernels import KernelArgumentError
 from core.sampling.sampler import Sampler
 
 pytestmark = pytest.mark.skipif(native.reject_kernel() is None, reason="no compiled kernels for this machine")

@@ -6,9 +6,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from parts import t_joint_part
 
 from core import StudyConfig, hinge_plate, load_study, run_study
-from parts import t_joint_part
 from core.zones.tolerance import deviations
 
 ROOT = Path(__file__).resolve().parents[3]

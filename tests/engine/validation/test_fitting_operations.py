@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from core import Envelope, Sampler, deviations, hinge_plate, solve_radii, vertex_normals
-from core.validation.fitting import fit_measured
 from core.sampling.operations import PATTERNS, label_variants, max_amplitude, operation_variants, pattern
+from core.validation.fitting import fit_measured
 
 
 @pytest.fixture(scope="module")

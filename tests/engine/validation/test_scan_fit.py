@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from core import Envelope, Sampler, hinge_plate, solve_radii, vertex_normals
-from core.validation.fitting import fit_measured
 from core.geometry.mesh import triangulate
+from core.validation.fitting import fit_measured
 from core.validation.scan_fit import closest_on_triangles, rotation
 
 

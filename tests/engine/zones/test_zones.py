@@ -6,8 +6,18 @@ import scipy.sparse as sp
 from scipy import stats
 from scipy.optimize import minimize
 
-from core import (Envelope, PSEWarning, Tolerance, deformation_matrix, deviations, eta_table,
-                  hinge_plate, resolve_frozen, solve_radii, vertex_normals)
+from core import (
+    Envelope,
+    PSEWarning,
+    Tolerance,
+    deformation_matrix,
+    deviations,
+    eta_table,
+    hinge_plate,
+    resolve_frozen,
+    solve_radii,
+    vertex_normals,
+)
 
 
 @pytest.fixture(scope="module")
