@@ -13,11 +13,7 @@ import tomllib
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
-from ..envelope.basis import BASES
-from ..envelope.volume import check_weights, make_bases
-from ..reference.datums import MODES as REFERENCE_MODES
-from ..sampling.sampler import DISTRIBUTIONS, METHODS
-from ..zones.radii import MODES, OBJECTIVES, resolve_frozen
+from . import checks
 
 __all__ = ["StudyConfig", "EnvelopeConfig", "ToleranceConfig", "ZonesConfig", "SamplingConfig",
            "ReferenceConfig", "MaterialConfig", "FixtureConfig"]
@@ -118,9 +114,6 @@ _SECTIONS = {"envelope": EnvelopeConfig, "tolerance": ToleranceConfig,
              "zones": ZonesConfig, "sampling": SamplingConfig, "reference": ReferenceConfig,
              "material": MaterialConfig, "fixture": FixtureConfig, "compute": ComputeConfig}
 _TOP = ("name", "description")
-_MEASURE_KEYS = ("name", "point", "group", "direction", "lsl", "usl", "mate")
-_LOCATOR_KEYS = ("name", "point", "group", "direction")
-_FIXTURE_KEYS = ("name", "point", "group", "direction", "kind")
 _LIMIT_KINDS = ("limit", "profile", "lower", "upper")
 #: The limit |d| <= 1 mm when a preset gives no tolerance.
 DEFAULT_LIMIT = 1.0
@@ -265,161 +258,16 @@ class StudyConfig:
 
     # ---------------------------------------------------------------- checks
     def validate(self) -> None:
-        """Raise ``ValueError`` naming the first bad value."""
-        e, t, z, s = self.envelope, self.tolerance, self.zones, self.sampling
-        sched = self.compute.scheduler
-        if sched is not None and (not isinstance(sched, str) or "://" not in sched or not sched.split("://", 1)[1]):
-            raise ValueError(f"compute.scheduler must be a Dask scheduler address such as "
-                             f"'tcp://host:8786', got {sched!r}")
-        _int_list(e.counts, "envelope.counts", 3, minimum=2)
-        _choice(e.basis, "envelope.basis", BASES)
-        if e.degree is not None:
-            if isinstance(e.degree, list):
-                _int_list(e.degree, "envelope.degree", 3, minimum=1)
-            else:
-                _integer(e.degree, "envelope.degree", minimum=1)
-        if e.knots is not None and (not isinstance(e.knots, list) or len(e.knots) != 3
-                                    or not all(isinstance(k, list) and all(_is_number(x) for x in k)
-                                               for k in e.knots)):
-            raise ValueError("envelope.knots must be a list of three knot lists of numbers (u, v, w)")
-        if e.weights is not None and (not isinstance(e.weights, list) or not all(_is_number(x) for x in e.weights)):
-            raise ValueError("envelope.weights must be a list of numbers (one per control point)")
-        _choice(e.frame, "envelope.frame", ("aabb", "oriented"))
-        _number(e.padding, "envelope.padding", minimum=0.0)
-        _check_basis(e)
-
-        if t.limit is not None:
-            _number(t.limit, "tolerance.limit", positive=True)
-        if t.profile is not None:
-            _number(t.profile, "tolerance.profile", positive=True)
-        if (t.lower is None) != (t.upper is None):
-            raise ValueError("tolerance.lower and tolerance.upper must be given together")
-        if t.lower is not None:
-            _number(t.lower, "tolerance.lower")
-            _number(t.upper, "tolerance.upper")
-            if t.lower > 0 or t.upper < 0:
-                raise ValueError(f"tolerance: need lower <= 0 <= upper, got lower={t.lower}, upper={t.upper}")
-            if min(t.upper, -t.lower) <= 0:
-                raise ValueError("tolerance: both lower and upper must be non-zero (zones are balls)")
-        given = [k for k in ("limit", "profile", "lower") if getattr(t, k) is not None]
-        if len(given) > 1:
-            raise ValueError("tolerance: give only one of 'limit', 'profile' or 'lower'/'upper'")
-        if not isinstance(t.regions, list):
-            raise ValueError("tolerance.regions must be a list of tables")
-        for i, reg in enumerate(t.regions):
-            if not isinstance(reg, dict) or "group" not in reg:
-                raise ValueError(f"tolerance.regions[{i}] must be a table with a 'group'")
-            unknown = set(reg) - {"group", "limit", "profile", "lower", "upper"}
-            if unknown:
-                raise ValueError(f"tolerance.regions[{i}]: unknown key '{sorted(unknown)[0]}'; "
-                                 "valid keys: group, limit, profile, lower, upper")
-            kinds = [k for k in ("limit", "profile", "lower") if k in reg]
-            if len(kinds) != 1 or ("lower" in reg) != ("upper" in reg):
-                raise ValueError(f"tolerance.regions[{i}] needs one of 'limit', 'profile' or 'lower'+'upper'")
-            if not isinstance(reg["group"], str) or not reg["group"]:
-                raise ValueError(f"tolerance.regions[{i}].group must be the name of a vertex group")
-            for k in ("limit", "profile"):
-                if k in reg:
-                    _number(reg[k], f"tolerance.regions[{i}].{k}", positive=True)
-            if "lower" in reg:
-                _number(reg["lower"], f"tolerance.regions[{i}].lower")
-                _number(reg["upper"], f"tolerance.regions[{i}].upper")
-                if reg["lower"] >= 0 or reg["upper"] <= 0:
-                    raise ValueError(f"tolerance.regions[{i}] ('{reg['group']}'): need lower < 0 < upper, "
-                                     f"got lower={reg['lower']}, upper={reg['upper']}")
-        if not isinstance(t.exclude, list) or not all(isinstance(x, str) for x in t.exclude):
-            raise ValueError("tolerance.exclude must be a list of group names")
-
-        _choice(z.mode, "zones.mode", MODES)
-        _number(z.eta, "zones.eta", positive=True)
-        _choice(z.objective, "zones.objective", OBJECTIVES)
-        if not isinstance(z.frozen, list):
-            raise ValueError("zones.frozen must be a list of [i, j, k] or 'u=0'-style rows")
-        try:
-            frozen = resolve_frozen([tuple(f) if isinstance(f, list) else f for f in z.frozen] or None,
-                                    tuple(e.counts))
-        except ValueError as exc:
-            raise ValueError(f"zones.frozen: {exc}") from None
-        if frozen.all():
-            raise ValueError("zones.frozen: all control points are frozen: nothing may move, "
-                             "so there is no zone to compute")
-        _number(z.max_radius, "zones.max_radius", minimum=0.0)
-        if z.sample_points is not None:
-            _integer(z.sample_points, "zones.sample_points", minimum=1)
-
-        _choice(s.method, "sampling.method", METHODS + ("learned",))
-        if s.method == "learned":
-            if not isinstance(s.model, str) or not s.model:
-                raise ValueError("sampling.method = 'learned' needs sampling.model, the learn.npz of a batch "
-                                 "(cli.py learn)")
-            for key, value, default in (("distribution", s.distribution, None), ("target_yield", s.target_yield, None),
-                                        ("correlation_length", s.correlation_length, 0.0)):
-                if value != default:
-                    raise ValueError(f"sampling.{key} does not apply to learned sampling (the model is the "
-                                     "distribution)")
-        elif s.model is not None:
-            raise ValueError("sampling.model applies to method = 'learned' only")
-        if s.distribution is not None:
-            _choice(s.distribution, "sampling.distribution", DISTRIBUTIONS)
-            if s.method != "sobol" and s.distribution != s.method:
-                raise ValueError("sampling.distribution applies to method = 'sobol' only")
-        if s.truncate is not None and not isinstance(s.truncate, bool):
-            raise ValueError("sampling.truncate must be true or false")
-        _integer(s.samples, "sampling.samples", minimum=1)
-        _integer(s.variants, "sampling.variants", minimum=0)
-        if s.variants > s.samples:
-            raise ValueError(f"sampling.variants ({s.variants}) cannot exceed sampling.samples ({s.samples})")
-        _integer(s.seed, "sampling.seed", minimum=0)
-        if s.target_yield is not None:
-            _number(s.target_yield, "sampling.target_yield")
-            if not 0 < s.target_yield < 1:
-                raise ValueError(f"sampling.target_yield must lie strictly between 0 and 1, got {s.target_yield}")
-        _number(s.correlation_length, "sampling.correlation_length", minimum=0.0)
-        _integer(s.chunk, "sampling.chunk", minimum=1)
-
-        r = self.reference
-        _choice(r.mode, "reference.mode", REFERENCE_MODES)
-        if not isinstance(r.locators, list):
-            raise ValueError("reference.locators must be a list of tables")
-        for i, loc in enumerate(r.locators):
-            _located(loc, f"reference.locators[{i}]", _LOCATOR_KEYS)
-        if r.mode == "locators" and len(r.locators) < 6:
-            raise ValueError(f"reference.locators: a locating scheme needs at least 6 locators (3-2-1), "
-                             f"got {len(r.locators)}")
-        mat = self.material
-        for k in ("thickness", "E"):
-            if getattr(mat, k) is not None:
-                _number(getattr(mat, k), f"material.{k}", positive=True)
-        if mat.nu is not None:
-            _number(mat.nu, "material.nu")
-            if not -1.0 < mat.nu < 0.5:
-                raise ValueError(f"material.nu must lie between -1 and 0.5, got {mat.nu}")
-        if not isinstance(self.fixture.points, list):
-            raise ValueError("fixture.points must be a list of tables")
-        for i, f in enumerate(self.fixture.points):
-            _located(f, f"fixture.points[{i}]", _FIXTURE_KEYS)
-            if f.get("kind", "locator") not in ("locator", "clamp"):
-                raise ValueError(f"fixture.points[{i}].kind must be 'locator' or 'clamp', got {f['kind']!r}")
-        if r.mode == "restrained" and len(self.fixture.points) < 6:
-            raise ValueError(f"reference.mode = 'restrained' needs [fixture] points that hold the part (at least 6, "
-                             f"3-2-1), got {len(self.fixture.points)}")
-        names = set()
-        for i, m in enumerate(self.measures):
-            where = f"measures[{i}]"
-            _located(m, where, _MEASURE_KEYS)
-            if not isinstance(m.get("name"), str) or not m["name"]:
-                raise ValueError(f"{where} needs a 'name'")
-            if m["name"] in names:
-                raise ValueError(f"{where}: the name '{m['name']}' is used twice")
-            names.add(m["name"])
-            for k in ("lsl", "usl"):
-                if k not in m:
-                    raise ValueError(f"measure '{m['name']}' needs '{k}' (mm)")
-                _number(m[k], f"measure '{m['name']}'.{k}")
-            if not m["lsl"] < m["usl"]:
-                raise ValueError(f"measure '{m['name']}': need lsl < usl, got {m['lsl']} and {m['usl']}")
-            if "mate" in m and (not isinstance(m["mate"], str) or not m["mate"]):
-                raise ValueError(f"measure '{m['name']}': 'mate' must name a mating surface (file or builtin:NAME)")
+        """Raise ``ValueError`` naming the first bad value (the sections in the preset's order)."""
+        checks.check_compute(self.compute)
+        checks.check_envelope(self.envelope)
+        checks.check_tolerance(self.tolerance)
+        checks.check_zones(self.zones, self.envelope)
+        checks.check_sampling(self.sampling)
+        checks.check_reference(self.reference)
+        checks.check_material(self.material)
+        checks.check_fixture(self.fixture, self.reference)
+        checks.check_measures(self.measures)
 
     # ---------------------------------------------------------------- derived
     @property
@@ -440,42 +288,6 @@ class StudyConfig:
         return {"lower": -limit, "upper": limit}
 
 
-def _located(spec, where, keys) -> None:
-    """A locator or measure table: ``point`` or ``group``, and a ``direction``."""
-    if not isinstance(spec, dict):
-        raise ValueError(f"{where} must be a table")
-    unknown = set(spec) - set(keys)
-    if unknown:
-        raise ValueError(f"{where}: unknown key '{sorted(unknown)[0]}'; valid keys: {', '.join(keys)}")
-    if ("point" in spec) == ("group" in spec):
-        raise ValueError(f"{where} needs one of 'point = [x, y, z]' or 'group = \"name\"'")
-    if "point" in spec:
-        p = spec["point"]
-        if not isinstance(p, list) or len(p) != 3 or not all(_is_number(x) for x in p):
-            raise ValueError(f"{where}.point must be three numbers (mm)")
-        for x in p:
-            _number(x, f"{where}.point")
-    elif not isinstance(spec["group"], str) or not spec["group"]:
-        raise ValueError(f"{where}.group must name a vertex group")
-    d = spec.get("direction", "normal")
-    if isinstance(d, str):
-        if d not in ("normal", "x", "y", "z"):
-            raise ValueError(f"{where}.direction must be 'normal', 'x', 'y', 'z' or [dx, dy, dz], got {d!r}")
-    elif not (isinstance(d, list) and len(d) == 3 and all(_is_number(x) for x in d)) \
-            or not all(x == x and abs(x) != float("inf") for x in d) or not any(x != 0 for x in d):
-        raise ValueError(f"{where}.direction must be 'normal', 'x', 'y', 'z' or a non-zero [dx, dy, dz]")
-
-
-def _check_basis(e) -> None:
-    """The envelope's basis as the engine builds it: degree, knots and weights checked."""
-    degree = tuple(e.degree) if isinstance(e.degree, list) else e.degree
-    try:
-        make_bases(tuple(e.counts), e.basis, degree, e.knots)
-        check_weights(e.weights, tuple(e.counts), e.basis)
-    except ValueError as exc:
-        raise ValueError(f"envelope: {exc}") from None
-
-
 def _toml_value(v) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
@@ -488,37 +300,3 @@ def _toml_value(v) -> str:
     if isinstance(v, float):
         return repr(v)           # shortest repr: reads back to the same float
     return str(int(v))
-
-
-def _is_number(x) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool)
-
-
-def _number(x, name, minimum=None, positive=False):
-    if not _is_number(x):
-        raise ValueError(f"{name} must be a number, got {x!r}")
-    if x != x or x in (float("inf"), float("-inf")):
-        raise ValueError(f"{name} must be finite, got {x!r}")
-    if positive and not x > 0:
-        raise ValueError(f"{name} must be > 0, got {x!r}")
-    if minimum is not None and x < minimum:
-        raise ValueError(f"{name} must be >= {minimum}, got {x!r}")
-
-
-def _integer(x, name, minimum=None):
-    if not isinstance(x, int) or isinstance(x, bool):
-        raise ValueError(f"{name} must be an integer, got {x!r}")
-    if minimum is not None and x < minimum:
-        raise ValueError(f"{name} must be >= {minimum}, got {x!r}")
-
-
-def _int_list(x, name, n, minimum=None):
-    if not isinstance(x, (list, tuple)) or len(x) != n:
-        raise ValueError(f"{name} must be a list of {n} integers, got {x!r}")
-    for v in x:
-        _integer(v, name, minimum)
-
-
-def _choice(x, name, options):
-    if x not in options:
-        raise ValueError(f"{name} must be one of {', '.join(options)}; got {x!r}")

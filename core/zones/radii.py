@@ -31,10 +31,10 @@ import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.sparse as sp
 from scipy import stats
 
 from . import solvers
+from .constraints import Constraints, binding_by_utilization, binding_points, columns_of, powered, sample_rows
 from .solvers import dense, matvec
 from .tolerance import Tolerance, unit_normals
 
@@ -264,9 +264,9 @@ def solve_radii(envelope, points, normals, tolerance, mode="worst_case", eta=3.0
     radii, capped = _radii_of(p, x, uninfluenced)
     util, slack = _utilization(p, radii, C, messages)
     if C is not None:
-        binding = _binding_by_utilization(p.W, radii, util, p.frozen)
+        binding = binding_by_utilization(p.W, radii, util, p.frozen)
     elif np.any(active):
-        binding = _binding(G, x[active], p.rows, info, p.free[active], p.g)
+        binding = binding_points(G, x[active], p.rows, info, p.free[active], p.g)
     else:
         binding = [np.zeros(0, dtype=np.int64) for _ in range(p.g)]
     obj = float(np.sum(np.log(radii[p.free]))) if np.all(radii[p.free] > 0) else -np.inf
@@ -330,7 +330,7 @@ def _checked_problem(envelope, points, normals, tolerance, mode, eta, objective,
     W = envelope.weights(pts) if weights is None else weights
     if W.shape != (V, g):
         raise ValueError(f"weights must have shape ({V}, {g}), got {W.shape}")
-    rows = _sample_rows(sample_points, limits.required, V)
+    rows = sample_rows(sample_points, limits.required, V)
     A3 = None
     if reference is not None and not reference.is_nominal:
         if correlation is not None and mode == "statistical":
@@ -344,7 +344,7 @@ def _constraints(envelope, p: _Problem):
     and the free columns (G is never copied in full); the start ``x`` (the uninfluenced columns at
     their cap), the uninfluenced control points (g,) and the messages so far."""
     t = p.limits.t
-    Wp = p.Wp = _power(p.W, p.power)
+    Wp = p.Wp = powered(p.W, p.power)
     free = p.free
     G = Constraints(Wp if p.all_rows else Wp[p.rows], 1.0 / t[p.rows] ** p.power, free)
     no_inf = G.column_max <= 0
@@ -376,7 +376,7 @@ def _correlation(correlation, p: _Problem, objective: str) -> np.ndarray:
 def _solve_correlated(p: _Problem, C, x, active, objective, progress):
     """Statistical zones under a spatial correlation, started from the independent solution."""
     cols = p.free[active]
-    Wc = dense(_columns_of(p.W, cols)) if p.A3 is None else p.A3[:, cols, :]
+    Wc = dense(columns_of(p.W, cols)) if p.A3 is None else p.A3[:, cols, :]
     Wc = Wc if p.all_rows else Wc[p.rows]
     r_cap = np.full(len(cols), np.inf if p.max_radius is None else p.max_radius)
     r_act, info = solvers.correlated(Wc, p.limits.t[p.rows], C[np.ix_(cols, cols)], r_cap, np.sqrt(x[active]),
@@ -411,125 +411,3 @@ def _utilization(p: _Problem, radii, C, messages):
         messages.append(f"sampled constraints hold, but the utilization reaches {worst_unsampled:.4f} "
                         "at points that were not sampled; use more sample points")
     return util, slack
-
-
-class Constraints:
-    """The scaled constraint matrix ``G = diag(scale) M[:, cols]`` as an operator.
-
-    ``M`` (m, g) is W or W o W over the sample rows (dense or sparse). Only
-    the rows the solver asks for are ever formed densely.
-    """
-
-    def __init__(self, M, scale, cols):
-        self.M, self.scale, self.cols = M, scale, np.asarray(cols)
-        self.g = M.shape[1]
-        self._colmax, self._colargmax = _column_max_argmax(M, scale)
-
-    @property
-    def shape(self):
-        return (self.M.shape[0], len(self.cols))
-
-    @property
-    def column_max(self):
-        return self._colmax[self.cols]
-
-    @property
-    def column_argmax(self):
-        return self._colargmax[self.cols]
-
-    def restrict(self, mask) -> "Constraints":
-        out = object.__new__(Constraints)
-        out.M, out.scale, out.g = self.M, self.scale, self.g
-        out.cols = self.cols[mask]
-        out._colmax, out._colargmax = self._colmax, self._colargmax
-        return out
-
-    def matvec(self, x) -> np.ndarray:
-        full = np.zeros(self.g)
-        full[self.cols] = x
-        return matvec(self.M, full) * self.scale
-
-    def rows(self, idx) -> np.ndarray:
-        return dense(self.M[idx])[:, self.cols] * self.scale[idx, None]
-
-
-def _binding_by_utilization(W, radii, util, frozen, top=5):
-    """Per control point, the vertices at their limit it influences most (correlated case)."""
-    g = W.shape[1]
-    binding = [np.zeros(0, dtype=np.int64) for _ in range(g)]
-    active = np.flatnonzero(np.nan_to_num(util, nan=0.0) >= 1 - 1e-6)
-    if not len(active):
-        return binding
-    Wa = dense(W[active]) * radii
-    for J in np.flatnonzero(~frozen):
-        nz = np.flatnonzero(Wa[:, J] > 0)
-        binding[J] = active[nz[np.argsort(-Wa[nz, J], kind="stable")][:top]]
-    return binding
-
-
-def _columns_of(M, cols):
-    return sp.csr_array(M)[:, cols] if sp.issparse(M) else np.asarray(M)[:, cols]
-
-
-# ---------------------------------------------------------------- helpers
-def _sample_rows(sample_points, required, V):
-    req = np.flatnonzero(required)
-    if sample_points is None:
-        return req
-    if np.ndim(sample_points) == 0:
-        k = int(sample_points)
-        if k <= 0:
-            raise ValueError(f"sample_points must be > 0, got {k}")
-        if k >= len(req):
-            return req
-        return req[np.unique(np.linspace(0, len(req) - 1, k).round().astype(np.int64))]
-    idx = np.unique(np.asarray(sample_points, dtype=np.int64))
-    if idx.size == 0 or idx.min() < 0 or idx.max() >= V:
-        raise ValueError(f"sample point indices must lie in 0..{V - 1}")
-    if not np.all(required[idx]):
-        raise ValueError("some sample points are excluded from the tolerance requirement")
-    return idx
-
-
-def _power(M, p):
-    if p == 1:
-        return M
-    return M.power(p) if sp.issparse(M) else M**p
-
-
-def _column_max_argmax(M, scale, chunk=1024):
-    """Per column, the largest scaled entry and its row, in row chunks (no full copy; small ones, as
-    an argmax down the columns of a block is several times slower once it leaves the cache)."""
-    m, g = M.shape
-    best = np.zeros(g)
-    arg = np.zeros(g, dtype=np.int64)
-    for lo in range(0, m, chunk):
-        block = dense(M[lo:lo + chunk]) * scale[lo:lo + chunk, None]
-        i = np.argmax(block, axis=0)
-        v = block[i, np.arange(g)]
-        better = v > best
-        best[better], arg[better] = v[better], i[better] + lo
-    return best, arg
-
-
-def _binding(G, x, rows, info, free, g, top=5):
-    """Per control point, the active sample points it influences, most binding first."""
-    u = G.matvec(x)
-    binding = [np.zeros(0, dtype=np.int64) for _ in range(g)]
-    active = np.flatnonzero(u >= 1 - 1e-6)
-    if len(active) == 0:
-        return binding
-    lam_full = np.zeros(G.shape[0])
-    if len(info["lam_rows"]):
-        lam_full[info["lam_rows"]] = info["lam"]
-    # Rows with a multiplier first, then the tightest; a bounded number of them.
-    order = np.lexsort((-u[active], -lam_full[active]))
-    active = active[order[: 20 * G.shape[1] + 100]]
-    Ga = G.rows(active)
-    score = Ga * (lam_full[active][:, None] + 1e-12)
-    for col, J in enumerate(free):
-        nz = np.flatnonzero(Ga[:, col] > 0)
-        if len(nz):
-            order = nz[np.argsort(-score[nz, col], kind="stable")][:top]
-            binding[J] = rows[active[order]]
-    return binding

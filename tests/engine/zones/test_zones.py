@@ -119,7 +119,7 @@ def test_constraint_generation_reaches_the_optimum_over_every_constraint(mode, a
     from dataclasses import replace
 
     from core.zones import solvers as zone_solvers
-    from core.zones.solvers import ipm_log
+    from core.zones.interior_point import ipm_log
     released = []
     strategy = zone_solvers.DEFAULT
     if at_cap == "previous strategy":
