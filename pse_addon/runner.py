@@ -62,7 +62,7 @@ class Progress:
 
 def _prepare(context, part, cfg, progress=None, allow_large=False):
     geo = mesh.read_part(part, context.evaluated_depsgraph_get(), context.scene)
-    prep = core.study.pipeline.prepare_study(cfg, geo.vertices, geo.faces, geo.groups, progress, allow_large=allow_large)
+    prep = core.study.preparation.prepare_study(cfg, geo.vertices, geo.faces, geo.groups, progress, allow_large=allow_large)
     return geo, prep
 
 
@@ -82,8 +82,8 @@ def compute_zones(context, part, cfg, progress=None, allow_large=False):
 
 def solve_zones(geo, cfg, progress=None, allow_large=False):
     """The zones of a read part (no bpy: safe in a worker thread). Returns (prep, zones, messages)."""
-    prep = core.study.pipeline.prepare_study(cfg, geo.vertices, geo.faces, geo.groups, progress, allow_large=allow_large)
-    zones, messages = core.study.pipeline.solve_study_zones(
+    prep = core.study.preparation.prepare_study(cfg, geo.vertices, geo.faces, geo.groups, progress, allow_large=allow_large)
+    zones, messages = core.study.preparation.solve_study_zones(
         cfg, prep, progress=None if progress is None else (lambda text: progress("zones", 0.0, text)))
     return prep, zones, prep.messages + messages
 
@@ -310,8 +310,8 @@ def study_reference(cfg, env, W, geo, normals):
     the free state's (nominal): its restrained state would need CalculiX at every call."""
     if cfg.reference.mode == "restrained":
         return core.reference.datums.nominal()
-    limits = core.study.pipeline.resolve_limits(cfg, len(geo.vertices), geo.groups or {})
-    return core.study.pipeline.make_reference(cfg, env, W, geo.vertices, normals, limits.required, geo.groups or {},
+    limits = core.study.preparation.resolve_limits(cfg, len(geo.vertices), geo.groups or {})
+    return core.study.preparation.make_reference(cfg, env, W, geo.vertices, normals, limits.required, geo.groups or {},
                                      geo.faces)
 
 
@@ -425,7 +425,7 @@ def measured_fit(context, part, measured_obj, noise_mm=0.01, register=False):
     pts = co.reshape(-1, 3).astype(float) @ M[:3, :3].T + M[:3, 3]
     pts *= geo.mm_per_unit
     same = len(pts) == len(geo.vertices) and core.validation.fitting.same_faces(measured_faces, geo.faces)
-    limits = core.study.pipeline.resolve_limits(config_store.config_of(part), len(geo.vertices), geo.groups or {})
+    limits = core.study.preparation.resolve_limits(config_store.config_of(part), len(geo.vertices), geo.groups or {})
     limit = core.validation.fitting.tolerance_scale(limits.lower, limits.upper, limits.required)
     fit = core.fit_measured(env, geo.vertices, N, pts, results["radii"], weights=W,
                             variants=results.get("displacements"), noise_mm=noise_mm, faces=geo.faces,
@@ -460,8 +460,8 @@ def operation_variants(context, part, cfg, kind, count, axis=None, direction=Non
     results, geo, env, W, N = _study_inputs(context, part)
     ops = core.sampling.operations
     U = ops.pattern(env, kind, axis=axis, direction=direction, frozen=results["frozen"])
-    lim = core.study.pipeline.resolve_limits(cfg, len(N), geo.groups)
-    ref = core.study.pipeline.make_reference(cfg, env, W, geo.vertices, N, lim.required, geo.groups)
+    lim = core.study.preparation.resolve_limits(cfg, len(N), geo.groups)
+    ref = core.study.preparation.make_reference(cfg, env, W, geo.vertices, N, lim.required, geo.groups)
     d_unit = ref.deviations(W, N, geo.vertices, U[None])[:, 0]
     amplitude = ops.limit_amplitude(d_unit, lim.lower, lim.upper, lim.required) if to_limit else None
     D, amps = ops.operation_variants(U, results["radii"], count, amplitude)

@@ -11,39 +11,35 @@ writes ``study.npz``, ``summary.json`` and ``radii.csv`` atomically;
 from __future__ import annotations
 
 import time
-import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
-from .. import native
 from ..analysis.exact import applies as exact_applies
 from ..analysis.exact import binomial_check, gaussian_statistics
-from ..analysis.monte_carlo import calibration_factor, clopper_pearson, monte_carlo, riskiest_vertices, variance_shares
+from ..analysis.monte_carlo import (
+    MonteCarloResult,
+    calibration_factor,
+    clopper_pearson,
+    monte_carlo,
+    riskiest_vertices,
+    variance_shares,
+)
 from ..analysis.tiles import TilePlan
-from ..envelope.volume import Envelope
-from ..geometry.mesh import check_mesh, size_warning
-from ..geometry.parts import BUILTIN_MATES
 from ..native import loader as native_loader
-from ..reference.calculix import Material, influence_coefficients, resolve_fixture
-from ..reference.datums import Reference, resolve_points
-from ..reference.datums import best_fit as best_fit_reference
-from ..reference.datums import locators as locator_reference
-from ..reference.datums import nominal as nominal_reference
-from ..reference.datums import restrained as restrained_reference
 from ..reference.measures import contributors as measure_contributors
-from ..reference.measures import measure_statistics, resolve_measures
-from ..runtime.budget import Estimate, estimate_study
+from ..reference.measures import measure_statistics
 from ..sampling.learned import LearnedSampler, load_model, outside_zones_share
 from ..sampling.sampler import Sampler, correlation_matrix
-from ..zones.radii import PSEWarning, eta_table, solve_radii
-from ..zones.tolerance import Limits, Tolerance
+from ..zones.radii import RadiiResult, eta_table
 from .bundle import StudyBundle, load_study
 from .config import StudyConfig
+from .preparation import PreparedStudy, beside_preset, prepare_study, resolve_limits, solve_study_zones
 from .result import StudyResult
 
-__all__ = ["run_study", "prepare_study", "resolve_limits", "auto_exaggeration", "solve_study_zones", "PreparedStudy", "StudyResult", "StudyBundle",
-           "load_study", "ETA_TABLE"]
+__all__ = ["run_study", "auto_exaggeration", "eta_samples", "StudyResult", "StudyBundle", "load_study", "ETA_TABLE",
+           "prepare_study", "resolve_limits", "solve_study_zones", "PreparedStudy"]
 
 #: Reliability coefficients listed in the eta table of every study.
 ETA_TABLE = (1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 4.5, 5.0, 6.0)
@@ -98,31 +94,80 @@ def run_study(config: StudyConfig, vertices, faces, groups=None, progress=None,
     prep = prepare_study(config, vertices, faces, groups, report, timings, allow_large=allow_large, mates=mates,
                          compliant=compliant)
     messages = list(prep.messages)
-    V, env, W, limits, normals_safe = prep.vertices, prep.envelope, prep.W, prep.limits, prep.normals_safe
+    zones = _zones_stage(config, prep, report, timings, messages)
+    sampling = _sampling_stage(config, prep, zones, messages)
+    run = _monte_carlo_runner(config, prep, sampling, report)
+    t0 = time.perf_counter()
+    mc = run(zones.radii, config.sampling.seed, config.sampling.variants, "monte carlo")
+    timings["monte_carlo"] = time.perf_counter() - t0
+    cal = _calibration_stage(config, run, mc, zones.radii, timings, messages)
+    free = _free_state_stage(config, prep, sampling, cal.radii, report, timings)
+    _exact_statistics(prep, cal.mc, sampling.sampler(cal.radii, config.sampling.seed))
+    t0 = time.perf_counter()
+    eta_rows = _eta_stage(config, prep, cal, sampling, run, report, messages)
+    contributors = _contributors(prep.envelope, prep.W, prep.normals_safe, cal.mc, prep.limits, prep.reference,
+                                 prep.vertices)
+    measures = _measure_summary(prep, cal.mc, cal.radii)
+    timings["eta_table_contributors"] = time.perf_counter() - t0
+    timings["total"] = time.perf_counter() - t_all
+    return StudyResult(
+        config=config, vertices=prep.vertices, faces=prep.faces, normals=prep.normals, limits=prep.limits,
+        envelope=prep.envelope, zones=zones.result, radii=cal.radii, radii_uncalibrated=cal.radii_uncalibrated,
+        calibration_factor=cal.factor, correlation_factor=zones.correlation_factor, mc=cal.mc, check=cal.check,
+        eta_rows=eta_rows, contributors=contributors, timings=timings, messages=messages,
+        mesh_problems=prep.mesh_problems, weights=prep.W, t_joint_edges=prep.t_joint_edges,
+        reference=prep.reference, measures=prep.measures, measure_summary=measures, free_mc=free,
+        learned=sampling.learned)
 
+
+@dataclass
+class ZoneStage:
+    """The influence zones of a study, before any calibration."""
+
+    result: RadiiResult
+    radii: np.ndarray               # (g,) mm
+    correlation: np.ndarray | None  # (g, g) of the sampling, or None
+    correlation_factor: float       # correlated over independent statistical radii (geometric mean)
+
+
+def _zones_stage(config, prep, report, timings, messages) -> ZoneStage:
+    """The zones of the prepared study, and how a spatial correlation shrank them."""
     t0 = time.perf_counter()
     report("zones", 0.0, prep.estimate.describe() if prep.estimate else None)
     zones, zone_messages = solve_study_zones(config, prep, progress=lambda text: report("zones", 0.0, text))
     messages += zone_messages
-    z = config.zones
     radii = zones.radii.copy()
     timings["zones"] = time.perf_counter() - t0
-
     s = config.sampling
-    corr = correlation_matrix(env.control_points(), s.correlation_length)
-    correlation_factor = 1.0
-    if corr is not None and z.mode == "statistical":
+    corr = correlation_matrix(prep.envelope.control_points(), s.correlation_length)
+    factor = 1.0
+    if corr is not None and config.zones.mode == "statistical":
         # Correlated moves add up: the zones above solve the correlated per-point condition;
         # report how much smaller they are than independent ones (geometric mean ratio).
         independent, _ = solve_study_zones(config, prep, correlation=False)
         free = ~zones.frozen
-        correlation_factor = float(np.exp(np.mean(np.log(radii[free] / independent.radii[free]))))
+        factor = float(np.exp(np.mean(np.log(radii[free] / independent.radii[free]))))
         messages.append(f"spatial correlation ({s.correlation_length:g} mm): statistical radii solved for "
-                        f"correlated moves, {correlation_factor:.3f} x the independent ones (geometric mean)")
+                        f"correlated moves, {factor:.3f} x the independent ones (geometric mean)")
+    return ZoneStage(zones, radii, corr, factor)
 
-    learned = model = None
+
+@dataclass
+class SamplingStage:
+    """How the study draws its control moves: ``sampler(radii, seed)``, and the learned model's record."""
+
+    sampler: Callable
+    correlation: np.ndarray | None
+    learned: dict | None
+
+
+def _sampling_stage(config, prep, zones: ZoneStage, messages) -> SamplingStage:
+    """The study's sampler (pseudo-random, Sobol or learned from measured parts)."""
+    s, z = config.sampling, config.zones
+    model = learned = None
     if s.method == "learned":           # variants from a batch's distribution (core.sampling.learned)
-        model = load_model(_beside(config, s.model), env.g)
+        model = load_model(beside_preset(config, s.model), prep.envelope.g)
+    corr = zones.correlation
 
     def sampler(r, seed):
         if model is not None:
@@ -131,276 +176,103 @@ def run_study(config: StudyConfig, vertices, faces, groups=None, progress=None,
                        truncate=config.truncate, seed=seed, correlation=corr)
 
     if model is not None:
-        share = outside_zones_share(LearnedSampler(model, s.seed + OUTSIDE_SEED_OFFSET), radii)
+        share = outside_zones_share(LearnedSampler(model, s.seed + OUTSIDE_SEED_OFFSET), zones.radii)
         learned = {"model": str(s.model), "parts": model.parts, "modes": int(len(model.explained)),
                    "explained": [float(e) for e in model.explained], "outside_zones_share": share}
         if share > 0:
             messages.append(f"design warning: {100 * share:.1f} % of the learned distribution's variants move a "
                             "control point beyond its zone (the measured process varies more than the zones allow)")
+    return SamplingStage(sampler, corr, learned)
 
-    ref = prep.reference
-    sched = config.compute.scheduler
+
+def _monte_carlo_runner(config, prep, sampling: SamplingStage, report):
+    """``run(radii, seed, keep, phase)``: a Monte Carlo measured with the study's reference, over one
+    set of deviation blocks shared by every analysis of the study."""
+    s = config.sampling
     m_rows = np.array([m.signed_rows for m in prep.measures]) if prep.measures else None
+    plan = TilePlan(prep.W, prep.normals_safe, prep.limits, prep.reference, prep.vertices)
 
-    # One set of deviation blocks for every analysis measured with the study's reference.
-    plan = TilePlan(W, normals_safe, limits, ref, V)
+    def run(r, seed, keep, phase, sampler=None, samples=None):
+        return monte_carlo(prep.W, prep.normals_safe, prep.limits, sampler or sampling.sampler(r, seed),
+                           samples or s.samples, keep=keep, chunk=s.chunk,
+                           progress=None if phase is None else (lambda f: report(phase, f)),
+                           reference=prep.reference, points=prep.vertices, measure_rows=None if phase is None
+                           else m_rows, scheduler=config.compute.scheduler, plan=plan)
 
-    def run(r, seed, keep, phase):
-        return monte_carlo(W, normals_safe, limits, sampler(r, seed), s.samples, keep=keep,
-                           chunk=s.chunk, progress=lambda f: report(phase, f), reference=ref, points=V,
-                           measure_rows=m_rows, scheduler=sched, plan=plan)
-
-    t0 = time.perf_counter()
-    mc = run(radii, s.seed, s.variants, "monte carlo")
-    timings["monte_carlo"] = time.perf_counter() - t0
-    radii_uncal = radii.copy()
-    factor = 1.0
-    check = None
-    if s.target_yield is not None:
-        t0 = time.perf_counter()
-        # Slightly inside 1 / rho_(k) so float32 rounding cannot push that sample out.
-        factor = calibration_factor(mc.rho, s.target_yield) * (1 - 1e-6)
-        radii = radii_uncal * factor
-        mc = run(radii, s.seed, s.variants, "calibration")
-        fresh = run(radii, s.seed + CHECK_SEED_OFFSET, 0, "check")
-        lo, hi = fresh.yield_ci()
-        check = {"yield": fresh.yield_, "ci95": [lo, hi], "samples": int(fresh.n_samples),
-                 "seed": s.seed + CHECK_SEED_OFFSET,
-                 "target_inside_ci": bool(lo <= s.target_yield <= hi)}
-        timings["calibration"] = time.perf_counter() - t0
-        if check["yield"] < s.target_yield and not check["target_inside_ci"]:
-            messages.append(f"calibration check: yield {check['yield']:.5f} on a fresh sample set is below "
-                            f"the target {s.target_yield}; use more samples")
-
-    free = None
-    if not ref.is_nominal and config.reference.mode == "restrained":
-        t0 = time.perf_counter()
-        free = monte_carlo(W, normals_safe, limits, sampler(radii, s.seed), s.samples, chunk=s.chunk,
-                           progress=lambda f: report("free state", f), scheduler=sched)
-        timings["free_state"] = time.perf_counter() - t0
-    final_sampler = sampler(radii, s.seed)
-    if exact_applies(final_sampler):
-        ex = gaussian_statistics(W, normals_safe, V, limits, final_sampler.sigma,
-                                 final_sampler.effective_correlation, ref)
-        mc.use_exact(ex, binomial_check(ex["exceed_prob"], mc.exceed_prob, mc.n_samples))
-
-    t0 = time.perf_counter()
-    report("eta table", 0.0)
-    eta_q = eta_samples(s.samples, len(V) * env.g)
-    if eta_q < min(s.samples, ETA_SAMPLES) and not _eta_own(config):
-        messages.append(f"eta table: {eta_q} independent samples (a tenth of Q for a part of {len(V)} vertices x "
-                        f"{env.g} control points, to keep its cost near 10 % of the study); its part yields "
-                        "carry correspondingly wider intervals")
-    eta_rows = _eta_rows(config, mc, eta_q, lambda q: monte_carlo(
-        W, normals_safe, limits, Sampler(radii, eta=1.0, method="sobol" if s.method == "sobol" else "gaussian",
-                                         distribution="gaussian",
-                                         truncate=False, seed=s.seed + ETA_SEED_OFFSET, correlation=corr),
-        q, chunk=s.chunk, reference=ref, points=V, scheduler=sched, plan=plan).rho)
-    contributors = _contributors(env, W, normals_safe, mc, limits, ref, V)
-    measures = _measure_summary(prep, mc, radii)
-    timings["eta_table_contributors"] = time.perf_counter() - t0
-    timings["total"] = time.perf_counter() - t_all
-    return StudyResult(config, V, prep.faces, prep.normals, limits, env, zones, radii, radii_uncal, factor,
-                       correlation_factor, mc, check, eta_rows, contributors, timings, messages,
-                       prep.mesh_problems, W, prep.t_joint_edges, ref, prep.measures, measures, free,
-                       learned=learned)
+    return run
 
 
 @dataclass
-class PreparedStudy:
-    """A checked mesh with its normals, limits, envelope and weights."""
+class CalibrationStage:
+    """The Monte Carlo of the final radii, and the calibration that scaled them (if any)."""
 
-    vertices: np.ndarray
-    faces: np.ndarray
-    normals: np.ndarray
-    normals_safe: np.ndarray
-    limits: Limits
-    envelope: Envelope
-    W: object
-    messages: list
-    mesh_problems: list
-    t_joint_edges: int = 0
-    estimate: Estimate | None = None
-    reference: Reference = field(default_factory=nominal_reference)
-    measures: list = field(default_factory=list)
+    mc: MonteCarloResult
+    radii: np.ndarray               # (g,) mm, calibrated
+    radii_uncalibrated: np.ndarray  # (g,) mm
+    factor: float                   # radii / radii_uncalibrated
+    check: dict | None              # the fresh sample set's yield and interval
 
 
-def study_material(config: StudyConfig, deck_material=None) -> Material:
-    """The shell material: the preset's ``[material]``, else the deck's, else 1 mm steel."""
-    deck = deck_material or {}
-    default = Material()
-    values = {}
-    for k in ("thickness", "E", "nu"):
-        v = getattr(config.material, k)
-        values[k] = float(v if v is not None else deck.get(k, getattr(default, k)))
-    return Material(**values)
-
-
-def make_reference(config: StudyConfig, envelope, W, vertices, normals, required, groups, faces=None,
-                   compliant=None) -> Reference:
-    """The study's deviation reference (``[reference]``), built once.
-
-    ``compliant``: options of the restrained analysis — ``ccx`` (path), ``keep``
-    (folder for the deck and ccx's messages), ``deck_material``, ``progress``, ``threads``."""
-    r = config.reference
-    if r.mode == "restrained":
-        opts = compliant or {}
-        fixture = resolve_fixture(config.fixture.points, vertices, normals, groups, faces)
-        material = study_material(config, opts.get("deck_material"))
-        S, info = influence_coefficients(vertices, faces, material, fixture, ccx=opts.get("ccx"),
-                                         keep=opts.get("keep"), progress=opts.get("progress"),
-                                         threads=opts.get("threads"))
-        far = [f for f in fixture if f["snap_mm"] > 1.0]
-        notes = [f"CalculiX: {info['load_cases']} fixture load cases on {info['nodes']} nodes in "
-                 f"{info['seconds']:.1f} s (t = {material.thickness:g} mm, E = {material.E:g} MPa, "
-                 f"nu = {material.nu:g})"]
-        if far:
-            notes.append(f"{len(far)} fixture points snapped more than 1 mm to the nearest vertex (largest "
-                         f"{max(f['snap_mm'] for f in far):.2f} mm)")
-        ref = restrained_reference(envelope, fixture, S, normals, notes)
-        ref.material, ref.ccx = material, info
-        return ref
-    if r.mode == "best_fit":
-        return best_fit_reference(W, normals, vertices, required)
-    if r.mode == "locators":
-        locs = resolve_points(r.locators, vertices, normals, groups, what="locator")
-        return locator_reference(envelope, locs)
-    return nominal_reference()
-
-
-def load_mates(config: StudyConfig, given=None) -> dict:
-    """Mating surfaces of the measures: those given (name -> (vertices, faces)) and the built-in ones."""
-    mates = dict(given or {})
-    for m in config.measures:
-        name = m.get("mate")
-        if name and name not in mates and name in BUILTIN_MATES:
-            part = BUILTIN_MATES[name]()
-            mates[name] = (part.vertices, part.faces)
-    return mates
-
-
-def prepare_study(config: StudyConfig, vertices, faces, groups=None, progress=None, timings=None,
-                  allow_large: bool = False, mates=None, compliant=None) -> PreparedStudy:
-    """Check the mesh and build normals, limits, envelope and weights (the first
-    phases of :func:`run_study`; the Blender extension also uses them alone).
-
-    Before the weights are built, the cost of the weights and zones is
-    estimated (:func:`core.runtime.budget.estimate_study`); above the documented
-    limits a ``ValueError`` gives the estimate unless ``allow_large``."""
-    config.validate()
-    report = progress or (lambda phase, fraction, detail=None: None)
-    timings = {} if timings is None else timings
-    messages = [why] if (why := native.problem()) else []
+def _calibration_stage(config, run, mc, radii, timings, messages) -> CalibrationStage:
+    """Radii scaled to the target part-level yield, their Monte Carlo, and a fresh set's check."""
+    s = config.sampling
+    radii_uncal = radii.copy()
+    if s.target_yield is None:
+        return CalibrationStage(mc, radii, radii_uncal, 1.0, None)
     t0 = time.perf_counter()
-    report("mesh", 0.0)
-    V = np.asarray(vertices, dtype=float)
-    mesh_report = check_mesh(V, faces)
-    t_joints = mesh_report.orientation.non_manifold_edges
-    if t_joints:
-        # T-joints of welded or flanged decks: every face keeps its own side (its winding).
-        messages.append(f"{t_joints} edges are shared by three or more faces (T-joints, e.g. a flange "
-                        "meeting a web); normals there come from each face's own side")
-    size_note = size_warning(V)
-    if size_note:
-        messages.append(size_note)
-    if mesh_report.orientation.inconsistent_edges:
-        o = mesh_report.orientation
-        messages.append(f"inconsistent face winding: {o.flipped_faces} faces ({100 * o.flipped_share:.1f}%) "
-                        "disagree with their neighbours; deviations there use flipped normals")
-    normals = mesh_report.normals
-    limits = resolve_limits(config, len(V), groups or {})
-    zero = np.linalg.norm(normals, axis=1) == 0
-    if np.any(zero & limits.required):
-        raise ValueError(f"{int((zero & limits.required).sum())} vertices have no normal (unused by any face, "
-                         "or only in degenerate faces); remove them or exclude them from the tolerance")
-    faces_arr = np.asarray(faces) if isinstance(faces, np.ndarray) else _faces_array(faces)
-    normals_safe = np.where(zero[:, None], [0.0, 0.0, 1.0], normals)
-    timings["mesh"] = time.perf_counter() - t0
+    # Slightly inside 1 / rho_(k) so float32 rounding cannot push that sample out.
+    factor = calibration_factor(mc.rho, s.target_yield) * (1 - 1e-6)
+    radii = radii_uncal * factor
+    mc = run(radii, s.seed, s.variants, "calibration")
+    fresh = run(radii, s.seed + CHECK_SEED_OFFSET, 0, "check")
+    lo, hi = fresh.yield_ci()
+    check = {"yield": fresh.yield_, "ci95": [lo, hi], "samples": int(fresh.n_samples),
+             "seed": s.seed + CHECK_SEED_OFFSET, "target_inside_ci": bool(lo <= s.target_yield <= hi)}
+    timings["calibration"] = time.perf_counter() - t0
+    if check["yield"] < s.target_yield and not check["target_inside_ci"]:
+        messages.append(f"calibration check: yield {check['yield']:.5f} on a fresh sample set is below "
+                        f"the target {s.target_yield}; use more samples")
+    return CalibrationStage(mc, radii, radii_uncal, factor, check)
 
-    e = config.envelope
-    z = config.zones
-    estimate = estimate_study(len(V), e.counts, z.mode, z.sample_points,
-                              correlated=config.sampling.correlation_length > 0)
-    over = estimate.over_limit()
-    if over and not allow_large:
-        raise ValueError(f"this study is too large to run by default ({', '.join(over)}): "
-                         f"{estimate.describe()}; use fewer control points or sample_points, "
-                         "or allow large studies (--allow-large)")
+
+def _free_state_stage(config, prep, sampling: SamplingStage, radii, report, timings):
+    """A restrained study's free state (the nominal reference), beside it; else None."""
+    if prep.reference.is_nominal or config.reference.mode != "restrained":
+        return None
+    s = config.sampling
     t0 = time.perf_counter()
-    report("envelope", 0.0)
-    env = Envelope.around(V, counts=tuple(e.counts), basis=e.basis,
-                          degree=tuple(e.degree) if isinstance(e.degree, list) else e.degree,
-                          knots=e.knots, weights=e.weights, frame=e.frame, padding=e.padding)
-    W = env.weights(V)
-    timings["envelope"] = time.perf_counter() - t0
-    report("fixture" if config.reference.mode == "restrained" else "envelope", 0.0)
-    reference = make_reference(config, env, W, V, normals_safe, limits.required, groups or {}, faces_arr,
-                               dict(compliant or {}, progress=lambda text: report("fixture", 0.0, text)))
-    messages += reference.notes
-    measures = resolve_measures(config.measures, V, normals_safe, groups or {}, env, reference,
-                                load_mates(config, mates))
-    return PreparedStudy(V, faces_arr, normals, normals_safe, limits, env, W, messages, mesh_report.problems(),
-                         t_joints, estimate, reference, measures)
+    free = monte_carlo(prep.W, prep.normals_safe, prep.limits, sampling.sampler(radii, s.seed), s.samples,
+                       chunk=s.chunk, progress=lambda f: report("free state", f), scheduler=config.compute.scheduler)
+    timings["free_state"] = time.perf_counter() - t0
+    return free
 
 
-def solve_study_zones(config: StudyConfig, prep: PreparedStudy, correlation: bool = True, progress=None):
-    """Influence radii for a prepared study. Returns (RadiiResult, messages).
-
-    With ``correlation`` (default) a spatial correlation of the sampling is
-    accounted for in statistical mode. ``progress(detail: str)`` is called
-    as the solver advances (every round and Newton step)."""
-    z = config.zones
-    corr = correlation_matrix(prep.envelope.control_points(), config.sampling.correlation_length) \
-        if correlation else None
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", PSEWarning)
-        zones = solve_radii(prep.envelope, prep.vertices, prep.normals_safe, prep.limits,
-                            mode=z.mode, eta=z.eta, objective=z.objective,
-                            frozen=_frozen_spec(z.frozen), max_radius=z.max_radius or None,
-                            sample_points=z.sample_points, weights=prep.W, correlation=corr,
-                            progress=progress, reference=prep.reference)
-    messages = [str(w.message) for w in caught]
-    messages += [m for m in zones.messages if m not in messages]
-    return zones, messages
+def _exact_statistics(prep, mc, final_sampler) -> None:
+    """Closed-form per-vertex statistics in place of the sampled ones, where the sampling allows."""
+    if exact_applies(final_sampler):
+        ex = gaussian_statistics(prep.W, prep.normals_safe, prep.vertices, prep.limits, final_sampler.sigma,
+                                 final_sampler.effective_correlation, prep.reference)
+        mc.use_exact(ex, binomial_check(ex["exceed_prob"], mc.exceed_prob, mc.n_samples))
 
 
-# ---------------------------------------------------------------- pieces
-def _beside(config: StudyConfig, name):
-    """A file a preset names, relative to the preset's folder (the working folder without one)."""
-    from pathlib import Path
-    path = Path(name)
-    return path if path.is_absolute() else (Path(config.source).parent if config.source else Path.cwd()) / path
+def _eta_stage(config, prep, cal: CalibrationStage, sampling: SamplingStage, run, report, messages) -> list:
+    """The eta table's rows (:func:`_eta_rows`), from the study's samples or a set of its own."""
+    s = config.sampling
+    report("eta table", 0.0)
+    V, g = len(prep.vertices), prep.envelope.g
+    eta_q = eta_samples(s.samples, V * g)
+    if eta_q < min(s.samples, ETA_SAMPLES) and not _eta_own(config):
+        messages.append(f"eta table: {eta_q} independent samples (a tenth of Q for a part of {V} vertices x "
+                        f"{g} control points, to keep its cost near 10 % of the study); its part yields "
+                        "carry correspondingly wider intervals")
 
+    def unit_rho(q):
+        unit = Sampler(cal.radii, eta=1.0, method="sobol" if s.method == "sobol" else "gaussian",
+                       distribution="gaussian", truncate=False, seed=s.seed + ETA_SEED_OFFSET,
+                       correlation=sampling.correlation)
+        return run(cal.radii, None, 0, None, sampler=unit, samples=q).rho
 
-def resolve_limits(config: StudyConfig, n: int, groups: dict) -> Limits:
-    """The study's deviation limits on ``n`` vertices: the default, the regions, the exclusions."""
-    spec = config.tolerance_spec()
-    tol = Tolerance(spec["lower"], spec["upper"])
-    for reg in config.tolerance.regions:
-        mask = _group(groups, reg["group"], n)
-        if "limit" in reg:
-            tol = tol.with_region(mask, limit=reg["limit"])
-        elif "profile" in reg:
-            tol = tol.with_region(mask, limit=0.5 * reg["profile"])
-        else:
-            tol = tol.with_region(mask, lower=reg["lower"], upper=reg["upper"])
-    for name in config.tolerance.exclude:
-        tol = tol.excluding(_group(groups, name, n))
-    return tol.resolve(n)
-
-
-def _group(groups, name, n):
-    if name not in groups:
-        have = ", ".join(sorted(groups)) or "none"
-        raise ValueError(f"unknown vertex group '{name}' in the tolerance settings; the part has: {have}")
-    mask = np.asarray(groups[name], dtype=bool)
-    if mask.shape != (n,):
-        raise ValueError(f"vertex group '{name}' has {mask.size} entries for {n} vertices")
-    return mask
-
-
-def _frozen_spec(frozen):
-    return [tuple(f) if isinstance(f, list) else f for f in frozen] or None
+    return _eta_rows(config, cal.mc, eta_q, unit_rho)
 
 
 #: Samples of the eta table's own set (when the study's samples cannot be rescaled).
@@ -499,13 +371,3 @@ def _contributors(env, W, normals, mc, limits, reference=None, points=None, coun
     return {"riskiest_vertices": [int(v) for v in idx], "ranking": ranking, "per_vertex": per_vertex}
 
 
-def _faces_array(faces):
-    faces = list(faces)
-    sizes = {len(f) for f in faces}
-    if len(sizes) == 1:
-        return np.asarray(faces, dtype=np.int64)
-    k = max(sizes)  # ragged polygons: pad with -1
-    out = np.full((len(faces), k), -1, dtype=np.int64)
-    for i, f in enumerate(faces):
-        out[i, : len(f)] = f
-    return out

@@ -94,7 +94,7 @@ def begin(context, part) -> Session:
     V = geo.vertices
     W = live.column_weights(env, V)
     N = runner.safe_normals(geo)
-    limits = core.study.pipeline.resolve_limits(cfg, len(V), geo.groups or {})
+    limits = core.study.preparation.resolve_limits(cfg, len(V), geo.groups or {})
     reference = runner.study_reference(cfg, env, W, geo, N)       # a restrained study: the free shape
     # Scene writes from here on.
     saved = _remember(part)

@@ -380,7 +380,7 @@ def _sweep(args, t0) -> int:
     scene = bpy.context.scene
     part = _load_part(argparse.Namespace(mesh=args.mesh, unit=args.unit), scene)
     geo = bridge_mesh.read_part(part, bpy.context.evaluated_depsgraph_get(), scene)
-    prep = core.study.pipeline.prepare_study(cfg, geo.vertices, geo.faces, geo.groups)
+    prep = core.study.preparation.prepare_study(cfg, geo.vertices, geo.faces, geo.groups)
     say(f"PSE Variation: resolution sweep on '{part.name}' ({len(geo.vertices)} vertices)")
     rows = _sweep_rows(cfg, prep.vertices, prep.normals_safe, prep.limits, args.max_count, args.samples)
     inputs = (args.preset, args.mesh)
