@@ -4,7 +4,8 @@ numpy + scipy only; never imports bpy. Lengths are millimetres throughout.
 """
 
 from .envelope.volume import Envelope
-from .geometry.mesh import check_mesh, face_areas, orientation_report, vertex_normals
+from .geometry.mesh import check_mesh, face_areas, vertex_normals
+from .geometry.orientation import orientation_report
 from .geometry.parts import hinge_plate
 from .version import __version__ as __version__
 

@@ -162,7 +162,6 @@ def monte_carlo(W, normals, limits, sampler, samples: int, keep: int = 0, chunk:
     chunk = max(1, int(chunk))
     V, g = W.shape
     N = np.asarray(normals, dtype=float)
-    req = limits.required
     ref = None if reference is None or reference.is_nominal else reference
     if plan is None:
         plan = TilePlan(W, N, limits, ref, points, vertex_block)
@@ -170,61 +169,80 @@ def monte_carlo(W, normals, limits, sampler, samples: int, keep: int = 0, chunk:
         raise ValueError(f"the tile plan is for {plan.V} vertices x {plan.g} control points, not {V} x {g}")
     Bm = None if measure_rows is None or not len(measure_rows) else \
         np.asarray(measure_rows, dtype=float).reshape(len(measure_rows), -1)
-    mvals = np.empty((Q, 0 if Bm is None else len(Bm)))
+    side = _SampleSide(Q, g, keep, Bm)
     totals = Totals.empty(V)
     rho = np.empty(Q)
-    kept = np.empty((keep, g, 3))
-    s1 = np.zeros(3 * g)
-    s2 = np.zeros((3 * g, 3 * g))
-
-    def chunks():
-        """The samples in chunks, in order; sample-side sums here (the same with any scheduler)."""
-        done = 0
-        while done < Q:
-            q = min(chunk, Q - done)
-            X = sampler.view(q) if hasattr(sampler, "view") else sampler.draw(q)     # read only
-            if done < keep:
-                n_keep = min(keep - done, q)
-                kept[done:done + n_keep] = X[:n_keep]
-            Xf = X.reshape(q, 3 * g)
-            if Bm is not None:
-                mvals[done:done + q] = Xf @ Bm.T
-            s1[...] += Xf.sum(axis=0)
-            s2[...] += Xf.T @ Xf
-            yield done, Xf.astype(np.float32)
-            done += q
-
     if scheduler is None:
         compute = {"scheduler": None, "threads": worker_count(len(plan.blocks)), "fold": native.describe(),
                    "tiles": plan.tiles()}
         with plan.running(chunk) as run:
-            for start, X32 in chunks():
+            for start, X32 in side.chunks(sampler, chunk):
                 rho[start:start + len(X32)] = run(X32, totals)
                 if progress is not None:
                     progress((start + len(X32)) / Q)
     else:
         from .cluster import reduce_on_cluster
-        compute = reduce_on_cluster(scheduler, plan, chunks(), Q, rho, totals, progress)
+        compute = reduce_on_cluster(scheduler, plan, side.chunks(sampler, chunk), Q, rho, totals, progress)
     compute["sampling"] = getattr(sampler, "path", type(sampler).__name__)
-    vmax, vmin, exceed = totals.vmax, totals.vmin, totals.exceed
-    scale = plan.scale
-
-    mean_x = s1 / Q
-    cov_x = s2 / Q - np.outer(mean_x, mean_x)
-    if Q > 1:
-        cov_x *= Q / (Q - 1)
+    mean_x, cov_x = side.moments()
     dev_mean = _rowwise_mean(W, N, mean_x) if ref is None else \
         ref.deviations(W, N, points, mean_x.reshape(1, g, 3))[:, 0]
-    dev_var = plan.variance(cov_x)
-    dev_std = np.sqrt(np.maximum(dev_var, 0.0))
-    dev_min = vmin.astype(float) / scale
-    dev_max = vmax.astype(float) / scale
+    stats = _vertex_statistics(plan, totals, limits, dev_mean, cov_x, Q)
+    return MonteCarloResult(rho, side.kept, dev_mean, *stats, mean_x, cov_x, time.perf_counter() - t0,
+                            side.measure_values, compute=compute)
+
+
+class _SampleSide:
+    """The sample side of a Monte Carlo, in the order the samples are drawn (the same with any
+    scheduler): the kept variants (K, g, 3), the measures' values (Q, M) and the moments of the
+    control moves."""
+
+    def __init__(self, Q: int, g: int, keep: int, Bm):
+        self.Q, self.g, self.keep, self.Bm = Q, g, keep, Bm
+        self.measure_values = np.empty((Q, 0 if Bm is None else len(Bm)))
+        self.kept = np.empty((keep, g, 3))
+        self.s1 = np.zeros(3 * g)
+        self.s2 = np.zeros((3 * g, 3 * g))
+
+    def chunks(self, sampler, chunk: int):
+        """The samples in chunks, in order, as ``(start, X32)`` with X32 (q, 3g) float32."""
+        done, g = 0, self.g
+        while done < self.Q:
+            q = min(chunk, self.Q - done)
+            X = sampler.view(q) if hasattr(sampler, "view") else sampler.draw(q)     # read only
+            if done < self.keep:
+                n_keep = min(self.keep - done, q)
+                self.kept[done:done + n_keep] = X[:n_keep]
+            Xf = X.reshape(q, 3 * g)
+            if self.Bm is not None:
+                self.measure_values[done:done + q] = Xf @ self.Bm.T
+            self.s1[...] += Xf.sum(axis=0)
+            self.s2[...] += Xf.T @ Xf
+            yield done, Xf.astype(np.float32)
+            done += q
+
+    def moments(self):
+        """Mean (3g,) and covariance (3g, 3g) of the control moves, mm and mm^2 (unbiased)."""
+        Q = self.Q
+        mean_x = self.s1 / Q
+        cov_x = self.s2 / Q - np.outer(mean_x, mean_x)
+        if Q > 1:
+            cov_x *= Q / (Q - 1)
+        return mean_x, cov_x
+
+
+def _vertex_statistics(plan, totals, limits, dev_mean, cov_x, Q):
+    """Per vertex (V,): std, min, max, exceedance probability, Cp and Cpk of the deviation."""
+    req = limits.required
+    scale = plan.scale
+    dev_std = np.sqrt(np.maximum(plan.variance(cov_x), 0.0))
+    dev_min = totals.vmin.astype(float) / scale
+    dev_max = totals.vmax.astype(float) / scale
     with np.errstate(divide="ignore", invalid="ignore"):
-        exceed_prob = np.where(req, exceed / Q, np.nan)
+        exceed_prob = np.where(req, totals.exceed / Q, np.nan)
         cp = np.where(req, (limits.upper - limits.lower) / (6 * dev_std), np.nan)
         cpk = np.where(req, np.minimum(limits.upper - dev_mean, dev_mean - limits.lower) / (3 * dev_std), np.nan)
-    return MonteCarloResult(rho, kept, dev_mean, dev_std, dev_min, dev_max, exceed_prob, cp, cpk,
-                            mean_x, cov_x, time.perf_counter() - t0, mvals, compute=compute)
+    return dev_std, dev_min, dev_max, exceed_prob, cp, cpk
 
 
 def calibration_factor(rho, target_yield: float) -> float:

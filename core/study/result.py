@@ -63,23 +63,10 @@ class StudyResult:
         """The content of ``summary.json``."""
         cfg = self.config
         mc = self.mc
-        r_used = self.radii[~self.zones.frozen]
-        r_unc = self.radii_uncalibrated[~self.zones.frozen]
-        lo, hi = mc.yield_ci()
-        rho = mc.rho
         out = {
             "name": cfg.name,
             "description": cfg.description,
-            "settings": {
-                "mode": cfg.zones.mode, "eta": cfg.zones.eta, "objective": cfg.zones.objective,
-                "sampling": cfg.sampling.method,
-                "distribution": cfg.sampling.distribution or ("uniform" if cfg.sampling.method == "uniform" else "gaussian"),
-                "truncated": cfg.truncate, "seed": cfg.sampling.seed,
-                "Q": int(mc.n_samples), "K": int(len(mc.displacements)),
-                "target_yield": cfg.sampling.target_yield,
-                "correlation_length_mm": cfg.sampling.correlation_length,
-                "tolerance": cfg.tolerance_spec(), "config": cfg.to_dict(),
-            },
+            "settings": self._settings_summary(),
             "part": {
                 "vertices": int(len(self.vertices)), "faces": int(len(self.faces)),
                 "size_mm": np.ptp(self.vertices, axis=0).round(6).tolist(),
@@ -90,15 +77,7 @@ class StudyResult:
             "envelope": {"counts": list(self.envelope.counts), "basis": self.envelope.basis,
                          "degrees": list(self.envelope.degrees),
                          "frame_size_mm": self.envelope.size.round(6).tolist()},
-            "zones": {
-                "status": self.zones.status, "per_point_rate": self.zones.per_point_rate,
-                "kkt_residual": self.zones.kkt_residual, "rounds": self.zones.rounds,
-                "constraints_used": self.zones.n_constraints,
-                "radius_mm": _stats(r_used), "uncalibrated_radius_mm": _stats(r_unc),
-                "frozen": int(self.zones.frozen.sum()), "capped": int(self.zones.capped.sum()),
-                "uninfluenced": int(self.zones.uninfluenced.sum()),
-                "max_utilization": float(np.nanmax(self.zones.utilization)),
-            },
+            "zones": self._zones_summary(),
             "calibration": None if cfg.sampling.target_yield is None else {
                 "target_yield": cfg.sampling.target_yield, "factor": self.calibration_factor,
                 "yield_on_calibration_set": mc.yield_,
@@ -106,21 +85,7 @@ class StudyResult:
             },
             "correlation": {"length_mm": cfg.sampling.correlation_length,
                             "radius_factor": self.correlation_factor},
-            "yield": {"value": mc.yield_, "ci95": [lo, hi], "samples": int(mc.n_samples),
-                      "conforming": int(mc.conform.sum())},
-            "rho": {"max": float(rho.max()), "mean": float(rho.mean()),
-                    "p50": float(np.quantile(rho, 0.5)), "p99": float(np.quantile(rho, 0.99)),
-                    "worst_sample": int(np.argmax(rho))},
-            "deviation_mm": {"max": float(np.nanmax(mc.dev_max)), "min": float(np.nanmin(mc.dev_min)),
-                             "std_max": float(np.nanmax(mc.dev_std))},
-            "statistics": mc.statistics,
-            "statistics_check": mc.exceed_check,
-            "risk": {"max_exceed_prob": float(np.nanmax(mc.exceed_prob)),
-                     "vertices_at_risk": int(np.nansum(
-                         (mc.exceed_prob if mc.exceed_prob_sampled is None else mc.exceed_prob_sampled) > 0)),
-                     "min_cpk": float(np.nanmin(mc.cpk)),
-                     "max_exceed_prob_se": float(np.nanmax(mc.exceed_prob_se()))
-                     if mc.statistics == "monte_carlo" else 0.0},
+            **self._outcome_summary(),
             "contributors": self.contributors,
             "reference": self.reference.to_json(),
             "free_state": None if self.free_mc is None else _state_summary(self.free_mc),
@@ -136,6 +101,54 @@ class StudyResult:
             "messages": self.messages,
         }
         return _jsonable(out)
+
+    def _settings_summary(self) -> dict:
+        cfg, mc = self.config, self.mc
+        return {
+            "mode": cfg.zones.mode, "eta": cfg.zones.eta, "objective": cfg.zones.objective,
+            "sampling": cfg.sampling.method,
+            "distribution": cfg.sampling.distribution or ("uniform" if cfg.sampling.method == "uniform" else "gaussian"),
+            "truncated": cfg.truncate, "seed": cfg.sampling.seed,
+            "Q": int(mc.n_samples), "K": int(len(mc.displacements)),
+            "target_yield": cfg.sampling.target_yield,
+            "correlation_length_mm": cfg.sampling.correlation_length,
+            "tolerance": cfg.tolerance_spec(), "config": cfg.to_dict(),
+        }
+
+    def _zones_summary(self) -> dict:
+        z = self.zones
+        return {
+            "status": z.status, "per_point_rate": z.per_point_rate,
+            "kkt_residual": z.kkt_residual, "rounds": z.rounds,
+            "constraints_used": z.n_constraints,
+            "radius_mm": _stats(self.radii[~z.frozen]), "uncalibrated_radius_mm": _stats(self.radii_uncalibrated[~z.frozen]),
+            "frozen": int(z.frozen.sum()), "capped": int(z.capped.sum()),
+            "uninfluenced": int(z.uninfluenced.sum()),
+            "max_utilization": float(np.nanmax(z.utilization)),
+        }
+
+    def _outcome_summary(self) -> dict:
+        """Yield, rho, deviations and risk of the study's Monte Carlo."""
+        mc = self.mc
+        lo, hi = mc.yield_ci()
+        rho = mc.rho
+        return {
+            "yield": {"value": mc.yield_, "ci95": [lo, hi], "samples": int(mc.n_samples),
+                      "conforming": int(mc.conform.sum())},
+            "rho": {"max": float(rho.max()), "mean": float(rho.mean()),
+                    "p50": float(np.quantile(rho, 0.5)), "p99": float(np.quantile(rho, 0.99)),
+                    "worst_sample": int(np.argmax(rho))},
+            "deviation_mm": {"max": float(np.nanmax(mc.dev_max)), "min": float(np.nanmin(mc.dev_min)),
+                             "std_max": float(np.nanmax(mc.dev_std))},
+            "statistics": mc.statistics,
+            "statistics_check": mc.exceed_check,
+            "risk": {"max_exceed_prob": float(np.nanmax(mc.exceed_prob)),
+                     "vertices_at_risk": int(np.nansum(
+                         (mc.exceed_prob if mc.exceed_prob_sampled is None else mc.exceed_prob_sampled) > 0)),
+                     "min_cpk": float(np.nanmin(mc.cpk)),
+                     "max_exceed_prob_se": float(np.nanmax(mc.exceed_prob_se()))
+                     if mc.statistics == "monte_carlo" else 0.0},
+        }
 
     def bundle(self) -> "StudyBundle":
         """The results bundle (arrays + summary) of this study."""
