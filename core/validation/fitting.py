@@ -31,6 +31,7 @@ from scipy.spatial import cKDTree
 
 from ..zones.tolerance import unit_normals
 from . import scan_fit as sf
+from .bounded_least_squares import gram, solve_pair, stack3
 
 __all__ = ["FitResult", "fit_measured"]
 
@@ -162,8 +163,8 @@ def fit_measured(envelope, points, normals, measured, radii, weights=None, varia
         if len(M) != len(X):
             raise ValueError(f"corresponding vertices need the part's {len(X)} vertices; the measured part has "
                              f"{len(M)} points (fit it as a scan)")
-        A = _stack3(W)                                        # (3V, 3g): x' - x = A vec(dP)
-        free, cons, it = _solve_pair(A, (M - X).ravel(), radii, regularization)
+        A = stack3(W)                                        # (3V, 3g): x' - x = A vec(dP)
+        free, cons, it = solve_pair(A, (M - X).ravel(), radii, regularization)
         res_c = np.linalg.norm(X + np.asarray(W @ cons) - M, axis=1)
         res_f = np.linalg.norm(X + np.asarray(W @ free) - M, axis=1)
         rms_c, rms_f = _rms(res_c), _rms(res_f)
@@ -177,7 +178,7 @@ def fit_measured(envelope, points, normals, measured, radii, weights=None, varia
     if variants is not None and len(variants):
         diffs = np.asarray(variants, dtype=float) - fit.displacements[None]
         if fit.mode == "vertices":                  # whole shapes
-            G = _gram(W)
+            G = gram(W)
             ms = np.einsum("kjc,jl,klc->k", diffs, G, diffs) / len(X)
         else:                                       # a scan sees the shape along the normal only
             Wd = W.toarray() if sp.issparse(W) else np.asarray(W)
@@ -261,7 +262,7 @@ def _icp(surface, X, W, M, rigid, radii, regularization, noise_mm, floor_mm, max
             if solve_rigid:
                 A = np.hstack([rows, -sf.rigid_columns(S[inl], rigid.c + rigid.t, n[inl])])
             warm = np.vstack([dP, np.zeros((2, 3))]) if solve_rigid else dP
-            free, cons, k = _solve_pair(A, target, radii, regularization, free_tail=6 if solve_rigid else 0,
+            free, cons, k = solve_pair(A, target, radii, regularization, free_tail=6 if solve_rigid else 0,
                                         warm=warm, constrained=constrained)
             iters += k
             sol = cons if constrained else free
@@ -380,77 +381,3 @@ def _check_alignment(X, M):
         raise ValueError(f"the measured part lies {gap:.4g} mm away from the part (centre to centre, the "
                          f"part is {size_x:.4g} mm; {100 * inside:.0f} % of its points are near the part): "
                          "align it to the part's coordinate system first")
-
-
-def _stack3(W):
-    """(3V, 3g) matrix mapping vec(dP) (J-major) to vec(x' - x) (vertex-major)."""
-    if sp.issparse(W):
-        return sp.kron(sp.csr_array(W), sp.identity(3), format="csr")
-    return np.kron(np.asarray(W), np.eye(3))
-
-
-def _gram(W):
-    Wd = W.toarray() if sp.issparse(W) else np.asarray(W)
-    return Wd.T @ Wd
-
-
-def _solve_pair(A, target, radii, regularization, iterations=3000, tol=1e-12, free_tail=0, warm=None,
-                constrained=True):
-    """Unconstrained (regularized) and ball-constrained least squares of ``A vec(dP) ~ target``.
-
-    ``free_tail`` trailing unknowns (a rigid motion) are never constrained nor (almost) regularized:
-    a rigid motion the control moves could also make (an envelope reproduces rigid motions) goes to
-    them, not to the zones. They are eliminated exactly (Schur complement), so the constrained solve
-    runs on the control moves alone. ``warm`` starts the constrained solve; ``constrained=False``
-    skips it (None). Solutions are (n / 3, 3) arrays, the tail in the last rows.
-    Returns (free, constrained, iterations)."""
-    H = A.T @ A
-    H = H.toarray() if sp.issparse(H) else np.asarray(H)
-    b = np.asarray(A.T @ target).ravel()
-    n = H.shape[0]
-    m = n - free_tail
-    lam = regularization * max(np.trace(H[:m, :m]) / m, 1e-300)
-    Hd, bd = H[:m, :m] + lam * np.eye(m), b[:m]
-    if free_tail:
-        Hrr = H[m:, m:] + 1e-9 * max(np.trace(H[m:, m:]) / free_tail, 1e-300) * np.eye(free_tail)
-        Hdr, br = H[:m, m:], b[m:]
-        K = np.linalg.solve(Hrr, np.column_stack([Hdr.T, br]))        # Hrr^-1 [Hrd, br]
-        Hd, bd = Hd - Hdr @ K[:, :-1], bd - Hdr @ K[:, -1]
-
-        def tail(d):
-            return K[:, -1] - K[:, :-1] @ d
-    else:
-        def tail(d):
-            return np.zeros(0)
-    d_free = np.linalg.solve(Hd, bd)
-    free = np.concatenate([d_free, tail(d_free)]).reshape(-1, 3)
-    if not constrained:
-        return free, None, 0
-    # FISTA with projection onto the balls, restarted whenever the momentum points uphill.
-    L = float(np.linalg.eigvalsh(Hd)[-1])
-    start = d_free if warm is None else np.asarray(warm, dtype=float).ravel()[:m]
-    x = _project(start.reshape(-1, 3), radii)
-    y, t = x.copy(), 1.0
-    scale = max(1.0, float(np.max(radii, initial=1.0)))
-    k = 0
-    for k in range(1, iterations + 1):
-        grad = (Hd @ y.ravel() - bd).reshape(-1, 3)
-        x_new = _project(y - grad / L, radii)
-        if np.sum((y - x_new) * (x_new - x)) > 0:           # adaptive restart
-            t = 1.0
-        t_new = 0.5 * (1 + np.sqrt(1 + 4 * t * t))
-        y = x_new + ((t - 1) / t_new) * (x_new - x)
-        step = np.max(np.abs(x_new - x))
-        x, t = x_new, t_new
-        if step < tol * scale:
-            break
-    cons = np.concatenate([x.ravel(), tail(x.ravel())]).reshape(-1, 3)
-    return free, cons, k
-
-
-def _project(P, radii):
-    norm = np.linalg.norm(P, axis=1)
-    outside = norm > radii
-    scale = np.ones_like(norm)
-    scale[outside] = radii[outside] / norm[outside]
-    return P * scale[:, None]
