@@ -7,13 +7,13 @@ Everything that touches ``bpy`` lives here and reaches the engine with
 import bpy
 
 from .edit import session
-from .operators import config, export, study
+from .operators import config, export, importing, study
 from .operators import edit as edit_operators
 from .panels import sidebar
 from .properties import preferences, settings
 
 _CLASSES = (preferences.CLASSES + settings.CLASSES + study.CLASSES + config.CLASSES
-            + edit_operators.CLASSES + export.CLASSES + sidebar.CLASSES)
+            + edit_operators.CLASSES + export.CLASSES + importing.CLASSES + sidebar.CLASSES)
 
 
 def register():
@@ -21,13 +21,13 @@ def register():
         bpy.utils.register_class(cls)
     settings.register()
     session.register()
-    bpy.types.TOPBAR_MT_file_import.append(study.menu_import)
+    bpy.types.TOPBAR_MT_file_import.append(importing.menu_import)
     bpy.types.TOPBAR_MT_file_export.append(export.menu_export)
 
 
 def unregister():
     bpy.types.TOPBAR_MT_file_export.remove(export.menu_export)
-    bpy.types.TOPBAR_MT_file_import.remove(study.menu_import)
+    bpy.types.TOPBAR_MT_file_import.remove(importing.menu_import)
     session.unregister()
     settings.unregister()
     for cls in reversed(_CLASSES):

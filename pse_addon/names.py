@@ -20,6 +20,7 @@ HEATMAP_MODIFIER = "PSE heat map"
 NLA_TRACK = "PSE variants"               # NLA track (and strip) that plays the variant keys
 NLA_TRACK_RESTRAINED = "PSE variants (restrained)"
 FIT_KEY = "PSE_fit"                      # shape key of the fitted measured part
+FIT_KEYS = "fit"                         # its role in the record of scene/made.py
 FIT_RESIDUAL = "PSE_fit_residual"        # per-vertex residual of the fit, mm
 FIT_COLOR = "PSE_fit_color"              # colour: |residual| / its maximum
 RESULTS = "pse_results"                  # ID property holding the stored study

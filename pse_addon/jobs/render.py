@@ -56,6 +56,25 @@ def setup_turntable(scene, part, frames=36, engine="workbench", resolution=(640,
         if old is not None:
             bpy.data.objects.remove(old)
     centre, diag = _bounds(part)
+    pivot, cam = _camera_rig(scene, centre)
+    dists, shifts = _framing(part, cam, centre, frames, resolution, show_envelope)
+    _key_framing(cam, dists, shifts, frames)
+    cam.data.clip_start = diag * 0.01
+    cam.data.clip_end = float(dists.max()) + diag * 20
+    scene.camera = cam
+    _key_orbit(pivot, frames)
+    _render_settings(scene, part, pivot, diag, engine, resolution)
+    legend.write_legend(scene, cam, part, "DEVIATION")
+    setup_turntable_visibility(part, show_envelope)
+    return cam
+
+
+#: The camera's elevation above the part's centre.
+ELEVATION = math.radians(32)
+
+
+def _camera_rig(scene, centre):
+    """A pivot at the part's centre and a 50 mm camera parented to it (both tagged)."""
     pivot = bpy.data.objects.new(PIVOT, None)
     pivot[names.MARK] = True
     scene.collection.objects.link(pivot)
@@ -65,59 +84,69 @@ def setup_turntable(scene, part, frames=36, engine="workbench", resolution=(640,
     cam[names.MARK] = True
     scene.collection.objects.link(cam)
     cam.parent = pivot
-    elev = math.radians(32)
     cam_data.lens = 50
     cam_data.sensor_fit = "HORIZONTAL"
-    # Framing: per frame, the distance at which the part spans about two thirds of the image width
-    # (at least 60 %) and stays inside it; keyed with constant interpolation (a plain Blender plays it).
+    return pivot, cam
+
+
+def _framing(part, cam, centre, frames, resolution, show_envelope):
+    """Per frame, the distance at which the part spans about two thirds of the image width (at least
+    60 %) and stays inside it, and the lens shift (frames,) and (frames, 2); the still and envelope
+    views are kept on the camera."""
+    cam_data = cam.data
+    aspect = resolution[0] / resolution[1]
+    bands = (legend.BAND_TOP, legend.BAND_RIGHT)
     angles = np.append(2 * math.pi * np.arange(frames) / frames, STILL_ANGLE)
     sample = _sample_points(part, centre)
     envelope = _envelope_points(part, centre)
     if show_envelope and envelope is not None:
         sample = np.vstack([sample, envelope])       # the net and its spheres are in the picture too
-    dists, shifts = framing.frame_views(sample, angles, elev, cam_data.lens, cam_data.sensor_width,
-                                        resolution[0] / resolution[1], bands=(legend.BAND_TOP, legend.BAND_RIGHT))
+    dists, shifts = framing.frame_views(sample, angles, ELEVATION, cam_data.lens, cam_data.sensor_width, aspect,
+                                        bands=bands)
     cam["pse_still_view"] = [float(dists[-1]), float(shifts[-1, 0]), float(shifts[-1, 1])]
-    dists, shifts = dists[:-1], shifts[:-1]
     if envelope is not None:        # the envelope images frame the whole control net and its spheres
-        d, sh = framing.frame_views(envelope, [STILL_ANGLE], elev, cam_data.lens, cam_data.sensor_width,
-                                    resolution[0] / resolution[1], bands=(legend.BAND_TOP, legend.BAND_RIGHT))
+        d, sh = framing.frame_views(envelope, [STILL_ANGLE], ELEVATION, cam_data.lens, cam_data.sensor_width,
+                                    aspect, bands=bands)
         cam["pse_envelope_view"] = [float(d[0]), float(sh[0, 0]), float(sh[0, 1])]
+    return dists[:-1], shifts[:-1]
+
+
+def _key_framing(cam, dists, shifts, frames) -> None:
+    """The camera's distance and lens shift keyed per frame with constant interpolation (a plain
+    Blender plays it)."""
     dist = float(dists[0])
-    cam.location = (0.0, -dist * math.cos(elev), dist * math.sin(elev))
+    cam.location = (0.0, -dist * math.cos(ELEVATION), dist * math.sin(ELEVATION))
     direction = -Vector(cam.location)
     cam.rotation_euler = direction.to_track_quat("-Z", "Y").to_euler()
-    cam_ad = cam.animation_data_create()
+    cam_data = cam.data
     cam_action = bpy.data.actions.new(CAMERA)
-    cam_ad.action = cam_action
-    constant = compat.interpolation_value("CONSTANT")
-    for index, values in ((1, -dists * math.cos(elev)), (2, dists * math.sin(elev))):
-        fc = compat.fcurve(cam_action, cam, "location", index=index)
-        fc.keyframe_points.add(frames)
-        fc.keyframe_points.foreach_set("co", np.column_stack([np.arange(1, frames + 1), values]).ravel().tolist())
-        fc.keyframe_points.foreach_set("interpolation", [constant] * frames)
-        fc.update()
-    data_ad = cam_data.animation_data_create()
+    cam.animation_data_create().action = cam_action
     data_action = bpy.data.actions.new(CAMERA + "_shift")
-    data_ad.action = data_action
-    for path, values in (("shift_x", shifts[:, 0]), ("shift_y", shifts[:, 1])):
-        fc = compat.fcurve(data_action, cam_data, path)
+    cam_data.animation_data_create().action = data_action
+    constant = compat.interpolation_value("CONSTANT")
+    curves = [(cam_action, cam, "location", 1, -dists * math.cos(ELEVATION)),
+              (cam_action, cam, "location", 2, dists * math.sin(ELEVATION)),
+              (data_action, cam_data, "shift_x", 0, shifts[:, 0]), (data_action, cam_data, "shift_y", 0, shifts[:, 1])]
+    for action, owner, path, index, values in curves:
+        fc = compat.fcurve(action, owner, path, index=index)
         fc.keyframe_points.add(frames)
         fc.keyframe_points.foreach_set("co", np.column_stack([np.arange(1, frames + 1), values]).ravel().tolist())
         fc.keyframe_points.foreach_set("interpolation", [constant] * frames)
         fc.update()
-    cam_data.clip_start = diag * 0.01
-    cam_data.clip_end = float(dists.max()) + diag * 20
-    scene.camera = cam
-    # One full turn: frame 1 at 0 degrees, frame frames + 1 back at 360 (linear).
-    ad = pivot.animation_data_create()
+
+
+def _key_orbit(pivot, frames) -> None:
+    """One full turn: frame 1 at 0 degrees, frame frames + 1 back at 360 (linear)."""
     action = bpy.data.actions.new(PIVOT)
-    ad.action = action
+    pivot.animation_data_create().action = action
     fc = compat.fcurve(action, pivot, "rotation_euler", index=2)
     fc.keyframe_points.add(2)
     fc.keyframe_points.foreach_set("co", [1.0, 0.0, float(frames + 1), 2 * math.pi])
     fc.keyframe_points.foreach_set("interpolation", [compat.interpolation_value("LINEAR")] * 2)
     fc.update()
+
+
+def _render_settings(scene, part, pivot, diag, engine, resolution) -> None:
     r = scene.render
     r.resolution_x, r.resolution_y = resolution
     r.resolution_percentage = 100
@@ -140,9 +169,6 @@ def setup_turntable(scene, part, frames=36, engine="workbench", resolution=(640,
         sh.show_cavity = False
         # No specular highlight: the heat map's colours and the legend's ink as they are defined.
         sh.show_specular_highlight = False
-    legend.write_legend(scene, cam, part, "DEVIATION")
-    setup_turntable_visibility(part, show_envelope)
-    return cam
 
 
 def setup_turntable_visibility(part, show_envelope: bool) -> None:

@@ -289,66 +289,15 @@ def write_report(path: Path, summary: dict, bundle, images: dict, extras=None) -
     ``extras``: ``labels`` (operation shares of the variants), ``sweep`` rows and ``sweep_plot``."""
     extras = extras or {}
     s = summary
-    y = s["yield"]
-    z = s["zones"]
     parts = [f"<h1>PSE Variation — {html.escape(s.get('name', 'study'))}</h1>",
              f"<p>{html.escape(s.get('description') or '')}</p>"]
     img = _img_file(images.get("turntable"))
     if img:
         parts.append(f'<img class="hero" src="data:image/png;base64,{img}" alt="a variant">')
-    st = s["settings"]
-    tol = st["tolerance"]
-    parts.append("<h2>Settings</h2>" + html_table(["setting", "value"], [
-        ("part", f"{s['part']['vertices']} vertices, {s['part']['faces']} faces, "
-                 f"{' × '.join(f'{x:.1f}' for x in s['part']['size_mm'])} mm"),
-        ("tolerance", f"{tol['lower']:g} mm ≤ d ≤ {tol['upper']:g} mm along the normal"),
-        ("envelope", f"{' × '.join(map(str, s['envelope']['counts']))} {s['envelope']['basis']}, degrees "
-                     f"{s['envelope']['degrees']}"),
-        ("zones", f"{st['mode']}, {st['objective']}, η = {st['eta']:g} (per-point rate "
-                  f"{100 * z['per_point_rate']:.3f} %)"),
-        ("sampling", f"{st['sampling']} ({st['distribution']}{', truncated' if st['truncated'] else ''}), "
-                     f"seed {st['seed']}, Q = {st['Q']}, K = {st['K']}"),
-        ("target yield", "—" if st["target_yield"] is None else f"{st['target_yield']}"),
-        ("reference", html.escape(s.get("reference", {}).get("description", "nominal (CAD frame)"))),
-        ("display", f"deformation × {(s.get('display') or {}).get('exaggeration', 1):g} in every image "
-                    "(display only: all figures are true, F = 1)"),
-    ]))
-    lo, hi = y["ci95"]
-    parts.append(f"<h2>Part-level yield</h2><p class='big'>{100 * y['value']:.2f} % of variant parts "
-                 f"conform everywhere (95 % CI {100 * lo:.2f} – {100 * hi:.2f} %, "
-                 f"{y['conforming']} of {y['samples']})</p>")
-    cal = s.get("calibration")
-    if cal:
-        c = cal["check"]
-        parts.append(f"<p>Radii calibrated to a part-level yield of {cal['target_yield']}: factor "
-                     f"{cal['factor']:.4f}; on a fresh, independent sample set the yield is "
-                     f"{100 * c['yield']:.2f} % (95 % CI {100 * c['ci95'][0]:.2f} – {100 * c['ci95'][1]:.2f} %).</p>")
-    hist = _rho_histogram(bundle.rho)
-    if hist:
-        parts.append(f'<img src="data:image/png;base64,{hist}" alt="histogram of rho">')
-    r = z["radius_mm"]
-    parts.append(f"<h2>Influence radii (Table II layout)</h2><p>min {r['min']:.3f}, mean {r['mean']:.3f}, "
-                 f"max {r['max']:.3f} mm; {z['capped']} capped at the maximum radius, {z['frozen']} frozen.</p>")
-    parts.append(radii_table(tuple(int(c) for c in bundle.counts), bundle.radii, bundle.frozen))
+    parts.append(_settings_section(s))
+    parts += _yield_and_radii_sections(s, bundle)
     parts.append(_envelope_section(images, s))
-    parts.append("<h2>η table</h2><p>Per-point rate 2Φ(η) − 1 against the measured part-level yield "
-                 "when every control point moves as N(0, (r/η)²).</p>")
-    parts.append(html_table(["η", "per-point rate", "part-level yield (measured)", "95 % CI", "samples"], [
-        (f"{row['eta']:g}", f"{100 * row['per_point_rate']:.4f} %", f"{100 * row['part_yield_measured']:.2f} %",
-         f"{100 * row['part_yield_ci95'][0]:.2f} – {100 * row['part_yield_ci95'][1]:.2f} %", row["samples"])
-        for row in s["eta_table"]]))
-    img = _img_file(images.get("risk_map"))
-    parts.append("<h2>Risk map</h2>")
-    risk = s["risk"]
-    parts.append(f"<p>Largest exceedance probability {100 * (risk['max_exceed_prob'] or 0):.3f} %, "
-                 f"{risk['vertices_at_risk']} vertices ever out of tolerance in the samples, smallest Cpk "
-                 f"{(risk['min_cpk'] or 0):.2f}.</p>")
-    parts.append(_statistics_note(s, bundle))
-    if img:
-        kind = images.get("risk_kind", "RISK")
-        caption = ("exceedance probability, dark = never out, bright = most often out" if kind == "RISK" else
-                   "no vertex ever left the tolerance: standard deviation / limit, bright = largest spread")
-        parts.append(f'<img src="data:image/png;base64,{img}" alt="risk map"><p class="small">{caption}</p>')
+    parts += _eta_and_risk_sections(s, bundle, images)
     contrib = s["contributors"]
     parts.append("<h2>Contributors</h2><p>Share of the deviation variance at the riskiest vertices.</p>")
     parts.append(html_table(["control point", "share of variance"], [
@@ -372,3 +321,71 @@ def write_report(path: Path, summary: dict, bundle, images: dict, extras=None) -
     path.write_text(f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>PSE Variation report</title>"
                     f"<style>{STYLE}</style></head><body>{''.join(parts)}</body></html>", encoding="utf-8")
     return path
+
+
+def _settings_section(s) -> str:
+    z, st = s["zones"], s["settings"]
+    tol = st["tolerance"]
+    return "<h2>Settings</h2>" + html_table(["setting", "value"], [
+        ("part", f"{s['part']['vertices']} vertices, {s['part']['faces']} faces, "
+                 f"{' × '.join(f'{x:.1f}' for x in s['part']['size_mm'])} mm"),
+        ("tolerance", f"{tol['lower']:g} mm ≤ d ≤ {tol['upper']:g} mm along the normal"),
+        ("envelope", f"{' × '.join(map(str, s['envelope']['counts']))} {s['envelope']['basis']}, degrees "
+                     f"{s['envelope']['degrees']}"),
+        ("zones", f"{st['mode']}, {st['objective']}, η = {st['eta']:g} (per-point rate "
+                  f"{100 * z['per_point_rate']:.3f} %)"),
+        ("sampling", f"{st['sampling']} ({st['distribution']}{', truncated' if st['truncated'] else ''}), "
+                     f"seed {st['seed']}, Q = {st['Q']}, K = {st['K']}"),
+        ("target yield", "—" if st["target_yield"] is None else f"{st['target_yield']}"),
+        ("reference", html.escape(s.get("reference", {}).get("description", "nominal (CAD frame)"))),
+        ("display", f"deformation × {(s.get('display') or {}).get('exaggeration', 1):g} in every image "
+                    "(display only: all figures are true, F = 1)"),
+    ])
+
+
+def _yield_and_radii_sections(s, bundle) -> list:
+    """The part-level yield (and its calibration), the rho histogram and the radii table."""
+    y, z = s["yield"], s["zones"]
+    parts = []
+    lo, hi = y["ci95"]
+    parts.append(f"<h2>Part-level yield</h2><p class='big'>{100 * y['value']:.2f} % of variant parts "
+                 f"conform everywhere (95 % CI {100 * lo:.2f} – {100 * hi:.2f} %, "
+                 f"{y['conforming']} of {y['samples']})</p>")
+    cal = s.get("calibration")
+    if cal:
+        c = cal["check"]
+        parts.append(f"<p>Radii calibrated to a part-level yield of {cal['target_yield']}: factor "
+                     f"{cal['factor']:.4f}; on a fresh, independent sample set the yield is "
+                     f"{100 * c['yield']:.2f} % (95 % CI {100 * c['ci95'][0]:.2f} – {100 * c['ci95'][1]:.2f} %).</p>")
+    hist = _rho_histogram(bundle.rho)
+    if hist:
+        parts.append(f'<img src="data:image/png;base64,{hist}" alt="histogram of rho">')
+    r = z["radius_mm"]
+    parts.append(f"<h2>Influence radii (Table II layout)</h2><p>min {r['min']:.3f}, mean {r['mean']:.3f}, "
+                 f"max {r['max']:.3f} mm; {z['capped']} capped at the maximum radius, {z['frozen']} frozen.</p>")
+    parts.append(radii_table(tuple(int(c) for c in bundle.counts), bundle.radii, bundle.frozen))
+    return parts
+
+
+def _eta_and_risk_sections(s, bundle, images) -> list:
+    """The eta table, the risk map and the statistics note."""
+    parts = []
+    parts.append("<h2>η table</h2><p>Per-point rate 2Φ(η) − 1 against the measured part-level yield "
+                 "when every control point moves as N(0, (r/η)²).</p>")
+    parts.append(html_table(["η", "per-point rate", "part-level yield (measured)", "95 % CI", "samples"], [
+        (f"{row['eta']:g}", f"{100 * row['per_point_rate']:.4f} %", f"{100 * row['part_yield_measured']:.2f} %",
+         f"{100 * row['part_yield_ci95'][0]:.2f} – {100 * row['part_yield_ci95'][1]:.2f} %", row["samples"])
+        for row in s["eta_table"]]))
+    img = _img_file(images.get("risk_map"))
+    parts.append("<h2>Risk map</h2>")
+    risk = s["risk"]
+    parts.append(f"<p>Largest exceedance probability {100 * (risk['max_exceed_prob'] or 0):.3f} %, "
+                 f"{risk['vertices_at_risk']} vertices ever out of tolerance in the samples, smallest Cpk "
+                 f"{(risk['min_cpk'] or 0):.2f}.</p>")
+    parts.append(_statistics_note(s, bundle))
+    if img:
+        kind = images.get("risk_kind", "RISK")
+        caption = ("exceedance probability, dark = never out, bright = most often out" if kind == "RISK" else
+                   "no vertex ever left the tolerance: standard deviation / limit, bright = largest spread")
+        parts.append(f'<img src="data:image/png;base64,{img}" alt="risk map"><p class="small">{caption}</p>')
+    return parts

@@ -141,6 +141,30 @@ def export(args, t0) -> int:
 MEASURED_FORMATS = (".stl", ".obj", ".ply", ".gltf", ".glb", ".inp", ".bdf", ".nas") + importers.POINT_FORMATS
 
 
+def _fit_one(args, bundle, W, limit, path: Path):
+    """One measured part of a batch read (the objects its import added removed again) and fitted."""
+    before = set(bpy.data.objects)
+    try:
+        measured, faces = read_points(str(path), args.unit, bpy.context.scene)
+    except ValueError as exc:
+        raise ValueError(f"{path.name}: {exc}") from None
+    finally:
+        for obj in [o for o in bpy.data.objects if o not in before]:
+            bpy.data.objects.remove(obj)
+    fitting = core.validation.fitting
+    corr = "vertices" if len(measured) == len(bundle.vertices) and fitting.same_faces(faces, bundle.faces) else "scan"
+    try:
+        # Corresponding vertices determine every control move: (almost) no regularization, which
+        # would shrink the weakly felt points and bend the learned covariance. Scans need it (their
+        # tangential moves are not seen).
+        return fitting.fit_measured(bundle.envelope, bundle.vertices, bundle.normals, measured, bundle.radii,
+                                    weights=W, noise_mm=args.noise, faces=bundle.faces, correspondence=corr,
+                                    register=args.register, limit_mm=limit,
+                                    regularization=1e-8 if corr == "vertices" else 1e-3)
+    except ValueError as exc:
+        raise ValueError(f"{path.name}: {exc}") from None
+
+
 def learn(args, t0) -> int:
     """``learn STUDY --measured DIR``: fit every measured part, learn the mean, covariance and modes."""
     from . import report_learn
@@ -168,25 +192,7 @@ def learn(args, t0) -> int:
     bar(0)
     fits, rows = [], []
     for n, path in enumerate(files):
-        before = set(bpy.data.objects)
-        try:
-            measured, faces = read_points(str(path), args.unit, bpy.context.scene)
-        except ValueError as exc:
-            raise ValueError(f"{path.name}: {exc}") from None
-        finally:
-            for obj in [o for o in bpy.data.objects if o not in before]:
-                bpy.data.objects.remove(obj)
-        corr = "vertices" if len(measured) == len(bundle.vertices) and core.validation.fitting.same_faces(faces, bundle.faces) else "scan"
-        try:
-            # Corresponding vertices determine every control move: (almost) no regularization, which
-            # would shrink the weakly felt points and bend the learned covariance. Scans need it (their
-            # tangential moves are not seen).
-            fit = core.validation.fitting.fit_measured(bundle.envelope, bundle.vertices, bundle.normals, measured,
-                                            bundle.radii, weights=W, noise_mm=args.noise, faces=bundle.faces,
-                                            correspondence=corr, register=args.register, limit_mm=limit,
-                                            regularization=1e-8 if corr == "vertices" else 1e-3)
-        except ValueError as exc:
-            raise ValueError(f"{path.name}: {exc}") from None
+        fit = _fit_one(args, bundle, W, limit, path)
         if fit.verdict in ("not this part", "insufficient coverage"):
             say(f"warning: {path.name} left out ({fit.verdict}: {fit.reason})")
         else:

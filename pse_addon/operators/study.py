@@ -5,15 +5,13 @@ from __future__ import annotations
 
 import tomllib
 import traceback
-from pathlib import Path
 
 import bpy
 import numpy as np
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
-from bpy_extras.io_utils import ImportHelper
 
 from ... import core
-from .. import names, runner
+from .. import names, runner, validation
 from ..active import required_part
 from ..properties import config_store, presets
 from ..scene import lattice as bridge_lattice
@@ -110,7 +108,7 @@ class _Background:
         return self.finish(context, self._apply(self._outcome["value"]))
 
 
-def _mesh_poll(context):
+def mesh_poll(context):
     obj = context.active_object
     return obj is not None and obj.type == "MESH" and obj.mode == "OBJECT"
 
@@ -123,7 +121,7 @@ class PSE_OT_envelope_create(PSEOperator, bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return _mesh_poll(context)
+        return mesh_poll(context)
 
     def run(self, context, progress):
         part = required_part(context)
@@ -145,7 +143,7 @@ class PSE_OT_zones_compute(_Background, PSEOperator, bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return _mesh_poll(context)
+        return mesh_poll(context)
 
     def run(self, context, progress):
         part = required_part(context)
@@ -177,7 +175,7 @@ class PSE_OT_variants_generate(_Background, PSEOperator, bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return _mesh_poll(context)
+        return mesh_poll(context)
 
     def run(self, context, progress):
         part = required_part(context)
@@ -258,7 +256,7 @@ class PSE_OT_preset_apply(PSEOperator, bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return _mesh_poll(context)
+        return mesh_poll(context)
 
     def run(self, context, progress):
         part = required_part(context)
@@ -278,7 +276,7 @@ class PSE_OT_preset_save(PSEOperator, bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return _mesh_poll(context)
+        return mesh_poll(context)
 
     def invoke(self, context, event):
         return context.window_manager.invoke_props_dialog(self)
@@ -310,14 +308,14 @@ class PSE_OT_measured_fit(PSEOperator, bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return _mesh_poll(context) and len(context.selected_objects) >= 2
+        return mesh_poll(context) and len(context.selected_objects) >= 2
 
     def run(self, context, progress):
         part = required_part(context)
         others = [o for o in context.selected_objects if o is not part and o.type == "MESH"]
         if len(others) != 1:
             raise ValueError("select exactly one measured mesh, then the part (active)")
-        fit = runner.measured_fit(context, part, others[0], self.noise, self.register)
+        fit = validation.measured_fit(context, part, others[0], self.noise, self.register)
         self.report({"INFO"} if fit.captured else {"WARNING"},
                     f"{fit.verdict}: {fit.reason}; shape key {names.FIT_KEY}")
         for v in fit.violations[:3]:
@@ -340,120 +338,16 @@ class PSE_OT_operation_variants(PSEOperator, bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return _mesh_poll(context)
+        return mesh_poll(context)
 
     def run(self, context, progress):
         part = required_part(context)
         to_limit = self.to_limit if self.properties.is_property_set("to_limit") else part.pse.operations_to_limit
-        amps, rho = runner.operation_variants(context, part, config_store.config_of(part), self.pattern, self.count,
+        amps, rho = validation.operation_variants(context, part, config_store.config_of(part), self.pattern, self.count,
                                               to_limit=to_limit)
         self.report({"INFO"}, f"{self.count} {self.pattern} variants on frames 1-{self.count}, amplitude up to "
                               f"{amps[-1]:.3f} mm (largest deviation {rho.max():.2f} of the limit)")
         return {"FINISHED"}
-
-
-class PSE_OT_import_cae(PSEOperator, ImportHelper, bpy.types.Operator):
-    """Import a shell mesh from an Abaqus (.inp) or Nastran (.bdf, .nas) deck"""
-
-    bl_idname = "pse.import_cae"
-    bl_label = "Import CAE Shell Mesh"
-    bl_options = {"REGISTER", "UNDO"}
-
-    filepath: StringProperty(subtype="FILE_PATH", options={"SKIP_SAVE"})
-    filter_glob: StringProperty(default="*.inp;*.bdf;*.nas", options={"HIDDEN"})
-    unit: EnumProperty(name="Deck unit", default="mm",
-                       items=[("mm", "Millimetres", ""), ("m", "Metres", ""), ("in", "Inches", "")])
-
-    def invoke(self, context, event):
-        if self.filepath:                       # dropped on the viewport: no file browser
-            return self.execute(context)
-        return ImportHelper.invoke(self, context, event)
-
-    def run(self, context, progress):
-        from ..jobs import cae, importers
-        from ..scene import mesh
-        vertices, faces, notes, node_ids = cae.read_deck(self.filepath, with_ids=True)
-        scene = context.scene
-        mm = importers.UNITS_MM[self.unit]
-        obj = mesh.create_part_object(Path(self.filepath).stem, vertices * mm, faces, scene,
-                                             collection=context.collection)
-        importers.mark_deck(obj, self.filepath, node_ids, mm)
-        context.view_layer.objects.active = obj
-        obj.select_set(True)
-        self.note(notes)
-        self.report({"INFO"}, f"imported {len(vertices)} nodes, {sum(len(f) for f in faces)} shell elements")
-        return {"FINISHED"}
-
-
-class PSE_OT_import_scan(PSEOperator, ImportHelper, bpy.types.Operator):
-    """Import a measured scan (points: .xyz, .csv, .txt, .npy) as a point-cloud mesh, to fit with Fit Measured Part"""
-
-    bl_idname = "pse.import_scan"
-    bl_label = "Import Scan Points"
-    bl_options = {"REGISTER", "UNDO"}
-
-    filepath: StringProperty(subtype="FILE_PATH", options={"SKIP_SAVE"})
-    filter_glob: StringProperty(default="*.xyz;*.csv;*.txt;*.npy", options={"HIDDEN"})
-    unit: EnumProperty(name="Scan unit", default="mm",
-                       items=[("mm", "Millimetres", ""), ("m", "Metres", ""), ("in", "Inches", "")])
-
-    def invoke(self, context, event):
-        if self.filepath:
-            return self.execute(context)
-        return ImportHelper.invoke(self, context, event)
-
-    def run(self, context, progress):
-        from ..jobs import importers
-        from ..scene import mesh
-        pts = importers.read_points(self.filepath, importers.UNITS_MM[self.unit])
-        scene = context.scene
-        me = mesh.new_mesh(Path(self.filepath).stem, pts / (1000.0 * scene.unit_settings.scale_length),
-                                  np.zeros((0, 3), dtype=np.int64))
-        obj = bpy.data.objects.new(Path(self.filepath).stem, me)
-        context.collection.objects.link(obj)
-        self.report({"INFO"}, f"imported {len(pts)} scan points as '{obj.name}': select it, then the part, "
-                              "and press Fit Measured Part")
-        return {"FINISHED"}
-
-
-class _DropOnViewport:
-    """Files dropped on a 3D viewport."""
-
-    @classmethod
-    def poll_drop(cls, context):
-        return context.area is not None and context.area.type == "VIEW_3D"
-
-
-class PSE_FH_cae(_DropOnViewport, bpy.types.FileHandler):
-    bl_idname = "PSE_FH_cae"
-    bl_label = "CAE shell deck"
-    bl_import_operator = "pse.import_cae"
-    bl_file_extensions = ".inp;.bdf;.nas"
-
-
-class PSE_FH_scan(_DropOnViewport, bpy.types.FileHandler):
-    bl_idname = "PSE_FH_scan"
-    bl_label = "Scan points"
-    bl_import_operator = "pse.import_scan"
-    bl_file_extensions = ".xyz;.csv;.npy"
-
-
-class PSE_FH_preset(_DropOnViewport, bpy.types.FileHandler):
-    """A preset applies to the active part."""
-
-    bl_idname = "PSE_FH_preset"
-    bl_label = "PSE study preset"
-    bl_import_operator = "pse.preset_apply"
-    bl_file_extensions = ".toml"
-
-    @classmethod
-    def poll_drop(cls, context):
-        return super().poll_drop(context) and _mesh_poll(context)
-
-
-def menu_import(self, context):
-    self.layout.operator(PSE_OT_import_cae.bl_idname, text="CAE Shell Mesh (.inp, .bdf, .nas)")
-    self.layout.operator(PSE_OT_import_scan.bl_idname, text="Scan Points (.xyz, .csv, .npy)")
 
 
 class PSE_OT_results_clear(PSEOperator, bpy.types.Operator):
@@ -464,7 +358,7 @@ class PSE_OT_results_clear(PSEOperator, bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return _mesh_poll(context)
+        return mesh_poll(context)
 
     def run(self, context, progress):
         part = required_part(context)
@@ -475,5 +369,4 @@ class PSE_OT_results_clear(PSEOperator, bpy.types.Operator):
 
 CLASSES = (PSE_OT_envelope_create, PSE_OT_zones_compute, PSE_OT_variants_generate,
            PSE_OT_points_freeze, PSE_OT_points_unfreeze, PSE_OT_preset_apply, PSE_OT_preset_save,
-           PSE_OT_measured_fit, PSE_OT_operation_variants, PSE_OT_import_cae, PSE_OT_import_scan,
-           PSE_OT_results_clear, PSE_FH_cae, PSE_FH_scan, PSE_FH_preset)
+           PSE_OT_measured_fit, PSE_OT_operation_variants, PSE_OT_results_clear)

@@ -226,8 +226,19 @@ def _build_tree(name, computed: bool = False):
         links.new(join.outputs["String"], read.inputs["Name"])
         links.new(read.outputs["Attribute"], to_unit.inputs[0])
     links.new(to_unit.outputs["Value"], ramp.inputs["Fac"])
-    # Display exaggeration: position + (F - 1) (position - nominal), so the shown shape is
-    # nominal + F (variant - nominal); the shape keys, and everything computed, stay true.
+    move = _exaggeration_nodes(tree, gin)
+    links.new(gin.outputs[0], store.inputs["Geometry"])
+    links.new(ramp.outputs["Color"], store.inputs["Value"])
+    links.new(store.outputs["Geometry"], move.inputs["Geometry"])
+    links.new(move.outputs["Geometry"], gout.inputs[0])
+    return tree
+
+
+def _exaggeration_nodes(tree, gin):
+    """Display exaggeration: position + (F - 1) (position - nominal), so the shown shape is
+    nominal + F (variant - nominal); the shape keys, and everything computed, stay true. Returns the
+    Set Position node (its geometry input is left to link)."""
+    nodes, links = tree.nodes, tree.links
     position = nodes.new("GeometryNodeInputPosition")
     nominal = nodes.new("GeometryNodeInputNamedAttribute")
     nominal.data_type = "FLOAT_VECTOR"
@@ -246,11 +257,7 @@ def _build_tree(name, computed: bool = False):
     links.new(delta.outputs["Vector"], offset.inputs[0])
     links.new(minus_one.outputs["Value"], offset.inputs["Scale"])
     links.new(offset.outputs["Vector"], move.inputs["Offset"])
-    links.new(gin.outputs[0], store.inputs["Geometry"])
-    links.new(ramp.outputs["Color"], store.inputs["Value"])
-    links.new(store.outputs["Geometry"], move.inputs["Geometry"])
-    links.new(move.outputs["Geometry"], gout.inputs[0])
-    return tree
+    return move
 
 
 def set_exaggeration(part, factor: float) -> None:

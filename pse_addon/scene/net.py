@@ -97,7 +97,31 @@ def _tree():
     new_socket(tree, "Geometry", "OUTPUT", "NodeSocketGeometry")
     n, link = tree.nodes, tree.links.new
     gin, gout = n.new("NodeGroupInput"), n.new("NodeGroupOutput")
-    # Frame f: the points move by F x PSE_dP_<f> (a missing attribute reads as zero: the nominal net).
+    move = _moved_points(tree, gin)
+    tube, real = _tubes_and_balls(tree, gin, move)
+    join = n.new("GeometryNodeJoinGeometry")
+    # Join takes its links in reverse order: the net's own mesh (points and edges, which do not
+    # render) comes first, and with it its colour attribute as the active one.
+    for s in (real.outputs["Geometry"], tube.outputs["Mesh"], move.outputs["Geometry"]):
+        link(s, join.inputs["Geometry"])
+    ink = n.new("GeometryNodeStoreNamedAttribute")
+    ink.data_type = "FLOAT_COLOR"
+    ink.domain = "POINT"
+    ink.inputs["Name"].default_value = COLOR
+    link(join.outputs["Geometry"], ink.inputs["Geometry"])
+    link(gin.outputs[INK], next(s for s in ink.inputs if s.name == "Value" and s.enabled))
+    material = n.new("GeometryNodeSetMaterial")
+    material.inputs["Material"].default_value = _material()
+    link(ink.outputs["Geometry"], material.inputs["Geometry"])
+    link(material.outputs["Geometry"], gout.inputs[0])
+    return tree
+
+
+
+def _moved_points(tree, gin):
+    """Frame f: the points move by F x PSE_dP_<f> (a missing attribute reads as zero: the nominal
+    net). Returns the Set Position node."""
+    n, link = tree.nodes, tree.links.new
     time = n.new("GeometryNodeInputSceneTime")
     number = n.new("FunctionNodeValueToString")
     number.inputs["Decimals"].default_value = 0
@@ -117,7 +141,12 @@ def _tree():
     link(gin.outputs[EXAGGERATION], scale.inputs["Scale"])
     link(gin.outputs[0], move.inputs["Geometry"])
     link(scale.outputs["Vector"], move.inputs["Offset"])
-    # Tubes along the edges, a ball at each point.
+    return move
+
+
+def _tubes_and_balls(tree, gin, move):
+    """Tubes along the edges, a ball at each point: the Curve to Mesh and Realize Instances nodes."""
+    n, link = tree.nodes, tree.links.new
     to_curve = n.new("GeometryNodeMeshToCurve")
     profile = n.new("GeometryNodeCurvePrimitiveCircle")
     profile.inputs["Resolution"].default_value = 8
@@ -141,22 +170,7 @@ def _tree():
     link(ball.outputs["Mesh"], on_points.inputs["Instance"])
     real = n.new("GeometryNodeRealizeInstances")
     link(on_points.outputs["Instances"], real.inputs["Geometry"])
-    join = n.new("GeometryNodeJoinGeometry")
-    # Join takes its links in reverse order: the net's own mesh (points and edges, which do not
-    # render) comes first, and with it its colour attribute as the active one.
-    for s in (real.outputs["Geometry"], tube.outputs["Mesh"], move.outputs["Geometry"]):
-        link(s, join.inputs["Geometry"])
-    ink = n.new("GeometryNodeStoreNamedAttribute")
-    ink.data_type = "FLOAT_COLOR"
-    ink.domain = "POINT"
-    ink.inputs["Name"].default_value = COLOR
-    link(join.outputs["Geometry"], ink.inputs["Geometry"])
-    link(gin.outputs[INK], next(s for s in ink.inputs if s.name == "Value" and s.enabled))
-    material = n.new("GeometryNodeSetMaterial")
-    material.inputs["Material"].default_value = _material()
-    link(ink.outputs["Geometry"], material.inputs["Geometry"])
-    link(material.outputs["Geometry"], gout.inputs[0])
-    return tree
+    return tube, real
 
 
 def _material():

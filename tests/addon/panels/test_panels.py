@@ -149,7 +149,7 @@ def test_the_file_import_menu_entries_draw():
     from recording_layout import _Holder
 
     holder = _Holder(bpy.types.TOPBAR_MT_file_import)
-    ext("pse_addon.operators.study").menu_import(holder, bpy.context)
+    ext("pse_addon.operators.importing").menu_import(holder, bpy.context)
     assert [c for c in holder.layout.calls if c[0] == "operator"] == [("operator", "pse.import_cae"),
                                                                        ("operator", "pse.import_scan")]
 
