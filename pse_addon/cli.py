@@ -66,8 +66,10 @@ def _private_temp() -> Path | None:
 
 def _bootstrap(root: Path | None):
     """Import bpy and make sure the extension is enabled; returns the extension's package name."""
-    import addon_utils
     import bpy
+
+    # isort: split
+    import addon_utils  # Blender's own module: importable once bpy has put its scripts on the path
 
     for mod in list(sys.modules):
         if mod.startswith("bl_ext.") and mod.endswith(".pse_variation") and hasattr(bpy.types.Object, "pse"):

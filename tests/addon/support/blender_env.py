@@ -15,8 +15,10 @@ MODULE = f"bl_ext.{REPO}.pse_variation"
 _user = tempfile.mkdtemp(prefix="pse_blender_user_")
 os.environ["BLENDER_USER_RESOURCES"] = _user   # before bpy is imported
 
-import addon_utils  # noqa: E402
 import bpy  # noqa: E402
+
+# isort: split
+import addon_utils  # noqa: E402  (Blender's own module: importable once bpy has put its scripts on the path)
 
 
 def install_from_repo() -> None:
