@@ -1,4 +1,4 @@
-"""Monte Carlo analysis against the bare float32 GEMM of the same shapes (issue 17, item 1).
+"""Monte Carlo analysis against the bare float32 GEMM of the same shapes.
 
 Cases: 100,000 vertices, g = 64 (4x4x4) and 1,000,000 vertices, g = 24 (4x3x2); Q = 10,000.
 The floor is the fastest bare product ``D = dP A^T`` of all deviations this machine gives,

@@ -3,7 +3,7 @@ keys and timeline keyframes, against the Blender calls the job cannot avoid (the
 interleaved): adding 100 shape keys and writing the same coordinates, precomputed, into them with
 ``ShapeKey.points.foreach_set`` (raw access; ``ShapeKey.data`` goes item by item, 25x slower).
 
-Target (DESIGN.md section 5): under 3 s, and within 3.5x of the floor.
+Target: under 3 s, and within 3.5x of the floor.
 """
 
 import sys
@@ -49,7 +49,7 @@ def main():
         for q, a in enumerate(arrays):
             obj.shape_key_add(name=f"PSE_{q + 1:04d}", from_mix=False).points.foreach_set("co", a)
 
-    def bare_write():                      # into the existing keys: what the floor was until 2026-12-18
+    def bare_write():                      # into existing keys: the cost of the raw write alone
         for kb, a in zip([kb for kb in obj.data.shape_keys.key_blocks if kb.name.startswith("PSE_")], arrays):
             kb.points.foreach_set("co", a)
 

@@ -1,4 +1,4 @@
-"""Monte Carlo on a Dask distributed cluster (issue 17, item 6): Q = 1,000,000 on the demo part.
+"""Monte Carlo on a Dask distributed cluster: Q = 1,000,000 on the demo part.
 
 Floor: the same analysis in this process (all cores through the tile threads). Measured: a local
 cluster of 2 worker processes with 1 thread each (``distributed.LocalCluster``), the client drawing

@@ -1,4 +1,4 @@
-"""Edit Control Net, live update (issue 12, part 5): a 100,000-vertex part with g = 64 (4 x 4 x 4
+"""Edit Control Net, live update: a 100,000-vertex part with g = 64 (4 x 4 x 4
 Bezier), one lattice point moved per update, against the bare ``W @ dP`` of the same shapes (the
 floor, same run, interleaved: the faster of W by rows and W by columns, the session's layout).
 

@@ -1,4 +1,4 @@
-"""Envelope: building W (Bezier) and one variant (issue 17, item 2).
+"""Envelope: building W (Bezier) and one variant.
 
 Floors measured in the same run, best of three, interleaved:
 (a) ``np.einsum('ni,nj,nk->nijk')`` of the three 1-D Bernstein bases in closed form

@@ -1,4 +1,4 @@
-"""End to end on large parts (issue 17, item 4): ``cli.py run --no-render`` on the hinge plate
+"""End to end on large parts: ``cli.py run --no-render`` on the hinge plate
 meshed to 1,000,000 and 2,000,000 vertices (binary STL), g = 24, Q = 10,000, K = 50.
 
 Measured: wall time and the peak RSS of the whole run (a child process: resource RUSAGE_CHILDREN),

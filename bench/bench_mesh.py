@@ -1,4 +1,4 @@
-"""Mesh phase at 1,000,000 vertices (issue 17, item 3): the study's checks of the part (areas,
+"""Mesh phase at 1,000,000 vertices: the study's checks of the part (areas,
 normals, orientation; core.geometry.mesh.check_mesh, which computes areas and normals once) against building
 W for the same vertices (Bezier 4x3x2, g = 24), measured in the same run, best of three, interleaved.
 Target: the mesh phase no slower than building W.

@@ -1,4 +1,4 @@
-"""Monte Carlo with a deviation reference against the nominal reference (issue 13).
+"""Monte Carlo with a deviation reference against the nominal reference.
 
 Q = 10,000 samples on V = 100,000 vertices, g = 64, statistical zones; the
 best-fit and the 3-2-1 locator references against the nominal one on the same

@@ -1,4 +1,4 @@
-"""The restrained (compliant) analysis on the demo part (26k vertices) with 12 fixture DOFs (issue 15).
+"""The restrained (compliant) analysis on the demo part (26k vertices) with 12 fixture DOFs.
 
 Measured: the CalculiX run that gives all influence coefficients (one ccx run, 12 load cases),
 and the Monte Carlo per variant of the restrained state against the free one on the same shapes

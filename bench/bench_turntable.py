@@ -3,7 +3,7 @@ heat map, the legend, the nominal ghost), Workbench at 640x480, as ``run`` rende
 
 Floor (same run): the same part's mesh alone, with the same camera path and render settings but
 no study (no heat-map modifier, legend, ghost or shape keys): what Blender itself needs for the
-frame. Target (DESIGN.md section 5): under 1 s per frame.
+frame. Target: under 1 s per frame.
 """
 
 import sys

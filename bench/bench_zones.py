@@ -1,12 +1,12 @@
 """Influence radii for V = 100,000 constraints, g = 64, 512 and 1000, both modes, max_volume.
 
-Targets (DESIGN.md section 5): under 2 s for g = 64 and under 20 s for g = 512
-on this 2-core machine, under 5 s for g = 1000 (issue 17). The floor is building W for the same points (measured
+Targets: under 2 s for g = 64 and under 20 s for g = 512
+on this 2-core machine, under 5 s for g = 1000. The floor is building W for the same points (measured
 in the same run), reported beside the absolute figures. Each case also records
 the size estimate of ``core.runtime.budget`` (weights + zones, the figure a study is
 refused on above its limits) beside the measured weights + zones time.
 
-Each case is solved a second time with the constraint-generation strategy of before issue 17 (first
+Each case is solved a second time with the plain constraint generation (``Strategy`` ``PLAIN``: first
 working set of 8 rows per column, rows pruned below 0.9 utilization, cold restarts, no near-active
 rows, no early end of a round, no columns held at their caps): the log-volumes must agree within 1e-6.
 """

@@ -103,7 +103,7 @@ def outline() -> str:
            "No Blender window can be had where this project is built (the `bpy` module draws no UI), so",
            "this is the sidebar recorded from every panel's `draw()` on the demo part after *Generate",
            "Variants* with the `hinge_plate_gap` preset and one region (`tools/sidebar_outline.py`; the same",
-           "recording checks every name against Blender's RNA in `tests/addon/test_panels.py`). Panels are",
+           "recording checks every name against Blender's RNA in `tests/addon/panels/test_panels.py`). Panels are",
            "split (label left, field right); ▸ marks a sub-panel, ┌ a list.", "", "```"]
     for cls in ui.CLASSES:
         if not issubclass(cls, bpy.types.Panel) or not cls.poll(bpy.context):

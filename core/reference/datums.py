@@ -1,4 +1,4 @@
-"""Deviation references: how a deviation is measured (DESIGN.md section 2, round 2).
+"""Deviation references: how a deviation is measured (docs/design.md, section 3).
 
 Every deviation the tool reports is linear in the control moves,
 ``d_s = sum_J a_sJ . dP_J``, with one 3-vector ``a_sJ`` per vertex s and control

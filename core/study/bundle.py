@@ -1,4 +1,4 @@
-"""The results bundle (DESIGN.md section 3): ``study.npz``, ``summary.json`` and
+"""The results bundle (docs/design.md, section 4): ``study.npz``, ``summary.json`` and
 ``radii.csv`` in a study folder, written atomically and read back."""
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """The result of a study (:class:`StudyResult`): everything :func:`core.study.pipeline.run_study`
-computed, its ``summary.json`` and its results bundle (DESIGN.md section 3)."""
+computed, its ``summary.json`` and its results bundle (docs/design.md, section 4)."""
 
 from __future__ import annotations
 

@@ -2,7 +2,7 @@
 
 Each control point J may move anywhere in a ball of radius ``r_J`` (mm). The
 paper's "maximize r_j" (one objective per point) is made one convex problem
-(see DESIGN.md section 2):
+(see docs/design.md, section 3):
 
 ``worst_case``
     Every displacement inside the balls conforms. As W >= 0, the largest

@@ -1,4 +1,4 @@
-"""Edit Control Net (issue 12, part 5): moving a point of the edit lattice deforms the part by the
+"""Edit Control Net: moving a point of the edit lattice deforms the part by the
 exact PSE map of its basis, gives the engine's rho, turns the sphere of a point outside its zone red;
 Keep stores the edit as a shape key, Discard leaves the part exactly as before."""
 

@@ -1,4 +1,4 @@
-"""A quiet command line (issue 16, item 7): one line per phase, Blender's own log hidden unless
+"""A quiet command line: one line per phase, Blender's own log hidden unless
 --verbose, --quiet for scripts; warnings and errors always shown."""
 
 import os

@@ -1,4 +1,4 @@
-"""The command line never loses or silently changes what the user had (issue 11):
+"""The command line never loses or silently changes what the user had:
 output folders, bad input, interrupts, temporary files, units, T-joint decks.
 Each case runs the real command line (a subprocess with the bpy module) with its
 own temporary directory, which must be empty afterwards."""

@@ -1,4 +1,4 @@
-"""The envelope view (issue 12, part 4; paper Figs. 6 and 8): envelope.png (the part in its control
+"""The envelope view (paper Figs. 6 and 8): envelope.png (the part in its control
 net, a sphere per control point sized and coloured by its radius) and envelope_variant.png (a
 variant's net displaced beside the nominal net) in every rendered run and in the report; the nets
 follow the frame in a plain Blender; hidden in the turntable unless --show-envelope."""

@@ -1,4 +1,4 @@
-"""Variants out to CAE and CAD (issue 14, part 1): ``cli.py export STUDY --format F``. A deck study
+"""Variants out to CAE and CAD: ``cli.py export STUDY --format F``. A deck study
 exports its own deck with only the node coordinates replaced (node IDs and every other line kept
 byte for byte); STL / PLY / OBJ keep the study's vertex order; csv lists the moves and deviations."""
 

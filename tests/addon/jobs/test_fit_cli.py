@@ -1,4 +1,4 @@
-"""``cli.py fit`` with scans (issue 14, part 2): point to surface by default, --register for a
+"""``cli.py fit`` with scans: point to surface by default, --register for a
 misplaced scan, corresponding vertices for the part's own mesh; fit.json says the verdict, its
 reason, the coverage, the matched points and the registration."""
 

@@ -1,4 +1,4 @@
-"""Framing of the turntable (issue 12, part 3): the part spans at least 60 % of the image width in
+"""Framing of the turntable: the part spans at least 60 % of the image width in
 every frame and stays inside it, at the resolution asked for — measured on the rendered pixels."""
 
 import os

@@ -1,4 +1,4 @@
-"""Drag and drop and File > Import (issue 16, item 4): file handlers for CAE decks, scans and
+"""Drag and drop and File > Import: file handlers for CAE decks, scans and
 presets, and ImportHelper operators that run directly when a file is dropped."""
 
 import bpy

@@ -1,4 +1,4 @@
-"""``cli.py learn`` (issue 14, part 3): 40 measured parts drawn from a known covariance with three
+"""``cli.py learn``: 40 measured parts drawn from a known covariance with three
 dominant modes give those modes back; a preset with ``method = "learned"`` generates variants from the
 learned distribution, with the share outside the zones as a design warning; bad input is refused."""
 

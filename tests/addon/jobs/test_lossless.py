@@ -1,4 +1,4 @@
-"""One study configuration, lossless (issue 11): a preset that uses every key of
+"""One study configuration, lossless: a preset that uses every key of
 the schema runs identically from the command line, from the panel (Apply Preset,
 then Generate) and from `python -m core run`; summary.json records exactly what
 ran; the panel keeps and saves every key; the engine's validation applies in the
@@ -46,17 +46,17 @@ def test_the_preset_uses_every_key_of_the_schema():
     cfg = core.StudyConfig()
     for section in ("envelope", "tolerance", "zones", "sampling", "reference", "material", "fixture", "compute"):
         # tolerance.limit / profile are the alternatives to the lower / upper used here; sampling.model
-        # belongs to method = "learned" (a preset of its own: tests/addon/test_learn.py); compute.scheduler
-        # to a Dask cluster (tests/addon/test_scheduler_cli.py).
+        # belongs to method = "learned" (a preset of its own: tests/addon/jobs/test_learn.py); compute.scheduler
+        # to a Dask cluster (tests/addon/jobs/test_scheduler_cli.py).
         schema = set(cfg.to_dict()[section]) - {"tolerance": {"limit", "profile"}, "sampling": {"model"},
                                                  "compute": {"scheduler"}}.get(section, set())
         assert set(data[section]) == schema, section
     assert set(data) == set(cfg.to_dict())
     kinds = {k for reg in data["tolerance"]["regions"] for k in reg} - {"group"}
     assert kinds == {"lower", "upper", "profile", "limit"}
-    assert {k for m in data["measures"] for k in m} == set(core.study.config._MEASURE_KEYS)
-    assert {k for loc in data["reference"]["locators"] for k in loc} == set(core.study.config._LOCATOR_KEYS)
-    assert {k for p in data["fixture"]["points"] for k in p} == set(core.study.config._FIXTURE_KEYS)
+    assert {k for m in data["measures"] for k in m} == set(core.study.checks.MEASURE_KEYS)
+    assert {k for loc in data["reference"]["locators"] for k in loc} == set(core.study.checks.LOCATOR_KEYS)
+    assert {k for p in data["fixture"]["points"] for k in p} == set(core.study.checks.FIXTURE_KEYS)
 
 
 def test_summary_records_exactly_what_ran(three_runs):

@@ -1,4 +1,4 @@
-"""The restrained state in Blender and on the command line (issue 15), with CalculiX itself."""
+"""The restrained state in Blender and on the command line, with CalculiX itself."""
 
 import json
 import os

@@ -1,4 +1,4 @@
-"""Long jobs can be cancelled (issue 16, item 1): the computation is separate from the scene writes,
+"""Long jobs can be cancelled: the computation is separate from the scene writes,
 so a job stopped through its progress callback (Esc in the modal operator) leaves the scene
 exactly as it was. Tested in background mode through the same step functions, and from a worker
 thread as the modal operator runs them."""

@@ -247,7 +247,7 @@ def test_bad_input_gets_a_clear_report_and_leaves_the_scene_as_it_was(part, case
                 op()
             # the operator itself, bypassing poll, says why
             with pytest.raises(ValueError, match=match):
-                ext("pse_addon.runner").part_from_context(bpy.context)
+                ext("pse_addon.active").required_part(bpy.context)
         else:
             with pytest.raises(RuntimeError, match=match):
                 op()

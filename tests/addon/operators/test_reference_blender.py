@@ -1,4 +1,4 @@
-"""Deviation references and measures in Blender (issue 13): labelled markers, the
+"""Deviation references and measures in Blender: labelled markers, the
 panel's lists, and a heat map and rho that follow the reference."""
 
 import bpy

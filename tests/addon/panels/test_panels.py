@@ -1,5 +1,5 @@
 """Every panel and menu draws, in every state of the workflow, with each property, operator, menu
-and icon checked against the registered RNA (issue 16, item 3); region add / remove and every
+and icon checked against the registered RNA; region add / remove and every
 heat-map choice exercised."""
 
 import bpy

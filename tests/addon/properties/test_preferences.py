@@ -1,4 +1,4 @@
-"""Add-on preferences (issue 16, item 5): the CalculiX executable, the engine's threads, the
+"""Add-on preferences: the CalculiX executable, the engine's threads, the
 exaggeration of new studies and the default folder, each read where it applies."""
 
 import blender_env

@@ -1,4 +1,4 @@
-"""Display exaggeration (issue 12, first part): the part shows nominal + F (variant - nominal) in the
+"""Display exaggeration: the part shows nominal + F (variant - nominal) in the
 viewport, renders and a saved file opened in a Blender without the extension; the shape keys, the
 bundle and every statistic stay true."""
 

@@ -1,4 +1,4 @@
-"""Legends in every render (issue 12, part 2): a colour bar with its quantity, unit and limits, the
+"""Legends in every render: a colour bar with its quantity, unit and limits, the
 variant number and rho of the frame, and the exaggeration — drawn by Blender itself (a camera-parented
 object with Geometry Nodes text), so a plain Blender with no extension and no matplotlib renders it."""
 

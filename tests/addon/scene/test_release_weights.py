@@ -1,4 +1,4 @@
-"""The command line's lighter apply (issue 17, item 4): the study's W is dropped before the shape keys
+"""The command line's lighter apply: the study's W is dropped before the shape keys
 are written, the keys come from a float32 copy through one reused offsets buffer, and they are the
 same variants as the float64 path's, chunk boundaries included."""
 

@@ -1,4 +1,4 @@
-"""The command line's save (issue 17, item 4): a copy of the file written without evaluating the
+"""The command line's save: a copy of the file written without evaluating the
 scene, so Blender does not hold a second copy of every shape key while it writes, and the same file
 as the operator's save: shape keys, window manager and screens, and the open file's path kept."""
 

@@ -1,4 +1,4 @@
-"""The user's animation is theirs (issue 11): an action, an NLA track and a driver
+"""The user's animation is theirs: an action, an NLA track and a driver
 on the part's shape keys survive a study, keep animating the same values at
 every frame, keep their users through a save, and Clear Results puts back the
 scene settings the study changed."""

@@ -1,4 +1,4 @@
-"""Closed-form per-vertex statistics (issue 18) against textbook Gaussian expressions."""
+"""Closed-form per-vertex statistics against textbook Gaussian expressions."""
 
 from math import erf, sqrt
 

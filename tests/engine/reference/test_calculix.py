@@ -1,4 +1,4 @@
-"""The restrained (compliant) state with CalculiX itself (issue 15): no stand-in solver."""
+"""The restrained (compliant) state with CalculiX itself: no stand-in solver."""
 
 import os
 from pathlib import Path

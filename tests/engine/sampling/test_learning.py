@@ -1,4 +1,4 @@
-"""Learning from a batch (issue 14, part 3): mean, covariance and modes of fitted control moves,
+"""Learning from a batch: mean, covariance and modes of fitted control moves,
 and the sampler that draws from them."""
 
 import numpy as np

@@ -1,4 +1,4 @@
-"""Scan fitting (issue 14, part 2): a scan is matched point to surface, optionally registered and
+"""Scan fitting: a scan is matched point to surface, optionally registered and
 trimmed, and the verdict is right for a full scan, a half-density scan, a scan of one side, noise,
 a rigidly misplaced scan (with registration) and an unrelated part — on the demo part and on a
 second shape."""

@@ -115,7 +115,7 @@ def test_constraint_generation_reaches_the_optimum_over_every_constraint(mode, a
     """Several rounds (pruned working sets, near-active rows, warm restarts, rounds ended early,
     columns held at their caps) end at the optimum of one interior point solve over all 19k
     constraints at once. With ``at_cap = 0.5`` columns are held that must come down again; the
-    strategy of before (cold restarts, nothing held) ends there too."""
+    plain strategy (cold restarts, nothing held) ends there too."""
     from dataclasses import replace
 
     from core.zones import solvers as zone_solvers
