@@ -7,11 +7,6 @@ import bpy
 VERSION = bpy.app.version
 
 
-def eevee_engine() -> str:
-    """Render engine identifier of EEVEE (renamed back to BLENDER_EEVEE in 5.0)."""
-    return "BLENDER_EEVEE" if VERSION >= (5, 0, 0) else "BLENDER_EEVEE_NEXT"
-
-
 def set_ffmpeg_output(image_settings) -> None:
     """Select FFMPEG video output (5.0 first needs ``media_type = 'VIDEO'``)."""
     if hasattr(image_settings, "media_type"):

@@ -52,9 +52,34 @@ def marker_name(part_name: str, kind: str, label: str) -> str:
     return f"{part_name}_PSE_{'locator' if kind == 'LOCATOR' else 'measure'}_{label}"
 
 
+def edit_lattice_name(part_name: str) -> str:
+    return f"{part_name}_PSE_edit_net"
+
+
 def ghost_name(part_name: str) -> str:
     return f"{part_name}_PSE_nominal"
 
 
 def heatmap_group_name(part_name: str) -> str:
     return f"{part_name}_PSE_heatmap"
+
+# Edit Control Net, the legend, the nets, the zone spheres, imported decks and the turntable.
+EDIT_KEY = "PSE_edit"  # the live edit (temporary)
+EDIT_KEYS = "edit"  # its role in the record of scene/made.py
+KEPT_EDIT_KEY = "PSE_edit_{:03d}"  # an edit kept by End Edit (Keep)
+EDIT_COLOR = "PSE_edit_color"  # colour: the edit's deviation / limit
+EDITS = "pse_edits"  # ID property (JSON): rho, inside and dP of every kept edit
+LEGEND_OBJECT = "PSE_legend"
+LEGEND_COLOR = "PSE_legend_color"
+LEGEND_RHO = "PSE_legend_rho"
+NET_COLOR = "PSE_net_color"
+NET_DP_ATTRIBUTE = "PSE_dP_{}"
+ZONE_POINT = "PSE_point"  # int attribute: the control point (engine index J) a vertex belongs to
+ZONE_COLOR = "PSE_zone_color"
+SOURCE_DECK = "pse_source_deck"  # object property: the deck a part was imported from
+CAMERA = "PSE_camera"
+PIVOT = "PSE_turntable"
+WORLD = "PSE_world"                      # the world of a render scene that had none
+SUN = "PSE_sun"                          # Cycles renders: the key light
+ENCODE_SCENE = "PSE_encode"              # the temporary scene that encodes turntable.mp4
+PLAIN_COLOR = "PSE_plain"                # the envelope view's plain colour (temporary)

@@ -29,16 +29,6 @@ from ..scene import colormaps, made, mesh, store, variants, zones
 from ..scene import lattice as bridge_lattice
 from . import live
 
-EDIT_KEY = "PSE_edit"                    # the live edit (temporary)
-EDIT_KEYS = "edit"                       # its role in the record of .made
-KEPT_KEY = "PSE_edit_{:03d}"             # an edit kept by End Edit (Keep)
-EDIT_COLOR = "PSE_edit_color"            # colour: the edit's deviation / limit
-EDITS = "pse_edits"                      # ID property (JSON): rho, inside and dP of every kept edit
-
-
-def edit_lattice_name(part_name: str) -> str:
-    return f"{part_name}_PSE_edit_net"
-
 
 @dataclass
 class Session:
@@ -102,12 +92,12 @@ def begin(context, part) -> Session:
     key = part.data.shape_keys
     basis = np.empty(len(V) * 3, dtype=np.float32)
     key.reference_key.points.foreach_get("co", basis)      # points: raw access (data goes item by item: 90x slower)
-    kb = made.add_shape_key(part, EDIT_KEYS, EDIT_KEY)    # the name it got, if the user has a PSE_edit
+    kb = made.add_shape_key(part, names.EDIT_KEYS, names.EDIT_KEY)    # the name it got, if the user has a PSE_edit
     kb.points.foreach_set("co", basis)
     part.active_shape_key_index = list(key.key_blocks).index(kb)
     part.show_only_shape_key = True          # the edit alone, whatever the frame's variant
-    mesh.set_color_attribute(part.data, EDIT_COLOR, colormaps.deviation_colors(np.zeros(len(V))))
-    mesh.show_color_attribute(part.data, EDIT_COLOR)
+    mesh.set_color_attribute(part.data, names.EDIT_COLOR, colormaps.deviation_colors(np.zeros(len(V))))
+    mesh.show_color_attribute(part.data, names.EDIT_COLOR)
     lattice = _edit_lattice(part, env, geo.mm_per_unit)
     envelope = bridge_lattice.find_lattice(part)
     if envelope is not None:
@@ -138,7 +128,7 @@ def _remember(part) -> dict:
 
 def _edit_lattice(part, env, mm_per_unit):
     """A lattice without shape keys or animation at the envelope's rest points, parented to the part."""
-    name = edit_lattice_name(part.name)
+    name = names.edit_lattice_name(part.name)
     old = bpy.data.objects.get(name)
     if old is not None and old.get(names.MARK):
         _remove_object(old)
@@ -193,9 +183,9 @@ def update(part, force: bool = False) -> Session | None:
     if not force and session.displacements is not None and np.array_equal(dP, session.displacements):
         return session
     session.rho = session.shape.move(dP, whole=force)
-    kb = made.shape_keys(part, EDIT_KEYS)[0]
+    kb = made.shape_keys(part, names.EDIT_KEYS)[0]
     kb.points.foreach_set("co", session.shape.coordinates.ravel())
-    part.data.color_attributes[EDIT_COLOR].data.foreach_set("color", session.shape.colors().ravel())
+    part.data.color_attributes[names.EDIT_COLOR].data.foreach_set("color", session.shape.colors().ravel())
     moved = np.linalg.norm(dP, axis=1)
     outside = moved > np.where(session.frozen, 0.0, session.radii) * (1 + 1e-9) + 1e-9
     session.inside = not bool(outside.any())
@@ -224,25 +214,25 @@ def end(context, part, keep: bool) -> str | None:
     else:
         update(part)
     key = part.data.shape_keys
-    kb = made.shape_keys(part, EDIT_KEYS)[0]
+    kb = made.shape_keys(part, names.EDIT_KEYS)[0]
     kept = None
     if keep:
         taken = {k.name for k in key.key_blocks}
         n = 1
-        while KEPT_KEY.format(n) in taken:
+        while names.KEPT_EDIT_KEY.format(n) in taken:
             n += 1
-        kept = KEPT_KEY.format(n)
+        kept = names.KEPT_EDIT_KEY.format(n)
         co = np.empty(len(kb.points) * 3, dtype=np.float32)
         kb.points.foreach_get("co", co)                 # the key as it is (whatever else edited it)
         new = part.shape_key_add(name=kept, from_mix=False)
         new.relative_key = key.reference_key
         new.points.foreach_set("co", co)
         new.value = 0.0
-        edits = json.loads(part.get(EDITS, "{}"))
+        edits = json.loads(part.get(names.EDITS, "{}"))
         edits[kept] = {"rho": session.rho, "inside": session.inside,
                        "displacements_mm": np.round(session.displacements, 12).tolist()}
-        part[EDITS] = json.dumps(edits)
-    made.remove_shape_keys(part, EDIT_KEYS)
+        part[names.EDITS] = json.dumps(edits)
+    made.remove_shape_keys(part, names.EDIT_KEYS)
     _restore(part, session.saved)
     if lattice is not None:
         _remove_object(lattice)
@@ -258,7 +248,7 @@ def end(context, part, keep: bool) -> str | None:
 
 def _restore(part, saved) -> None:
     me = part.data
-    attr = me.color_attributes.get(EDIT_COLOR)
+    attr = me.color_attributes.get(names.EDIT_COLOR)
     if attr is not None:
         me.color_attributes.remove(attr)
     if saved["active_color"] and saved["active_color"] in me.color_attributes:
@@ -283,7 +273,7 @@ def _remove_object(obj) -> None:
 
 def kept_edits(part) -> dict:
     """rho, inside and dP (mm) of the edits kept on ``part``, by shape key name."""
-    return json.loads(part.get(EDITS, "{}"))
+    return json.loads(part.get(names.EDITS, "{}"))
 
 
 @persistent

@@ -8,7 +8,10 @@ from pathlib import Path
 
 import numpy as np
 
-FORMATS = {".inp": "abaqus", ".bdf": "nastran", ".nas": "nastran"}
+from ... import core
+
+#: The deck formats, by suffix: the engine's one table (the deck reader and exporter use it too).
+FORMATS = core.geometry.decks.FORMATS
 _SHELLS = {"triangle": 3, "triangle6": 3, "quad": 4, "quad8": 4, "quad9": 4}
 
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ... import core
-from .. import runner, units
+from .. import names, runner, units
 from ..properties import config_store
 from ..scene import mesh, store
 from . import importers
@@ -21,7 +21,7 @@ def deck_spec(part, scene, fmt: str, n_vertices: int):
     ValueError
         The part was not imported from a deck, the deck is gone, or it is the other format.
     """
-    path = part.get(importers.SOURCE)
+    path = part.get(names.SOURCE_DECK)
     ids = importers.deck_node_ids(part)
     if not path or ids is None or len(ids) != n_vertices:
         raise ValueError(f"'{part.name}' was not imported from a CAE deck: export it as STL, PLY, OBJ or CSV")
@@ -30,7 +30,7 @@ def deck_spec(part, scene, fmt: str, n_vertices: int):
         raise ValueError(f"the deck '{part.name}' was imported from is gone: {path}")
     deck_format = core.geometry.decks.FORMATS[path.suffix.lower()]
     core.study.export.check_deck_format(fmt, deck_format, path.suffix)
-    mm = float(part.get(importers.SOURCE + "_mm", units.mm_per_unit(scene)))
+    mm = float(part.get(names.SOURCE_DECK + "_mm", units.mm_per_unit(scene)))
     return core.geometry.decks.read_text(path), deck_format, ids, mm
 
 

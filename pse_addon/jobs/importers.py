@@ -10,11 +10,11 @@ import numpy as np
 from mathutils import Matrix
 
 from ... import core
+from .. import names
 from . import cae
 
 UNITS_MM = {"mm": 1.0, "m": 1000.0, "in": 25.4}
 NODE_ID = "cae_node_id"             # int point attribute: the deck's node ID of each vertex
-SOURCE = "pse_source_deck"          # object property: the deck a part was imported from
 POINT_FORMATS = (".xyz", ".csv", ".txt", ".npy")
 
 
@@ -154,9 +154,9 @@ def mark_deck(obj, path, node_ids, mm_per_deck_unit) -> None:
     """Remember on a part imported from a deck its file, node IDs and unit (for exporting the deck).
     ``mm_per_deck_unit`` None: the command line's ``--unit`` decides later."""
     obj.data.attributes.new(NODE_ID, "INT", "POINT").data.foreach_set("value", np.asarray(node_ids, dtype=np.int32))
-    obj[SOURCE] = str(Path(path).resolve())
+    obj[names.SOURCE_DECK] = str(Path(path).resolve())
     if mm_per_deck_unit is not None:
-        obj[SOURCE + "_mm"] = float(mm_per_deck_unit)
+        obj[names.SOURCE_DECK + "_mm"] = float(mm_per_deck_unit)
 
 
 def deck_node_ids(obj):

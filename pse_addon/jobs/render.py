@@ -17,8 +17,6 @@ from ..scene import heatmap, legend, mesh, net, store
 from ..scene import zones as bridge_zones
 from . import framing
 
-CAMERA = "PSE_camera"
-PIVOT = "PSE_turntable"
 STILL_ANGLE = math.radians(25)          # the view of the stills (contact sheet cells, risk maps)
 
 
@@ -45,13 +43,13 @@ def setup_turntable(scene, part, frames=36, engine="workbench", resolution=(640,
     """Camera orbiting the part once over ``frames`` frames (keyframed), render settings, and the
     legend in front of the camera (when the part holds a study). ``show_envelope``: the control
     nets and the zone spheres render too (hidden by default)."""
-    for name in (CAMERA, PIVOT):               # an object of the user's by that name is never removed
+    for name in (names.CAMERA, names.PIVOT):               # an object of the user's by that name is never removed
         old = bpy.data.objects.get(name)
         if old is not None and not old.get(names.MARK):
             raise ValueError(f"the file has an object named '{name}' that this tool did not make: rename it "
                              "(the turntable's camera and pivot use that name)")
     legend.remove_legend()
-    for name in (CAMERA, PIVOT):
+    for name in (names.CAMERA, names.PIVOT):
         old = bpy.data.objects.get(name)
         if old is not None:
             bpy.data.objects.remove(old)
@@ -75,12 +73,12 @@ ELEVATION = math.radians(32)
 
 def _camera_rig(scene, centre):
     """A pivot at the part's centre and a 50 mm camera parented to it (both tagged)."""
-    pivot = bpy.data.objects.new(PIVOT, None)
+    pivot = bpy.data.objects.new(names.PIVOT, None)
     pivot[names.MARK] = True
     scene.collection.objects.link(pivot)
     pivot.location = Vector(centre.tolist())
-    cam_data = bpy.data.cameras.new(CAMERA)
-    cam = bpy.data.objects.new(CAMERA, cam_data)
+    cam_data = bpy.data.cameras.new(names.CAMERA)
+    cam = bpy.data.objects.new(names.CAMERA, cam_data)
     cam[names.MARK] = True
     scene.collection.objects.link(cam)
     cam.parent = pivot
@@ -119,9 +117,9 @@ def _key_framing(cam, dists, shifts, frames) -> None:
     direction = -Vector(cam.location)
     cam.rotation_euler = direction.to_track_quat("-Z", "Y").to_euler()
     cam_data = cam.data
-    cam_action = bpy.data.actions.new(CAMERA)
+    cam_action = bpy.data.actions.new(names.CAMERA)
     cam.animation_data_create().action = cam_action
-    data_action = bpy.data.actions.new(CAMERA + "_shift")
+    data_action = bpy.data.actions.new(names.CAMERA + "_shift")
     cam_data.animation_data_create().action = data_action
     constant = compat.interpolation_value("CONSTANT")
     curves = [(cam_action, cam, "location", 1, -dists * math.cos(ELEVATION)),
@@ -137,7 +135,7 @@ def _key_framing(cam, dists, shifts, frames) -> None:
 
 def _key_orbit(pivot, frames) -> None:
     """One full turn: frame 1 at 0 degrees, frame frames + 1 back at 360 (linear)."""
-    action = bpy.data.actions.new(PIVOT)
+    action = bpy.data.actions.new(names.PIVOT)
     pivot.animation_data_create().action = action
     fc = compat.fcurve(action, pivot, "rotation_euler", index=2)
     fc.keyframe_points.add(2)
@@ -151,7 +149,7 @@ def _render_settings(scene, part, pivot, diag, engine, resolution) -> None:
     r.resolution_x, r.resolution_y = resolution
     r.resolution_percentage = 100
     r.image_settings.file_format = "PNG"
-    world = scene.world or bpy.data.worlds.new("PSE_world")
+    world = scene.world or bpy.data.worlds.new(names.WORLD)
     scene.world = world
     world.color = (0.9, 0.9, 0.92)
     scene.view_settings.view_transform = "Standard"     # heat-map colours as the ramp defines them
@@ -194,10 +192,10 @@ def _envelope_points(part, centre):
 
 def _cycles_lights(scene, pivot, diag):
     """A sun over the part and a light grey world, for Cycles (Workbench needs neither)."""
-    old = bpy.data.objects.get("PSE_sun")
+    old = bpy.data.objects.get(names.SUN)
     if old is not None:
         bpy.data.objects.remove(old)
-    sun = bpy.data.objects.new("PSE_sun", bpy.data.lights.new("PSE_sun", "SUN"))
+    sun = bpy.data.objects.new(names.SUN, bpy.data.lights.new(names.SUN, "SUN"))
     scene.collection.objects.link(sun)
     sun.data.energy = 1.2
     sun.rotation_euler = (math.radians(35), 0.0, math.radians(30))
@@ -216,7 +214,7 @@ def _cycles_material(part):
     bsdf = next(n for n in nt.nodes if n.type == "BSDF_PRINCIPLED")
     attr = nt.nodes.get("PSE attribute") or nt.nodes.new("ShaderNodeAttribute")
     attr.name = "PSE attribute"
-    attr.attribute_name = "PSE_deviation"
+    attr.attribute_name = names.DEVIATION
     nt.links.new(attr.outputs["Color"], bsdf.inputs["Base Color"])
     if not part.data.materials:
         part.data.materials.append(mat)
@@ -241,7 +239,7 @@ def render_frames(scene, folder: Path, frames, progress=None) -> list:
 
 def encode_mp4(frames_folder: Path, n_frames: int, out_path: Path, resolution=(640, 480), fps=12) -> Path:
     """Encode the PNG frames into an H.264 MP4 with the sequencer (no 3-D render)."""
-    sc = bpy.data.scenes.new("PSE_encode")
+    sc = bpy.data.scenes.new(names.ENCODE_SCENE)
     try:
         se = sc.sequence_editor_create()
         first = frames_folder / "frame_0001.png"
@@ -288,8 +286,8 @@ class _StillView:
     the part's, or the envelope's); put back on exit."""
 
     def __init__(self, scene, view="pse_still_view"):
-        self.pivot = bpy.data.objects.get(PIVOT)
-        self.cam = scene.camera if scene.camera is not None and scene.camera.name == CAMERA else None
+        self.pivot = bpy.data.objects.get(names.PIVOT)
+        self.cam = scene.camera if scene.camera is not None and scene.camera.name == names.CAMERA else None
         self.view = view
 
     def __enter__(self):
@@ -370,16 +368,16 @@ def render_envelope(scene, part, folder: Path, exaggeration: float, rho) -> dict
         if key is not None:
             part.active_shape_key_index = 0
             part.show_only_shape_key = True
-        plain = me.color_attributes.new("PSE_plain", "FLOAT_COLOR", "POINT")
+        plain = me.color_attributes.new(names.PLAIN_COLOR, "FLOAT_COLOR", "POINT")
         plain.data.foreach_set("color", np.tile(np.float32([0.78, 0.78, 0.8, 1.0]), len(me.vertices)))
-        mesh.show_color_attribute(me, "PSE_plain")
+        mesh.show_color_attribute(me, names.PLAIN_COLOR)
         if zones is not None:
             zones.hide_render = False
         net.set_visible(part, True, which=(False,))
         legend.refresh(part, "RADIUS")
         with _StillView(scene, "pse_envelope_view"):
             out["envelope"] = render_still(scene, folder / "envelope.png", frame=1)
-        me.color_attributes.remove(me.color_attributes["PSE_plain"])
+        me.color_attributes.remove(me.color_attributes[names.PLAIN_COLOR])
         mesh.show_color_attribute(me, active)
         part.show_only_shape_key, part.active_shape_key_index = saved
         # 2. The variant with the largest rho among the kept, its displaced net beside the nominal one.
@@ -395,8 +393,8 @@ def render_envelope(scene, part, folder: Path, exaggeration: float, rho) -> dict
             out["envelope_variant"] = render_still(scene, folder / "envelope_variant.png", frame=f)
         out["variant"] = f
     finally:
-        if "PSE_plain" in me.color_attributes:
-            me.color_attributes.remove(me.color_attributes["PSE_plain"])
+        if names.PLAIN_COLOR in me.color_attributes:
+            me.color_attributes.remove(me.color_attributes[names.PLAIN_COLOR])
             mesh.show_color_attribute(me, active)
         part.show_only_shape_key, part.active_shape_key_index = saved
         for obj, hidden in ghost_hidden:

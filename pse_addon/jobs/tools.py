@@ -138,7 +138,7 @@ def export(args, t0) -> int:
 
 
 #: Files ``learn`` reads from its --measured folder.
-MEASURED_FORMATS = (".stl", ".obj", ".ply", ".gltf", ".glb", ".inp", ".bdf", ".nas") + importers.POINT_FORMATS
+MEASURED_FORMATS = core.geometry.mesh_files.FORMATS + tuple(core.geometry.decks.FORMATS) + importers.POINT_FORMATS
 
 
 def _fit_one(args, bundle, W, limit, path: Path):

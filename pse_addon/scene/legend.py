@@ -27,9 +27,6 @@ from ..compat import enable_nodes, new_socket
 from . import colormaps
 from .mesh import new_mesh, set_color_attribute, set_float_attribute, show_color_attribute
 
-OBJECT = "PSE_legend"
-COLOR = "PSE_legend_color"
-RHO = "PSE_legend_rho"
 INK = (0.03, 0.03, 0.035, 1.0)
 #: Bands the legend uses, in image widths: along the top edge (the variant line and the
 #: exaggeration) and along the right edge (the colour bar, its title and ticks). The part is framed
@@ -187,8 +184,8 @@ def _bar_mesh(name, c: dict, aspect: float, n_rho: int):
     cols += [INK] * n_rho
     me = new_mesh(name, np.array(verts, dtype=float).reshape(-1, 3),
                   np.array(faces, dtype=np.int64).reshape(-1, 4))
-    set_color_attribute(me, COLOR, np.array(cols, dtype=float).reshape(-1, 4))
-    show_color_attribute(me, COLOR)
+    set_color_attribute(me, names.LEGEND_COLOR, np.array(cols, dtype=float).reshape(-1, 4))
+    show_color_attribute(me, names.LEGEND_COLOR)
     return me, base
 
 
@@ -209,7 +206,7 @@ def _text(tree, string_socket, x, y, size, align="LEFT"):
     ink = nodes.new("GeometryNodeStoreNamedAttribute")
     ink.data_type = "FLOAT_COLOR"
     ink.domain = "POINT"
-    ink.inputs["Name"].default_value = COLOR
+    ink.inputs["Name"].default_value = names.LEGEND_COLOR
     links.new(move.outputs["Geometry"], ink.inputs["Geometry"])
     _set_input(ink, "Value", INK)
     return ink.outputs["Geometry"]
@@ -246,7 +243,7 @@ def _variant_line(tree, rho_index):
     links.new(time.outputs["Frame"], frame_text.inputs["Value"])
     rho = nodes.new("GeometryNodeInputNamedAttribute")
     rho.data_type = "FLOAT"
-    rho.inputs["Name"].default_value = RHO
+    rho.inputs["Name"].default_value = names.LEGEND_RHO
     index = nodes.new("ShaderNodeMath")        # frame f shows variant f: point rho_index + f - 1
     index.operation = "ADD"
     index.inputs[1].default_value = float(rho_index - 1)
@@ -308,10 +305,10 @@ def _build_tree(name, c: dict, aspect: float, rho_index: int):
 
 def _material():
     """Emission of the legend colour (Cycles renders; Workbench shows the colour attribute)."""
-    mat = bpy.data.materials.get(OBJECT)
+    mat = bpy.data.materials.get(names.LEGEND_OBJECT)
     if mat is not None and mat.get(names.MARK):
         return mat
-    mat = bpy.data.materials.new(OBJECT)
+    mat = bpy.data.materials.new(names.LEGEND_OBJECT)
     mat[names.MARK] = True
     enable_nodes(mat)
     nt = mat.node_tree
@@ -320,7 +317,7 @@ def _material():
             nt.nodes.remove(n)
     out = next(n for n in nt.nodes if n.type == "OUTPUT_MATERIAL")
     attr = nt.nodes.new("ShaderNodeAttribute")
-    attr.attribute_name = COLOR
+    attr.attribute_name = names.LEGEND_COLOR
     emit = nt.nodes.new("ShaderNodeEmission")
     nt.links.new(attr.outputs["Color"], emit.inputs["Color"])
     nt.links.new(emit.outputs["Emission"], out.inputs["Surface"])
@@ -330,7 +327,7 @@ def _material():
 # --- the object ------------------------------------------------------------------------------------
 
 def find_legend():
-    obj = bpy.data.objects.get(OBJECT)
+    obj = bpy.data.objects.get(names.LEGEND_OBJECT)
     return obj if obj is not None and obj.get(names.MARK) else None
 
 
@@ -364,11 +361,11 @@ def write_legend(scene, camera, part, which="DEVIATION", line=None):
     if line is not None:
         c.update(dynamic=False, line=line)
     rho = np.asarray(info.get("rho", []), dtype=float)
-    me, rho_index = _bar_mesh(OBJECT, c, aspect, max(len(rho), 1))
+    me, rho_index = _bar_mesh(names.LEGEND_OBJECT, c, aspect, max(len(rho), 1))
     values = np.zeros(len(me.vertices))
     values[rho_index:rho_index + len(rho)] = rho
-    set_float_attribute(me, RHO, values)
-    obj = bpy.data.objects.new(OBJECT, me)
+    set_float_attribute(me, names.LEGEND_RHO, values)
+    obj = bpy.data.objects.new(names.LEGEND_OBJECT, me)
     obj[names.MARK] = True
     obj[names.PART] = part.name
     obj["pse_heatmap"] = which
@@ -393,7 +390,7 @@ def write_legend(scene, camera, part, which="DEVIATION", line=None):
         var.targets[0].data_path = path
         drv.expression = f"s * {width!r}"          # a simple expression: evaluated without Python
     mod = obj.modifiers.new("PSE legend", "NODES")
-    mod.node_group = _build_tree(OBJECT, c, aspect, rho_index)
+    mod.node_group = _build_tree(names.LEGEND_OBJECT, c, aspect, rho_index)
     return obj
 
 

@@ -42,10 +42,6 @@ def forget(owner, role: str, name: str | None = None) -> None:
         del owner[key]
 
 
-def is_made(owner, role: str, name: str) -> bool:
-    return name in names_of(owner, role)
-
-
 def add_shape_key(part, role: str, name: str):
     """A new shape key on ``part``'s mesh, relative to the Basis and recorded under ``role``
     on the mesh's shape-key datablock."""

@@ -311,5 +311,5 @@ def write_influence_groups(obj, W, counts, levels=1000) -> int:
 
 
 def remove_influence_groups(obj) -> None:
-    for vg in [vg for vg in obj.vertex_groups if vg.name.startswith("PSE_P")]:
+    for vg in [vg for vg in obj.vertex_groups if vg.name.startswith(names.INFLUENCE_GROUP.split("{")[0])]:
         obj.vertex_groups.remove(vg)

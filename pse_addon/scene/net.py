@@ -18,8 +18,6 @@ from .. import names
 from ..compat import enable_nodes, new_socket
 from .mesh import collection_of, set_color_attribute
 
-COLOR = "PSE_net_color"
-DP_ATTRIBUTE = "PSE_dP_{}"
 NOMINAL_COLOR = (0.35, 0.35, 0.38, 1.0)
 VARIANT_COLOR = (0.95, 0.45, 0.05, 1.0)
 EXAGGERATION, RADIUS, INK = "Exaggeration", "Radius", "Colour"
@@ -60,11 +58,11 @@ def write_nets(part, env, displacements_mm, mm_per_unit, exaggeration=1.0, show=
         name = net_name(part.name, displaced)
         me = bpy.data.meshes.new(name)
         me.from_pydata(P.tolist(), grid_edges(env.counts).tolist(), [])
-        set_color_attribute(me, COLOR, np.tile(NOMINAL_COLOR, (len(P), 1)))
-        me.color_attributes.active_color_name = COLOR
+        set_color_attribute(me, names.NET_COLOR, np.tile(NOMINAL_COLOR, (len(P), 1)))
+        me.color_attributes.active_color_name = names.NET_COLOR
         if displaced and displacements_mm is not None:
             for q, dP in enumerate(np.asarray(displacements_mm)):
-                attr = me.attributes.new(DP_ATTRIBUTE.format(q + 1), "FLOAT_VECTOR", "POINT")
+                attr = me.attributes.new(names.NET_DP_ATTRIBUTE.format(q + 1), "FLOAT_VECTOR", "POINT")
                 attr.data.foreach_set("vector", (dP / mm_per_unit).astype(np.float32).ravel())
         obj = bpy.data.objects.new(name, me)
         collection_of(part).objects.link(obj)
@@ -107,7 +105,7 @@ def _tree():
     ink = n.new("GeometryNodeStoreNamedAttribute")
     ink.data_type = "FLOAT_COLOR"
     ink.domain = "POINT"
-    ink.inputs["Name"].default_value = COLOR
+    ink.inputs["Name"].default_value = names.NET_COLOR
     link(join.outputs["Geometry"], ink.inputs["Geometry"])
     link(gin.outputs[INK], next(s for s in ink.inputs if s.name == "Value" and s.enabled))
     material = n.new("GeometryNodeSetMaterial")
@@ -126,7 +124,7 @@ def _moved_points(tree, gin):
     number = n.new("FunctionNodeValueToString")
     number.inputs["Decimals"].default_value = 0
     prefix = n.new("FunctionNodeInputString")
-    prefix.string = DP_ATTRIBUTE.format("")
+    prefix.string = names.NET_DP_ATTRIBUTE.format("")
     join_name = n.new("GeometryNodeStringJoin")
     read = n.new("GeometryNodeInputNamedAttribute")
     read.data_type = "FLOAT_VECTOR"
@@ -184,7 +182,7 @@ def _material():
     nt = mat.node_tree
     bsdf = next(x for x in nt.nodes if x.type == "BSDF_PRINCIPLED")
     attr = nt.nodes.new("ShaderNodeAttribute")
-    attr.attribute_name = COLOR
+    attr.attribute_name = names.NET_COLOR
     nt.links.new(attr.outputs["Color"], bsdf.inputs["Base Color"])
     return mat
 

@@ -31,8 +31,6 @@ def _sphere(n_lat=8, n_lon=12):
     return verts, np.array(quads)
 
 
-POINT = "PSE_point"           # int attribute: the control point (engine index J) a vertex belongs to
-COLOR = "PSE_zone_color"
 OUTSIDE = (0.95, 0.05, 0.05, 1.0)   # a point moved outside its zone (Edit Control Net)
 _SPHERE = _sphere()
 _OCTA = (np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1.0]]),
@@ -70,10 +68,10 @@ def write_zones(part, centres_mm, radii_mm, frozen, mm_per_unit, collection=None
     name = names.zones_name(part.name)
     tri = F[:, 2] == F[:, 3]            # triangles are quads with a repeated last vertex
     me = new_mesh(name, V, [F[~tri], F[tri][:, :3]])
-    set_color_attribute(me, COLOR, np.vstack(colors))
-    me.color_attributes.active_color_name = COLOR
+    set_color_attribute(me, names.ZONE_COLOR, np.vstack(colors))
+    me.color_attributes.active_color_name = names.ZONE_COLOR
     set_float_attribute(me, "PSE_radius_mm", np.concatenate(radius_attr))
-    me.attributes.new(POINT, "INT", "POINT").data.foreach_set("value", np.concatenate(point_attr).astype(np.int32))
+    me.attributes.new(names.ZONE_POINT, "INT", "POINT").data.foreach_set("value", np.concatenate(point_attr).astype(np.int32))
     obj = bpy.data.objects.new(name, me)
     (collection or collection_of(part)).objects.link(obj)
     obj.parent = part
@@ -93,15 +91,15 @@ def mark_outside(part, outside) -> None:
     me = obj.data
     n = len(me.vertices)
     J = np.empty(n, dtype=np.int32)
-    me.attributes[POINT].data.foreach_get("value", J)
+    me.attributes[names.ZONE_POINT].data.foreach_get("value", J)
     if "pse_colors" not in obj:                 # the colours by radius, kept to put back
         col = np.empty(n * 4, dtype=np.float32)
-        me.color_attributes[COLOR].data.foreach_get("color", col)
+        me.color_attributes[names.ZONE_COLOR].data.foreach_get("color", col)
         obj["pse_colors"] = col.tolist()
     col = np.asarray(obj["pse_colors"], dtype=np.float32).reshape(n, 4)
     hit = np.asarray(outside, dtype=bool)[J]
     col[hit] = OUTSIDE
-    me.color_attributes[COLOR].data.foreach_set("color", col.ravel())
+    me.color_attributes[names.ZONE_COLOR].data.foreach_set("color", col.ravel())
     if not hit.any():
         del obj["pse_colors"]                   # back to the colours by radius: nothing left over
     me.update()

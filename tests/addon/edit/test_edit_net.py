@@ -44,7 +44,7 @@ def test_moving_lattice_points_is_the_exact_pse_map(part, demo_geometry, with_va
     assert op() == {"FINISHED"}
     before = snapshot()
     assert bpy.ops.pse.edit_begin() == {"FINISHED"}
-    assert part.pse.editing and bpy.context.active_object.name == edit_net.edit_lattice_name(part.name)
+    assert part.pse.editing and bpy.context.active_object.name == names.edit_lattice_name(part.name)
     assert bpy.data.objects[names.lattice_name(part.name)].hide_viewport      # the envelope steps aside
     res = store.load_results(part)
     g = len(res["radii"])
@@ -56,22 +56,22 @@ def test_moving_lattice_points_is_the_exact_pse_map(part, demo_geometry, with_va
     _move(part, {J1: dP[J1], J2: dP[J2]})
     V = demo_geometry.vertices
     expected = res["envelope"].deform(V, dP)                    # the engine's PSE map
-    np.testing.assert_allclose(key_coordinates(part, edit_net.EDIT_KEY), expected, atol=2e-4)
+    np.testing.assert_allclose(key_coordinates(part, names.EDIT_KEY), expected, atol=2e-4)
     co, _ = evaluated(part)                                     # shown as nominal + F (edit - nominal)
     F = ext("pse_addon.scene.heatmap").exaggeration(part) if with_variants else 1.0
     np.testing.assert_allclose(co, V + F * (expected - V), atol=2e-3 * max(F, 1.0))
     assert part.pse.edit_rho == pytest.approx(_engine_rho(res, V, demo_geometry.faces, dP), rel=1e-5)
     assert part.pse.edit_inside
-    assert part.data.color_attributes.active_color_name == edit_net.EDIT_COLOR
+    assert part.data.color_attributes.active_color_name == names.EDIT_COLOR
     # A point beyond its radius: not inside, its sphere red, the others not.
     dP[J1] = [0.0, 0.0, 1.5 * res["radii"][J1]]
     _move(part, {J1: dP[J1]})
     assert not part.pse.edit_inside
     zones = zones_mod.find_zones(part)
     col = np.empty(len(zones.data.vertices) * 4, dtype=np.float32)
-    zones.data.color_attributes[zones_mod.COLOR].data.foreach_get("color", col)
+    zones.data.color_attributes[names.ZONE_COLOR].data.foreach_get("color", col)
     Jv = np.empty(len(zones.data.vertices), dtype=np.int32)
-    zones.data.attributes[zones_mod.POINT].data.foreach_get("value", Jv)
+    zones.data.attributes[names.ZONE_POINT].data.foreach_get("value", Jv)
     red = np.all(np.isclose(col.reshape(-1, 4), zones_mod.OUTSIDE, atol=1e-6), axis=1)
     assert set(Jv[red]) == {J1}
     rho = _engine_rho(res, V, demo_geometry.faces, dP)
@@ -83,9 +83,9 @@ def test_moving_lattice_points_is_the_exact_pse_map(part, demo_geometry, with_va
     kept = edit_net.kept_edits(part)["PSE_edit_001"]
     assert kept["rho"] == pytest.approx(rho, rel=1e-5) and kept["inside"] is False
     np.testing.assert_allclose(kept["displacements_mm"], dP, atol=1e-5)      # float32 lattice points
-    assert edit_net.edit_lattice_name(part.name) not in bpy.data.objects
+    assert names.edit_lattice_name(part.name) not in bpy.data.objects
     assert not bpy.data.objects[names.lattice_name(part.name)].hide_viewport
-    zones.data.color_attributes[zones_mod.COLOR].data.foreach_get("color", col)
+    zones.data.color_attributes[names.ZONE_COLOR].data.foreach_get("color", col)
     assert not np.all(np.isclose(col.reshape(-1, 4), zones_mod.OUTSIDE, atol=1e-6), axis=1).any()
     after = snapshot()
     assert after[part.name]["keys"] == before[part.name]["keys"] + ["PSE_edit_001"] or \
@@ -143,7 +143,7 @@ def test_grabbing_a_point_in_edit_mode_moves_the_part(part, demo_geometry):
     dP = np.zeros((len(session.radii), 3))
     dP[J] = [0.0, 0.0, 0.5]
     res = store.load_results(part)
-    np.testing.assert_allclose(key_coordinates(part, edit_net.EDIT_KEY), res["envelope"].deform(demo_geometry.vertices, dP),
+    np.testing.assert_allclose(key_coordinates(part, names.EDIT_KEY), res["envelope"].deform(demo_geometry.vertices, dP),
                                atol=2e-4)
     assert bpy.ops.pse.edit_end(keep=True) == {"FINISHED"}     # leaves Edit Mode, keeps the edit
     assert lat_name not in bpy.data.objects and "PSE_edit_001" in part.data.shape_keys.key_blocks

@@ -15,6 +15,7 @@ from mathutils import Vector
 
 legend = ext("pse_addon.scene.legend")
 render = ext("pse_addon.jobs.render")
+names = ext("pse_addon.names")
 store = ext("pse_addon.scene.store")
 colormaps = ext("pse_addon.scene.colormaps")
 
@@ -142,16 +143,16 @@ print("ADDON", hasattr(bpy.types.Object, "pse"))
 
 def test_a_users_object_named_like_the_camera_is_left_alone(scene, part):
     assert bpy.ops.pse.variants_generate() == {"FINISHED"}
-    mine = bpy.data.objects.new(render.CAMERA, None)
+    mine = bpy.data.objects.new(names.CAMERA, None)
     scene.collection.objects.link(mine)
     with pytest.raises(ValueError, match="did not make: rename it"):
         render.setup_turntable(scene, part, frames=2, resolution=(64, 48))
-    assert bpy.data.objects.get(render.CAMERA) == mine and legend.find_legend() is None
+    assert bpy.data.objects.get(names.CAMERA) == mine and legend.find_legend() is None
     mine.name = "my_camera"
     render.setup_turntable(scene, part, frames=2, resolution=(64, 48))
     again = render.setup_turntable(scene, part, frames=2, resolution=(64, 48))   # its own: replaced
-    assert again.name == render.CAMERA and "my_camera" in bpy.data.objects
-    assert sum(1 for o in bpy.data.objects if o.name.startswith(render.CAMERA)) == 1
+    assert again.name == names.CAMERA and "my_camera" in bpy.data.objects
+    assert sum(1 for o in bpy.data.objects if o.name.startswith(names.CAMERA)) == 1
 
 
 def test_colour_map_is_the_piecewise_linear_ramp_in_float32():
