@@ -46,7 +46,8 @@ def _run(sub) -> None:
     run.add_argument("preset", help="study preset (TOML), e.g. presets/hinge_plate_six_sigma.toml")
     run.add_argument("--mesh", help="part: STL, OBJ, PLY, glTF file, a CAE shell deck (.inp, .bdf, .nas), or "
                                     "file.blend:ObjectName (default: the built-in hinge plate)")
-    run.add_argument("--unit", choices=sorted(importers.UNITS_MM), help="unit of the mesh file (default mm)")
+    run.add_argument("--unit", choices=sorted(importers.UNITS_MM),
+                     help="unit of the mesh file (default mm; glTF: m, as its specification says)")
     run.add_argument("--out", default="out/study", help="output folder (default out/study)")
     run.add_argument("--overwrite", action="store_true", help="replace an earlier study in --out")
     run.add_argument("--threads", type=int, default=0,
@@ -82,7 +83,8 @@ def _fit(sub) -> None:
     fit.add_argument("study", help="study folder (written by run)")
     fit.add_argument("--measured", required=True,
                      help="measured part: mesh file, file.blend:Object, or a point cloud (.xyz, .csv, .txt, .npy)")
-    fit.add_argument("--unit", choices=sorted(importers.UNITS_MM), help="unit of the measured file (default mm)")
+    fit.add_argument("--unit", choices=sorted(importers.UNITS_MM),
+                     help="unit of the measured file (default mm; glTF: m)")
     fit.add_argument("--out", help="output folder (default STUDY/fit)")
     fit.add_argument("--overwrite", action="store_true", help="replace an earlier fit in --out")
     fit.add_argument("--noise", type=float, default=0.01, help="measurement noise, mm (capture threshold)")
@@ -112,7 +114,8 @@ def _learn(sub) -> None:
     ln = sub.add_parser("learn", help="learn the variation of a batch of measured parts: mean, covariance, modes")
     ln.add_argument("study", help="study folder (written by run)")
     ln.add_argument("--measured", required=True, help="folder of measured parts (meshes or point clouds)")
-    ln.add_argument("--unit", choices=sorted(importers.UNITS_MM), help="unit of the measured files (default mm)")
+    ln.add_argument("--unit", choices=sorted(importers.UNITS_MM),
+                    help="unit of the measured files (default mm; glTF: m)")
     ln.add_argument("--register", action="store_true", help="register each scan (rigid placement) while fitting")
     ln.add_argument("--noise", type=float, default=0.01, help="measurement noise, mm")
     ln.add_argument("--out", help="output folder (default STUDY/learn)")
@@ -136,7 +139,8 @@ def _sweep(sub) -> None:
     sw = sub.add_parser("sweep", help="resolution sweep: counts 2..6, Bezier and B-spline envelopes")
     sw.add_argument("preset", help="study preset (TOML): tolerance and zone settings")
     sw.add_argument("--mesh", help="part (default: the built-in hinge plate)")
-    sw.add_argument("--unit", choices=sorted(importers.UNITS_MM), help="unit of the mesh file (default mm)")
+    sw.add_argument("--unit", choices=sorted(importers.UNITS_MM),
+                    help="unit of the mesh file (default mm; glTF: m)")
     sw.add_argument("--max-count", type=int, default=6, help="largest control-point count per axis (default 6)")
     sw.add_argument("--samples", type=int, default=300, help="variants sampled per envelope (default 300)")
     sw.add_argument("--out", default="out/sweep", help="output folder (default out/sweep)")

@@ -14,6 +14,8 @@ from .. import names
 from . import cae
 
 UNITS_MM = {"mm": 1.0, "m": 1000.0, "in": 25.4}
+#: glTF's unit is the metre by its specification: a glTF part is read in metres unless --unit says otherwise.
+GLTF_MM_PER_UNIT = 1000.0
 NODE_ID = "cae_node_id"             # int point attribute: the deck's node ID of each vertex
 POINT_FORMATS = (".xyz", ".csv", ".txt", ".npy")
 
@@ -37,7 +39,8 @@ def read_points(spec, mm_per_unit: float = 1.0) -> np.ndarray:
 def import_part(spec: str, scene):
     """Import a part: ``file.stl|obj|ply|gltf|glb``, a CAE deck ``file.inp|bdf|nas`` or ``file.blend:ObjectName``.
 
-    Returns (object, mm_per_unit from the file or None).
+    Returns (object, mm_per_unit from the file or None): glTF is in metres by its specification
+    (1000); the other formats carry no unit.
 
     Raises
     ------
@@ -98,14 +101,14 @@ def import_part(spec: str, scene):
     if not meshes:
         raise ValueError(f"{path.name} holds no mesh (or only empty ones)")
     obj = _join(meshes)
+    obj.name = path.stem
     if ext in (".gltf", ".glb"):
         # glTF is Y-up by definition and Blender turns it Z-up; undo that to keep the file's axes.
         obj.data.transform(Matrix(((1, 0, 0, 0), (0, 0, 1, 0), (0, -1, 0, 0), (0, 0, 0, 1))))
         obj.matrix_world = Matrix.Identity(4)
-    else:
-        obj.data.transform(obj.matrix_basis)      # bake any importer transform into the data
-        obj.matrix_basis = Matrix.Identity(4)
-    obj.name = path.stem
+        return obj, GLTF_MM_PER_UNIT
+    obj.data.transform(obj.matrix_basis)      # bake any importer transform into the data
+    obj.matrix_basis = Matrix.Identity(4)
     return obj, None
 
 

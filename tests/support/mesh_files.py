@@ -1,6 +1,7 @@
 """Mesh files and decks written out plainly (binary STL, OBJ, a Nastran small-field deck)."""
 
 import struct
+from pathlib import Path
 
 import numpy as np
 
@@ -38,3 +39,24 @@ def bdf_deck(vertices, quads, tris):
         e += 1
     lines.append("ENDDATA")
     return "\n".join(lines) + "\n"
+
+
+def write_gltf(path, vertices, faces):
+    """A glTF 2.0 file (.gltf, the buffer embedded) of a triangle mesh; coordinates as given (glTF
+    reads them as metres, Y up)."""
+    import base64
+    import json
+    pos = np.asarray(vertices, dtype="<f4").tobytes()
+    idx = np.asarray(faces, dtype="<u4").ravel().tobytes()
+    blob = pos + idx
+    uri = "data:application/octet-stream;base64," + base64.b64encode(blob).decode()
+    v = np.asarray(vertices, dtype=np.float32)
+    doc = {"asset": {"version": "2.0"}, "scene": 0, "scenes": [{"nodes": [0]}], "nodes": [{"mesh": 0}],
+           "buffers": [{"byteLength": len(blob), "uri": uri}],
+           "bufferViews": [{"buffer": 0, "byteLength": len(pos), "target": 34962},
+                           {"buffer": 0, "byteOffset": len(pos), "byteLength": len(idx), "target": 34963}],
+           "accessors": [{"bufferView": 0, "componentType": 5126, "count": len(v), "type": "VEC3",
+                          "min": v.min(axis=0).tolist(), "max": v.max(axis=0).tolist()},
+                         {"bufferView": 1, "componentType": 5125, "count": int(np.size(faces)), "type": "SCALAR"}],
+           "meshes": [{"primitives": [{"attributes": {"POSITION": 0}, "indices": 1}]}]}
+    Path(path).write_text(json.dumps(doc))

@@ -13,7 +13,7 @@ import time
 import numpy as np
 import pytest
 from addon_helpers import ROOT, ext
-from mesh_files import write_obj, write_stl
+from mesh_files import write_gltf, write_obj, write_stl
 
 core = ext("core")
 CLI = ROOT / "pse_addon" / "cli.py"
@@ -217,6 +217,20 @@ def test_a_part_in_metres_read_as_mm_runs_with_a_warning_naming_size_and_unit(wo
     assert any("implausible" in m for m in summary["messages"])
     out = cli("run", PRESET, "--mesh", "plate_m.stl", "--unit", "m", "--out", "res_m", *QUICK, cwd=run, tmpdir=tmp)
     assert out.returncode == 0 and "implausible" not in out.stdout
+
+
+def test_a_gltf_part_is_read_in_metres_as_its_specification_says(work):
+    """An 85 mm part in glTF (0.085 m in the file) is an 85 mm part, with no --unit."""
+    run, tmp = work
+    part = core.hinge_plate(spacing=6.0)
+    write_gltf(run / "plate.gltf", part.vertices / 1000.0, part.faces)
+    out = cli("run", PRESET, "--mesh", "plate.gltf", "--out", "res", *QUICK, cwd=run, tmpdir=tmp)
+    assert out.returncode == 0, out.stderr
+    size = json.loads((run / "res" / "summary.json").read_text())["part"]["size_mm"]
+    np.testing.assert_allclose(sorted(size), sorted(np.ptp(part.vertices, axis=0)), rtol=1e-5)
+    assert "implausible" not in out.stdout + out.stderr and "1 unit = 1000 mm" in out.stdout
+    out = cli("run", PRESET, "--mesh", "plate.gltf", "--unit", "mm", "--out", "res_mm", *QUICK, cwd=run, tmpdir=tmp)
+    assert out.returncode == 0 and "implausible" in out.stdout           # --unit still decides when given
 
 
 def write_t_joint_deck(path):
