@@ -112,13 +112,13 @@ def main(argv=None) -> int:
             if root is not None and "--verbose" not in argv:
                 _quiet_blender(root)
             try:
-                package = _bootstrap(root)
+                with interrupts.deferred():         # a signal while Blender starts waits until it has
+                    package = _bootstrap(root)
             except KeyboardInterrupt:
                 raise
             except Exception as exc:  # pragma: no cover - a broken installation
                 print(f"error: could not load the PSE Variation extension: {exc}", file=sys.stderr)
                 return 1
-            interrupts.install()            # again: Blender may have set its own handlers on import
             job = importlib.import_module(f"{package}.pse_addon.jobs.main")
             return job.main(argv)
     except KeyboardInterrupt:

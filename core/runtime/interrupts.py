@@ -1,10 +1,13 @@
-"""SIGINT and SIGTERM as an orderly stop of a command-line job.
+"""SIGINT, SIGTERM and SIGHUP (a closed terminal) as an orderly stop of a command-line job.
 
-Inside :func:`handled`, both signals raise ``KeyboardInterrupt`` in the main
+Inside :func:`handled`, these signals raise ``KeyboardInterrupt`` in the main
 thread, so every ``finally`` / ``with`` block runs (staging folders and
 temporary files are removed); a second signal during that clean-up is
 ignored. :func:`exit_code` then gives the conventional status, 128 + the
-signal number: 130 for SIGINT (Ctrl-C), 143 for SIGTERM.
+signal number: 130 for SIGINT (Ctrl-C), 143 for SIGTERM, 129 for SIGHUP.
+While Blender starts (:func:`deferred`) the signals are held back and
+delivered once it has: a signal then can neither be swallowed by Blender's
+start-up nor crash it.
 
 This module imports nothing of the package, so a launcher can load it by
 path before anything else.
@@ -15,7 +18,10 @@ from __future__ import annotations
 import signal
 from contextlib import contextmanager
 
-__all__ = ["handled", "exit_code", "received", "ignore_further"]
+__all__ = ["handled", "deferred", "exit_code", "received", "ignore_further", "SIGNALS"]
+
+#: The signals that stop a job (SIGHUP where the platform has it).
+SIGNALS = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, n))
 
 _received: list[int] = []
 
@@ -28,27 +34,46 @@ def _handler(signum, frame):
 
 
 def install() -> None:
-    """Route SIGINT and SIGTERM to :func:`_handler` (main thread only)."""
-    signal.signal(signal.SIGINT, _handler)
-    signal.signal(signal.SIGTERM, _handler)
+    """Route the signals of :data:`SIGNALS` to :func:`_handler` (main thread only)."""
+    for sig in SIGNALS:
+        signal.signal(sig, _handler)
 
 
 def ignore_further() -> None:
-    """Ignore both signals from now on (while cleaning up before exit)."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    """Ignore the signals from now on (while cleaning up before exit)."""
+    for sig in SIGNALS:
+        signal.signal(sig, signal.SIG_IGN)
 
 
 @contextmanager
 def handled():
-    """Within the block, SIGINT / SIGTERM raise KeyboardInterrupt; restored after."""
-    old = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
+    """Within the block, the signals raise KeyboardInterrupt; restored after."""
+    old = [signal.getsignal(sig) for sig in SIGNALS]
     install()
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, old[0])
-        signal.signal(signal.SIGTERM, old[1])
+        for sig, handler in zip(SIGNALS, old):
+            signal.signal(sig, handler)
+
+
+@contextmanager
+def deferred():
+    """Within the block the signals wait (blocked); at its end :func:`install` routes them again
+    and any that arrived meanwhile is delivered, raising KeyboardInterrupt there. For work that
+    must not be interrupted halfway, such as Blender's own start (where Python code of ours is not
+    in control, and a signal could be swallowed or crash it). Where signals cannot be blocked
+    (Windows), the block runs as it is."""
+    block = getattr(signal, "pthread_sigmask", None)
+    if block is None:
+        yield
+        return
+    block(signal.SIG_BLOCK, SIGNALS)
+    try:
+        yield
+    finally:
+        install()                          # Blender may have set handlers of its own
+        block(signal.SIG_UNBLOCK, SIGNALS)
 
 
 def received() -> int | None:
@@ -57,7 +82,7 @@ def received() -> int | None:
 
 
 def exit_code() -> int:
-    """128 + the signal number: 130 (SIGINT) or 143 (SIGTERM)."""
+    """128 + the signal number: 130 (SIGINT), 143 (SIGTERM) or 129 (SIGHUP)."""
     return 128 + (received() or int(signal.SIGINT))
 
 

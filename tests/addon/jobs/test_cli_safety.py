@@ -161,7 +161,9 @@ def _wait_for(path, text, timeout=120):
 
 @pytest.mark.parametrize("sig,code,phase", [
     (signal.SIGINT, 130, "monte carlo"), (signal.SIGTERM, 143, "monte carlo"),
-    (signal.SIGTERM, 143, "turntable 0/"), (signal.SIGINT, 130, "PSE Variation: preset")])
+    (signal.SIGTERM, 143, "turntable 0/"), (signal.SIGINT, 130, "PSE Variation: preset"),
+    (signal.SIGHUP, 129, "monte carlo"),                # a closed terminal
+    (signal.SIGTERM, 143, "while Blender starts"), (signal.SIGINT, 130, "while Blender starts")])
 def test_interrupts_leave_no_output_no_staging_and_no_temporary_files(work, sig, code, phase):
     run, tmp = work
     env = {k: v for k, v in os.environ.items() if k not in ("BLENDER_USER_RESOURCES", "TMPDIR")}
@@ -173,7 +175,10 @@ def test_interrupts_leave_no_output_no_staging_and_no_temporary_files(work, sig,
                                  samples, "--variants", "3", "--frames", "36"],
                                 cwd=run, env=env, stdout=fo, stderr=fe, text=True)
         try:
-            _wait_for(log, phase)
+            if phase == "while Blender starts":
+                time.sleep(0.6)                        # past Python's start, inside Blender's
+            else:
+                _wait_for(log, phase)
             proc.send_signal(sig)
             assert proc.wait(timeout=300) == code, log.read_text() + err.read_text()
         finally:
