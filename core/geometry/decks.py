@@ -186,6 +186,26 @@ def replace_nodes(text: str, fmt: str, coordinates: dict) -> str:
     return "".join(out)
 
 
+#: The largest coordinate Blender stores (its meshes are float32).
+FLOAT32_MAX = float(np.finfo(np.float32).max)
+
+
+def check_coordinates(path, nodes, xyz) -> None:
+    """Refuse node cards with NaN, infinite or float32-overflowing coordinates, naming the first by
+    its ID and line in the deck (1-based)."""
+    with np.errstate(invalid="ignore"):
+        checks = ((~np.isfinite(xyz).all(axis=1), "NaN or infinite coordinates"),
+                  (np.abs(xyz).max(axis=1) > FLOAT32_MAX,
+                   f"coordinates beyond {FLOAT32_MAX:.3g}, more than Blender's float32 can hold"))
+    for bad, problem in checks:
+        if len(bad) and bad.any():
+            i, n = int(np.argmax(bad)), int(bad.sum())
+            node = nodes[i]
+            raise ValueError(f"{Path(path).name}: {n} {'nodes have' if n > 1 else 'node has'} {problem}; the first "
+                             f"is node {node.node_id} on line {node.lines[0] + 1} "
+                             f"({', '.join(f'{c:g}' for c in xyz[i])})")
+
+
 def node_ids(path, points) -> np.ndarray:
     """The IDs of the deck's nodes, in file order, checked against ``points`` (N, 3): the nodes a
     shell reader returned for the same deck, in the same order.
@@ -198,6 +218,7 @@ def node_ids(path, points) -> np.ndarray:
     path = Path(path)
     nodes = scan_nodes(read_text(path), FORMATS[path.suffix.lower()])
     xyz = np.array([n.xyz for n in nodes], dtype=float).reshape(-1, 3)
+    check_coordinates(path, nodes, xyz)
     P = np.asarray(points, dtype=float)
     size = max(float(np.ptp(P, axis=0).max()) if len(P) else 1.0, 1.0)
     if len(xyz) != len(P) or not np.allclose(xyz, P[:, :3], rtol=0.0, atol=1e-9 * size):

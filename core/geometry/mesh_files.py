@@ -20,23 +20,29 @@ import numpy as np
 __all__ = ["read_coordinates", "check_finite", "FORMATS"]
 
 FORMATS = (".stl", ".obj", ".ply", ".gltf", ".glb")
+
+#: The largest coordinate Blender stores (its meshes are float32).
+FLOAT32_MAX = float(np.finfo(np.float32).max)
 _FLOAT = r"[-+]?(?:nan|inf(?:inity)?|\d+\.?\d*(?:[eE][-+]?\d+)?|\.\d+(?:[eE][-+]?\d+)?)"
 
 
 def check_finite(path) -> None:
-    """Raise ``ValueError`` when a vertex of the mesh file has a NaN or infinite coordinate."""
+    """Raise ``ValueError`` when a vertex of the mesh file has a NaN or infinite coordinate, or one
+    beyond what Blender stores (float32: a larger number would be read as 0 or infinity)."""
     path = Path(path)
     xyz = read_coordinates(path)
     if xyz is None or not len(xyz):
         return
-    bad = ~np.isfinite(xyz).all(axis=1)
-    if bad.any():
-        i = int(np.argmax(bad))
-        what, many = ("triangle corner", "triangle corners") if path.suffix.lower() == ".stl" else ("vertex", "vertices")
-        raise ValueError(f"{path.name}: {int(bad.sum())} {many if bad.sum() > 1 else what} have NaN or infinite "
-                         f"coordinates; the first is "
-                         f"{what} {i} ({', '.join(f'{c:g}' for c in xyz[i])}). Blender's importer would read them "
-                         "as 0 and the study would run on another part: fix the file")
+    stl = path.suffix.lower() == ".stl"
+    what, many = ("triangle corner", "triangle corners") if stl else ("vertex", "vertices")
+    for bad, problem in ((~np.isfinite(xyz).all(axis=1), "NaN or infinite coordinates"),
+                         (np.abs(xyz).max(axis=1) > FLOAT32_MAX,
+                          f"coordinates beyond {FLOAT32_MAX:.3g}, more than Blender's float32 can hold")):
+        if bad.any():
+            i, n = int(np.argmax(bad)), int(bad.sum())
+            raise ValueError(f"{path.name}: {n} {many if n > 1 else what} {'have' if n > 1 else 'has'} {problem}; "
+                             f"the first is {what} {i} ({', '.join(f'{c:g}' for c in xyz[i])}). Blender's importer "
+                             "would read them as 0 and the study would run on another part: fix the file")
 
 
 def read_coordinates(path) -> np.ndarray | None:

@@ -62,11 +62,8 @@ def import_part(spec: str, scene):
             raise ValueError(f"could not read {path.name}: {exc}") from None
     if ext in cae.FORMATS:
         vertices, faces, notes, node_ids = cae.read_deck(path, with_ids=True)
-        bad = ~np.isfinite(vertices).all(axis=1)
-        if bad.any():
-            i = int(np.argmax(bad))
-            raise ValueError(f"{path.name}: {int(bad.sum())} nodes have NaN or infinite coordinates; the first is "
-                             f"node {i} of the shell nodes ({', '.join(f'{c:g}' for c in vertices[i])})")
+        # NaN, infinite and float32-overflowing node coordinates were refused naming the node's ID
+        # and line (core.geometry.decks.node_ids)
         from ..scene.mesh import create_part_object
         # Decks carry no unit: create the part in deck units, one unit per scene unit.
         saved = scene.unit_settings.scale_length

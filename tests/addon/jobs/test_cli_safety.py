@@ -211,6 +211,19 @@ def test_non_finite_coordinates_in_the_file_are_refused_naming_the_first(work):
     assert not (run / "res").exists()
 
 
+def test_a_deck_with_a_bad_coordinate_names_the_node_by_its_id(work):
+    """NaN, or a number beyond float32, on a deck's node: refused naming the deck's own node ID."""
+    run, tmp = work
+    rows = [(101, 0, 0, 0), (102, 10, 0, 0), (413, 10, 10, 0), (104, 0, 10, 0)]
+    for value, problem in (("nan", "NaN or infinite"), ("1e39", "coordinates beyond 3.4e+38")):
+        deck = ["*NODE"] + [f"{n}, {x}, {y}, {value if n == 413 else z}" for n, x, y, z in rows]
+        deck += ["*ELEMENT, TYPE=S4R, ELSET=PLATE", "1, 101, 102, 413, 104"]
+        (run / "bad.inp").write_text("\n".join(deck) + "\n")
+        out = cli("run", PRESET, "--mesh", "bad.inp", "--out", "res", *QUICK, cwd=run, tmpdir=tmp)
+        assert_clean_error(out, 2, f"bad.inp: 1 node has {problem}")
+        assert "the first is node 413 on line 4" in out.stderr and not (run / "res").exists()
+
+
 def test_a_part_in_metres_read_as_mm_runs_with_a_warning_naming_size_and_unit(work):
     run, tmp = work
     part = core.hinge_plate(spacing=6.0)

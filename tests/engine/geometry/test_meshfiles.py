@@ -64,3 +64,13 @@ def test_non_finite_coordinates_are_named(tmp_path):
         count = 3 if name.endswith(".stl") else 2           # STL stores corners: vertex 2 is in both triangles
         with pytest.raises(ValueError, match=rf"{name}: {count} .* NaN or infinite coordinates; the first is"):
             check_finite(tmp_path / name)
+
+
+def test_coordinates_beyond_float32_are_refused_not_read_as_zero(tmp_path):
+    """1e39 is finite in the file's float64 text but no float32 (Blender's meshes) holds it."""
+    big = V.copy()
+    big[1, 2] = 1e39
+    (tmp_path / "big.obj").write_text("".join(f"v {x!r} {y!r} {z!r}\n" for x, y, z in big)
+                                      + "".join(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in F))
+    with pytest.raises(ValueError, match=r"big.obj: 1 vertex has coordinates beyond 3.4e\+38.*the first is vertex 1"):
+        check_finite(tmp_path / "big.obj")
