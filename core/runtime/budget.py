@@ -22,7 +22,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["Estimate", "estimate_study", "MAX_SECONDS", "MAX_BYTES", "MAX_CONTROL_POINTS", "variant_chunks"]
+__all__ = ["Estimate", "estimate_study", "estimate_envelopes", "check_bytes", "MAX_SECONDS", "MAX_BYTES",
+           "MAX_CONTROL_POINTS", "variant_chunks"]
 
 #: Refuse above these (seconds of the zone phase, bytes of peak memory, control points).
 MAX_SECONDS = 600.0
@@ -96,6 +97,24 @@ def estimate_study(n_vertices: int, counts, mode: str = "worst_case", constraint
     if correlated and mode == "statistical":
         seconds *= CORRELATED
     return Estimate(float(seconds), int(dense + working + newton), g, m)
+
+
+def estimate_envelopes(n_vertices: int, envelopes, mode: str = "worst_case") -> Estimate:
+    """The cost of solving the zones of several envelopes in turn (a resolution sweep): their times
+    added, the largest memory and control-point count. ``envelopes``: dicts with ``counts``."""
+    parts = [estimate_study(n_vertices, e["counts"], mode) for e in envelopes]
+    if not parts:
+        return Estimate(0.0, 0, 0, 0)
+    return Estimate(sum(e.seconds for e in parts), max(e.bytes for e in parts), max(e.g for e in parts),
+                    max(e.constraints for e in parts))
+
+
+def check_bytes(need: float, what: str, allow_large: bool = False) -> None:
+    """Refuse (``ValueError``) a job whose arrays need more than :data:`MAX_BYTES`, saying how much
+    and what, unless ``allow_large``."""
+    if need > MAX_BYTES and not allow_large:
+        raise ValueError(f"{what} needs about {need / 1024**3:.0f} GB, more than {MAX_BYTES / 1024**3:.0f} GB: "
+                         "make it smaller, or allow large jobs (--allow-large)")
 
 
 def _duration(s: float) -> str:

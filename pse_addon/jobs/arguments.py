@@ -107,6 +107,7 @@ def _operations(sub) -> None:
     ops.add_argument("--direction", choices=["u", "v", "w"], help="move direction (default: the shortest axis)")
     ops.add_argument("--out", help="output folder (default STUDY/operations_PATTERN)")
     ops.add_argument("--overwrite", action="store_true", help="replace earlier operation variants in --out")
+    ops.add_argument("--allow-large", action="store_true", help="run above the memory limit (its estimate)")
 
 
 def _learn(sub) -> None:
@@ -145,3 +146,5 @@ def _sweep(sub) -> None:
     sw.add_argument("--samples", type=int, default=300, help="variants sampled per envelope (default 300)")
     sw.add_argument("--out", default="out/sweep", help="output folder (default out/sweep)")
     sw.add_argument("--overwrite", action="store_true", help="replace an earlier sweep in --out")
+    sw.add_argument("--allow-large", action="store_true",
+                    help="run a sweep above the size limits (the estimate of its largest envelope)")

@@ -281,15 +281,21 @@ def _sweep_rows(cfg, vertices, normals, limits, max_count=6, samples=300):
 
 def _sweep(args, t0) -> int:
     cfg = core.StudyConfig.from_toml(args.preset)
+    inputs = (args.preset, args.mesh)
+    out = core.study.folders.check_output(args.out, args.overwrite, inputs=inputs)   # refuse before any work
     bpy.ops.wm.read_homefile(use_empty=True)
     scene = bpy.context.scene
     part = _load_part(argparse.Namespace(mesh=args.mesh, unit=args.unit), scene)
     geo = bridge_mesh.read_part(part, bpy.context.evaluated_depsgraph_get(), scene)
+    estimate = core.runtime.budget.estimate_envelopes(
+        len(geo.vertices), core.validation.sweep.around_study(cfg.envelope, args.max_count), cfg.zones.mode)
+    over = estimate.over_limit()
+    if over and not args.allow_large:
+        raise ValueError(f"this sweep is too large to run by default ({', '.join(over)}): {estimate.describe()} "
+                         "for its largest envelope; give a smaller --max-count, or allow large jobs (--allow-large)")
     prep = core.study.preparation.prepare_study(cfg, geo.vertices, geo.faces, geo.groups)
     say(f"PSE Variation: resolution sweep on '{part.name}' ({len(geo.vertices)} vertices)")
     rows = _sweep_rows(cfg, prep.vertices, prep.normals_safe, prep.limits, args.max_count, args.samples)
-    inputs = (args.preset, args.mesh)
-    out = core.study.folders.check_output(args.out, args.overwrite, inputs=inputs)
     with core.study.folders.staging_folder(out, kind="sweep", overwrite=args.overwrite, inputs=inputs) as tmp:
         (tmp / "sweep.json").write_text(json.dumps(rows, indent=2) + "\n", encoding="utf-8")
         plot = report.sweep_plot(rows, tmp / "sweep.png")

@@ -79,6 +79,10 @@ def operations(args, t0) -> int:
     bundle = core.load_study(study)
     core.study.folders.check_output(Path(args.out).resolve() if args.out else study / f"operations_{args.pattern}",
                              args.overwrite, inputs=(study,))
+    # The deviations of every variant at every vertex, and their ratios to the limits: (V, count) float64.
+    core.runtime.budget.check_bytes(3 * 8 * len(bundle.vertices) * args.count,
+                                    f"operations --count {args.count} on {len(bundle.vertices)} vertices",
+                                    args.allow_large)
     env = bundle.envelope
     ops = core.sampling.operations
     U = ops.pattern(env, args.pattern, axis=args.axis, direction=args.direction,

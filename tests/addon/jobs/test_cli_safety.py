@@ -237,6 +237,20 @@ def test_a_part_in_metres_read_as_mm_runs_with_a_warning_naming_size_and_unit(wo
     assert out.returncode == 0 and "implausible" not in out.stdout
 
 
+def test_jobs_too_large_are_refused_with_their_estimate_before_any_work(work):
+    run, tmp = work
+    assert cli("run", PRESET, "--out", "res", *QUICK, cwd=run, tmpdir=tmp).returncode == 0
+    t0 = time.perf_counter()
+    out = cli("operations", "res", "--pattern", "bend", "--count", "100000", cwd=run, tmpdir=tmp)
+    assert_clean_error(out, 2, "operations --count 100000 on")
+    assert "GB" in out.stderr and "--allow-large" in out.stderr
+    out = cli("sweep", PRESET, "--max-count", "40", "--out", "sw", cwd=run, tmpdir=tmp)
+    assert_clean_error(out, 2, "this sweep is too large to run by default")
+    assert "64000 control points" in out.stderr and "--allow-large" in out.stderr
+    assert time.perf_counter() - t0 < 120                           # refused at once, not after the work
+    assert listing(run) == ["res"]
+
+
 def test_a_gltf_part_is_read_in_metres_as_its_specification_says(work):
     """An 85 mm part in glTF (0.085 m in the file) is an 85 mm part, with no --unit."""
     run, tmp = work
