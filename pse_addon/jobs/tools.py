@@ -146,12 +146,13 @@ MEASURED_FORMATS = core.geometry.mesh_files.FORMATS + tuple(core.geometry.decks.
 
 
 def _fit_one(args, bundle, W, limit, path: Path):
-    """One measured part of a batch read (the objects its import added removed again) and fitted."""
+    """One measured part of a batch read (the objects its import added removed again) and fitted;
+    why not, where the file cannot be read as a measured part (a note beside the parts)."""
     before = set(bpy.data.objects)
     try:
         measured, faces = read_points(str(path), args.unit, bpy.context.scene)
     except ValueError as exc:
-        raise ValueError(f"{path.name}: {exc}") from None
+        return str(exc)
     finally:
         for obj in [o for o in bpy.data.objects if o not in before]:
             bpy.data.objects.remove(obj)
@@ -197,13 +198,19 @@ def learn(args, t0) -> int:
     fits, rows = [], []
     for n, path in enumerate(files):
         fit = _fit_one(args, bundle, W, limit, path)
+        bar(n + 1)
+        if isinstance(fit, str):                     # a file of the folder that is no measured part
+            say(f"warning: {path.name} left out (it could not be read as a measured part: {fit})")
+            continue
         if fit.verdict in ("not this part", "insufficient coverage"):
             say(f"warning: {path.name} left out ({fit.verdict}: {fit.reason})")
         else:
             fits.append(fit.free_displacements)
         rows.append({"file": path.name, "verdict": fit.verdict, "residual_rms_mm": fit.free_rms_mm,
                      "coverage": fit.coverage, "mode": fit.mode, "registration": fit.registration})
-        bar(n + 1)
+    if len(fits) < 2:
+        raise ValueError(f"only {len(fits)} of the {len(files)} files in {folder} are measured parts of this study "
+                         "(see the warnings above); learning needs at least 2")
     model = core.sampling.learned.learn(np.array(fits), weights=W)        # the modes of the part's shape
     share = core.sampling.learned.outside_zones_share(core.sampling.learned.LearnedSampler(model, seed=0), bundle.radii)
     fields = [core.sampling.learned.mode_deviation(W, bundle.normals, m, v, 3.0) for v, m in zip(model.variances, model.modes)]

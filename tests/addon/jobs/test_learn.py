@@ -35,9 +35,11 @@ def test_learn_a_batch_and_sample_from_it(tmp_path):
         dP = np.einsum("k,kgc->gc", a[i], modes)
         core.study.export.write_obj(parts / f"part_{i:02d}.obj", b.vertices + W @ dP, b.faces)   # the part's own mesh
     (parts / "notes.md").write_text("not a part")
+    (parts / "readme.txt").write_text("how these parts were measured")   # a .txt that is no point cloud
     out = cli("learn", "res", "--measured", "measured", cwd=tmp_path)
     assert out.returncode == 0, out.stdout + out.stderr
     assert "not measured parts, left out: notes.md" in out.stdout
+    assert "warning: readme.txt left out (it could not be read as a measured part" in out.stdout
     learned = np.load(tmp_path / "res" / "learn" / "learn.npz")
     assert set(learned.files) >= {"mean", "cov", "modes", "explained"}
     assert learned["modes"].shape[1:] == (env.g, 3) and learned["cov"].shape == (3 * env.g, 3 * env.g)
@@ -69,6 +71,12 @@ def test_learn_a_batch_and_sample_from_it(tmp_path):
     core.study.export.write_obj(tmp_path / "one" / "a.obj", b.vertices, b.faces)
     bad = cli("learn", "res", "--measured", "one", "--out", "l1", cwd=tmp_path)
     assert bad.returncode == 2 and "learning needs at least 2" in bad.stderr and not (tmp_path / "l1").exists()
+    (tmp_path / "junk").mkdir()
+    for name in ("a.txt", "b.txt"):
+        (tmp_path / "junk" / name).write_text("no numbers here")
+    bad = cli("learn", "res", "--measured", "junk", "--out", "l2", cwd=tmp_path)
+    assert bad.returncode == 2 and "only 0 of the 2 files" in bad.stderr and "Traceback" not in bad.stderr
+    assert not (tmp_path / "l2").exists()
     (tmp_path / "nomodel.toml").write_text(text.replace('model = "res/learn/learn.npz"\n', ""))
     bad = cli("run", "nomodel.toml", "--out", "x1", "--no-render", cwd=tmp_path)
     assert bad.returncode == 2 and "needs sampling.model" in bad.stderr
