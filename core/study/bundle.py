@@ -52,7 +52,21 @@ class StudyBundle:
             locs = [{"point": np.asarray(l["point"]), "direction": np.asarray(l["direction"]),
                      "name": l.get("name"), "source": l.get("source", "point")} for l in info["locators"]]
             return ref.locators(self.envelope, locs)
+        if info["mode"] == "restrained":
+            return self._restrained_reference(info)
         return ref.nominal()
+
+    def _restrained_reference(self, info):
+        """A restrained study's reference from its fixture influence fields (no CalculiX run): the
+        fixture DOFs' points and directions as the study used them, in full precision."""
+        from ..reference import datums as ref
+        a = self.arrays
+        if "fixture_sensitivity" not in a:
+            raise ValueError("this restrained study has no fixture influence fields (fixture_sensitivity): "
+                             "run it again")
+        fixture = [dict(f, point=np.asarray(p, dtype=float), direction=np.asarray(m, dtype=float))
+                   for f, p, m in zip(info.get("fixture") or [], a["fixture_points"], a["fixture_directions"])]
+        return ref.restrained(self.envelope, fixture, a["fixture_sensitivity"], self.normals, info.get("notes"))
 
     def radii_rows(self) -> list:
         """Rows ``i, j, k, x, y, z, radius_mm, frozen`` (the paper's Table II)."""

@@ -3,7 +3,8 @@
 Formats: ``inp`` / ``bdf`` (the study's own deck with only the node coordinates replaced, so the
 deck runs in the solver that made it), ``stl`` (binary), ``ply`` (binary, double precision), ``obj``
 (ASCII, 12 significant digits) — all three in the study's vertex order — and ``csv``
-(``vertex,x,y,z,dx,dy,dz,d`` with d the deviation along the normal with the study's reference).
+(``vertex,x,y,z,dx,dy,dz,d`` with d the deviation along the normal with the study's reference; a
+restrained study's shape and deviation are the restrained ones, the part held in its fixture).
 """
 
 from __future__ import annotations
@@ -111,6 +112,14 @@ def write_obj(path, vertices, faces) -> Path:
     return Path(path)
 
 
+def _measured_shape(reference, weights, X0, X, dP):
+    """The shape the csv's deviation is measured on: a restrained study's restrained shape (the
+    part held in its fixture), else the free shape ``X``."""
+    if reference.mode != "restrained" or reference.sensitivity is None:
+        return X
+    return X0 + reference.restrained_displacements(weights, dP[None])[0]
+
+
 def write_csv(path, nominal, shape, deviation) -> Path:
     """``vertex,x,y,z,dx,dy,dz,d`` (mm): the variant's points, their moves and the deviation."""
     X0, X = np.asarray(nominal, dtype=float), np.asarray(shape, dtype=float)
@@ -192,7 +201,8 @@ def write_variant_files(folder, fmt, vertices, faces, normals, weights, displace
         elif fmt == "obj":
             write_obj(target, X, faces)
         else:
-            write_csv(target, X0, X, reference.deviations(weights, normals, X0, dP[None])[:, 0])
+            write_csv(target, X0, _measured_shape(reference, weights, X0, X, dP),
+                      reference.deviations(weights, normals, X0, dP[None])[:, 0])
         written.append(name)
         if progress:
             progress(n + 1, len(chosen) + 1)

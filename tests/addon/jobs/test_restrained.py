@@ -81,6 +81,23 @@ def test_the_command_line_keeps_the_deck_and_reports_both_states(tmp_path, ccx):
     assert "Free and restrained" in (res / "report.html").read_text()
     b = core.load_study(res)
     assert b.arrays["fixture_sensitivity"].shape[0] == 12 and b.arrays["variant_restrained"].shape[0] == 2
+    # Outside run too the study is measured restrained: the csv carries the restrained shape and
+    # deviation, and operations record the restrained reference.
+    ex = subprocess.run([sys.executable, str(CLI), "export", "res", "--format", "csv", "--out", "csv"],
+                        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    assert ex.returncode == 0, ex.stdout + ex.stderr
+    W = b.envelope.weights(b.vertices, outside="clamp")
+    for q in (1, 2):
+        rows = np.loadtxt(tmp_path / "csv" / f"variant_{q:04d}.csv", delimiter=",", skiprows=1)
+        np.testing.assert_allclose(rows[:, 7], b.arrays["variant_restrained"][q - 1], atol=1e-8)
+        free = np.einsum("vc,vc->v", np.asarray(W @ b.displacements[q - 1]), b.normals)
+        assert np.max(np.abs(rows[:, 7] - free)) > 1e-3                   # not the free deviation
+        moved = b.reference(W).restrained_displacements(W, b.displacements[q - 1][None])[0]
+        np.testing.assert_allclose(rows[:, 4:7], moved, atol=1e-8)          # the restrained shape
+    op = subprocess.run([sys.executable, str(CLI), "operations", "res", "--pattern", "bend", "--count", "3"],
+                        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    assert op.returncode == 0, op.stdout + op.stderr
+    assert json.loads((res / "operations_bend" / "operations.json").read_text())["reference"] == "restrained"
     # CalculiX missing: a clear error naming where to get it, nothing written
     bad = subprocess.run([sys.executable, str(CLI), "run", str(PRESET), "--out", "res2", "--samples", "100",
                           "--variants", "1", "--no-render", "--ccx", str(tmp_path / "nowhere" / "ccx")],
