@@ -76,6 +76,7 @@ NET_COLOR = "PSE_net_color"
 NET_DP_ATTRIBUTE = "PSE_dP_{}"
 ZONE_POINT = "PSE_point"  # int attribute: the control point (engine index J) a vertex belongs to
 ZONE_COLOR = "PSE_zone_color"
+NODE_ID = "cae_node_id"  # int point attribute: the deck's node ID of each vertex
 SOURCE_DECK = "pse_source_deck"  # object property: the deck a part was imported from
 CAMERA = "PSE_camera"
 PIVOT = "PSE_turntable"

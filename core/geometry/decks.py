@@ -129,15 +129,24 @@ def _scan_nastran(lines) -> list:
 
 
 def _number(v: float, width: int | None = None) -> str:
-    """A coordinate to 1e-6 mm or better (12 significant digits; fits ``width`` when given)."""
-    text = f"{v:.12g}"
+    """A coordinate as the shortest text that reads back to the same float64 (``repr``); where that
+    does not fit ``width``, the most significant digits that do (at least 1e-6 mm at car-body
+    sizes)."""
+    text = repr(float(v))
     if width is None or len(text) <= width:
         return text
-    for digits in range(11, 4, -1):
+    for digits in range(15, 4, -1):
         text = f"{v:.{digits}g}"
         if len(text) <= width:
             return text
     raise ValueError(f"coordinate {v!r} does not fit a {width}-character field")
+
+
+def _same_point(card, xyz) -> bool:
+    """The card's coordinates and ``xyz`` agree to the last bits (a deck in metres read as mm and
+    back is not exact to the bit)."""
+    a, b = np.asarray(card, dtype=float), np.asarray(xyz, dtype=float)
+    return bool(np.all(np.abs(a - b) <= 4 * np.finfo(float).eps * np.maximum(np.abs(a), np.abs(b))))
 
 
 def replace_nodes(text: str, fmt: str, coordinates: dict) -> str:
@@ -153,8 +162,8 @@ def replace_nodes(text: str, fmt: str, coordinates: dict) -> str:
     out = list(lines)
     for node in nodes:
         xyz = coordinates.get(node.node_id)
-        if xyz is None:
-            continue
+        if xyz is None or _same_point(node.xyz, xyz):
+            continue                  # a node where it was keeps its card as written, byte for byte
         i = node.lines[0]
         line = lines[i]
         end = _ending(line)
@@ -204,6 +213,15 @@ def check_coordinates(path, nodes, xyz) -> None:
             raise ValueError(f"{Path(path).name}: {n} {'nodes have' if n > 1 else 'node has'} {problem}; the first "
                              f"is node {node.node_id} on line {node.lines[0] + 1} "
                              f"({', '.join(f'{c:g}' for c in xyz[i])})")
+
+
+def node_table(path):
+    """The deck's node IDs (N,) int64 and coordinates (N, 3) float64, deck units, as its cards
+    write them (the file's own numbers, not a float32 image of them)."""
+    path = Path(path)
+    nodes = scan_nodes(read_text(path), FORMATS[path.suffix.lower()])
+    return (np.array([n.node_id for n in nodes], dtype=np.int64),
+            np.array([n.xyz for n in nodes], dtype=float).reshape(-1, 3))
 
 
 def node_ids(path, points) -> np.ndarray:

@@ -16,7 +16,6 @@ from . import cae
 UNITS_MM = {"mm": 1.0, "m": 1000.0, "in": 25.4}
 #: glTF's unit is the metre by its specification: a glTF part is read in metres unless --unit says otherwise.
 GLTF_MM_PER_UNIT = 1000.0
-NODE_ID = "cae_node_id"             # int point attribute: the deck's node ID of each vertex
 POINT_FORMATS = (".xyz", ".csv", ".txt", ".npy")
 
 
@@ -153,7 +152,7 @@ def _from_blend(path: Path, name: str, scene):
 def mark_deck(obj, path, node_ids, mm_per_deck_unit) -> None:
     """Remember on a part imported from a deck its file, node IDs and unit (for exporting the deck).
     ``mm_per_deck_unit`` None: the command line's ``--unit`` decides later."""
-    obj.data.attributes.new(NODE_ID, "INT", "POINT").data.foreach_set("value", np.asarray(node_ids, dtype=np.int32))
+    obj.data.attributes.new(names.NODE_ID, "INT", "POINT").data.foreach_set("value", np.asarray(node_ids, dtype=np.int32))
     obj[names.SOURCE_DECK] = str(Path(path).resolve())
     if mm_per_deck_unit is not None:
         obj[names.SOURCE_DECK + "_mm"] = float(mm_per_deck_unit)
@@ -161,7 +160,7 @@ def mark_deck(obj, path, node_ids, mm_per_deck_unit) -> None:
 
 def deck_node_ids(obj):
     """The deck node IDs of a part imported from a CAE deck (None for other parts)."""
-    attr = obj.data.attributes.get(NODE_ID)
+    attr = obj.data.attributes.get(names.NODE_ID)
     if attr is None or attr.data_type != "INT" or attr.domain != "POINT":
         return None
     ids = np.empty(len(obj.data.vertices), dtype=np.int32)

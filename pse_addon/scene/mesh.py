@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
+from ... import core
 from .. import names
 from ..units import mm_per_unit
 
@@ -80,7 +81,37 @@ def read_part(obj, depsgraph, scene) -> PartGeometry:
            for m in obj.modifiers):
         notes.append("the part has deforming modifiers: the study uses the evaluated shape, and variant "
                      "shape keys act before those modifiers")
-    return PartGeometry(co.reshape(-1, 3).astype(float) * mm, faces, groups, mm, notes)
+    source = deck_coordinates(obj, co)
+    vertices = (co.reshape(-1, 3).astype(float) if source is None else source) * mm
+    return PartGeometry(vertices, faces, groups, mm, notes)
+
+
+def deck_coordinates(obj, co32) -> np.ndarray | None:
+    """A part imported from a CAE deck: its nodes' coordinates (V, 3) as the deck writes them, in
+    float64 and deck units, where the part still has them (each vertex's float32 coordinates are
+    its node's, rounded); else None (no deck, the deck is gone or changed, or the part was edited).
+
+    Blender holds coordinates in float32: at car-body positions (2000 mm) that rounds them by up to
+    1e-4 mm, which a study, and every deck it exports, would otherwise carry."""
+    path = obj.get(names.SOURCE_DECK)
+    attr = obj.data.attributes.get(names.NODE_ID)
+    if not isinstance(path, str) or attr is None or attr.data_type != "INT" or attr.domain != "POINT":
+        return None
+    try:
+        table_ids, table_xyz = core.geometry.decks.node_table(path)
+    except (OSError, ValueError, KeyError):
+        return None
+    ids = np.empty(len(attr.data), dtype=np.int32)
+    attr.data.foreach_get("value", ids)
+    order = np.argsort(table_ids, kind="stable")
+    pos = np.searchsorted(table_ids[order], ids)
+    if len(ids) * 3 != len(co32) or not len(order) or np.any(pos >= len(order)) \
+            or np.any(table_ids[order][np.minimum(pos, len(order) - 1)] != ids):
+        return None
+    xyz = table_xyz[order][pos]
+    if not np.array_equal(xyz.astype(np.float32).ravel(), co32):
+        return None
+    return xyz
 
 
 def read_mesh_arrays(obj, mm_per_unit: float):

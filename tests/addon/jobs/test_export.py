@@ -142,6 +142,38 @@ def test_a_deck_exports_as_itself_with_new_coordinates(tmp_path, kind):
         assert "99999, 500.0, 500.0, 500.0\r\n" in lines        # a node no shell uses: untouched
 
 
+@pytest.mark.main_blender_only        # the command line and the engine only
+def test_a_deck_at_car_body_coordinates_keeps_its_float64_nodes(tmp_path):
+    """Nodes near 2000 mm written with 13 digits: the study keeps them in float64 from the deck (a
+    float32 image would round them by up to 1e-4 mm), the nominal exports byte for byte as the
+    source, and each variant's nodes are the source's coordinates + W dP within 1e-9 mm."""
+    V, quads, tris = sheet()
+    V = V + np.array([1999.0747383556, -812.3456789012, 1043.2109876543])
+    ids = 1000 + 3 * np.arange(len(V))
+    lines = ["*HEADING", "car-body panel", "*NODE, NSET=ALL"]
+    lines += [f"{i}, {x:.10f}, {y:.10f}, {z:.10f}" for i, (x, y, z) in zip(ids, V)]
+    lines += ["*ELEMENT, TYPE=S4R, ELSET=SKIN"] + [f"{e + 1}, " + ", ".join(str(ids[k]) for k in q)
+                                                  for e, q in enumerate(quads)]
+    lines += ["*ELEMENT, TYPE=S3, ELSET=SKIN"] + [f"{len(quads) + e + 1}, " + ", ".join(str(ids[k]) for k in t)
+                                                 for e, t in enumerate(tris)]
+    text = "\n".join(lines) + "\n"
+    (tmp_path / "panel.inp").write_text(text)
+    source = np.array([[float(c) for c in ln.split(",")[1:4]] for ln in lines[3:3 + len(V)]])
+    run = cli("run", str(PRESET), "--mesh", "panel.inp", "--out", "res", "--no-render", "--samples", "200",
+              "--variants", "2", cwd=tmp_path)
+    assert run.returncode == 0, run.stdout + run.stderr
+    bundle, shapes = expected_shapes(tmp_path / "res")
+    assert np.array_equal(bundle.vertices, source)                    # float64, not Blender's float32
+    assert np.max(np.abs(source.astype(np.float32) - source)) > 1e-5  # what a float32 image would lose
+    out = cli("export", "res", "--format", "inp", cwd=tmp_path)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert (tmp_path / "res_inp" / "nominal.inp").read_bytes() == text.encode()
+    for q in (1, 2):
+        rows = (tmp_path / "res_inp" / f"variant_{q:04d}.inp").read_text().splitlines()[3:3 + len(V)]
+        got = np.array([[float(c) for c in ln.split(",")[1:4]] for ln in rows])
+        np.testing.assert_allclose(got, shapes[q], atol=1e-9, rtol=0)
+
+
 def _read_binary_stl(path):
     data = path.read_bytes()
     n = struct.unpack("<I", data[80:84])[0]
