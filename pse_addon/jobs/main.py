@@ -27,7 +27,7 @@ from ..scene import mesh as bridge_mesh
 from ..scene import saving
 from . import cae, importers, render, report, tools
 from .arguments import UsageError, parser
-from .output import EXIT_INTERNAL, EXIT_OK, EXIT_USAGE, OUTPUT, Bar, say
+from .output import EXIT_INTERNAL, EXIT_OK, EXIT_USAGE, OUTPUT, Bar, say, shown
 
 
 def main(argv) -> int:
@@ -144,13 +144,20 @@ def _report_extras(args, cfg, result, labels, tmp: Path) -> dict:
 
 def _say_result(args, out: Path, s: dict, notes, t0: float) -> None:
     """The run's last lines: the yield and radii, its notes, and what it wrote."""
-    y = s["yield"]
-    say(f"part-level yield {100 * y['value']:.2f}% (95% CI {100 * y['ci95'][0]:.2f}-{100 * y['ci95'][1]:.2f}%), "
-        f"radii {s['zones']['radius_mm']['min']:.3f}-{s['zones']['radius_mm']['max']:.3f} mm", result=True)
+    y, cal = s["yield"], s.get("calibration")
+    radii = f"radii {s['zones']['radius_mm']['min']:.3f}-{s['zones']['radius_mm']['max']:.3f} mm"
+    if cal and cal.get("check"):
+        # The calibration set's yield is the target by construction: the fresh set's is the one that tells.
+        c = cal["check"]
+        say(f"part-level yield {100 * c['yield']:.2f}% (95% CI {100 * c['ci95'][0]:.2f}-{100 * c['ci95'][1]:.2f}%) "
+            f"on a fresh sample set, calibrated to {cal['target_yield']:g}; {radii}", result=True)
+    else:
+        say(f"part-level yield {100 * y['value']:.2f}% (95% CI {100 * y['ci95'][0]:.2f}-{100 * y['ci95'][1]:.2f}%), "
+            f"{radii}", result=True)
     for m in notes:
         say(f"{'warning' if 'implausible' in m else 'note'}: {m}")
     files = [f"{p.name}{'/' if p.is_dir() else ''}" for p in sorted(out.iterdir()) if not p.name.startswith(".")]
-    say(f"wrote {args.out}/ in {time.perf_counter() - t0:.1f} s: {', '.join(files)}", result=True)
+    say(f"wrote {shown(out)}/ in {time.perf_counter() - t0:.1f} s: {', '.join(files)}", result=True)
 
 
 def _record_deck(args, part, scene, bundle, tmp: Path) -> None:
@@ -303,5 +310,5 @@ def _sweep(args, t0) -> int:
     for r in rows:
         say(f"  {r['label']:<18} g={r['g']:<4} radius mean {r['radius_mean_mm']:.3f} mm, variation RMS "
             f"{r['rms_variation_mm']:.4f} mm, reference fit RMS {r['reference_fit_rms_mm']:.4f} mm")
-    say(f"wrote {args.out}/sweep.json, sweep.png, sweep.html in {time.perf_counter() - t0:.1f} s")
+    say(f"wrote {shown(out)}/sweep.json, sweep.png, sweep.html in {time.perf_counter() - t0:.1f} s")
     return EXIT_OK

@@ -3,8 +3,10 @@ for scripts (warnings, errors and the result stay)."""
 
 from __future__ import annotations
 
+import os
 import sys
 import time
+from pathlib import Path
 
 EXIT_OK, EXIT_INTERNAL, EXIT_USAGE = 0, 1, 2
 
@@ -18,6 +20,16 @@ def say(text: str, result: bool = False) -> None:
     if OUTPUT["quiet"] and not result and not text.startswith(("warning", "note")):
         return
     print(text, flush=True)
+
+
+def shown(path) -> str:
+    """A folder the command line names: relative to the working folder where it lies inside it
+    (as a user types it), else absolute; one convention for every subcommand."""
+    target = Path(path).resolve()
+    try:
+        return os.fspath(target.relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return os.fspath(target)
 
 
 class Bar:

@@ -13,7 +13,7 @@ import numpy as np
 from ... import core
 from ..scene import mesh
 from . import importers
-from .output import EXIT_OK, Bar, say
+from .output import EXIT_OK, Bar, say, shown
 
 
 def read_points(spec, unit, scene):
@@ -70,7 +70,7 @@ def fit(args, t0) -> int:
         say(f"  nearest simulated variant: {result.nearest_variant + 1} ({result.nearest_variant_rms_mm:.4f} mm RMS)")
     for note in result.notes:
         say(f"note: {note}")
-    say(f"wrote {out}/fit.json, fit.npz in {time.perf_counter() - t0:.1f} s")
+    say(f"wrote {shown(out)}/fit.json, fit.npz in {time.perf_counter() - t0:.1f} s")
     return EXIT_OK
 
 
@@ -118,7 +118,7 @@ def operations(args, t0) -> int:
         f"({'to the tolerance limit' if args.to_limit else 'inside every zone'}; zones allow {a_zone:.3f} mm, "
         f"the tolerance {a_limit:.3f} mm); largest rho {rho.max():.3f}")
     say(f"note: {note}")
-    say(f"wrote {out}/operations.json, operations.npz in {time.perf_counter() - t0:.1f} s")
+    say(f"wrote {shown(out)}/operations.json, operations.npz in {time.perf_counter() - t0:.1f} s")
     return EXIT_OK
 
 
@@ -136,8 +136,8 @@ def export(args, t0) -> int:
     out, files = core.study.export.export_variants(study, args.format, args.variants,
                                              Path(args.out).resolve() if args.out else None,
                                              deck=args.deck, overwrite=args.overwrite, progress=bar)
-    shown = ", ".join(files[:3]) + (f", ... ({len(files)} files)" if len(files) > 3 else "")
-    say(f"wrote {out}/ in {time.perf_counter() - t0:.1f} s: {shown}", result=True)
+    listed = ", ".join(files[:3]) + (f", ... ({len(files)} files)" if len(files) > 3 else "")
+    say(f"wrote {shown(out)}/ in {time.perf_counter() - t0:.1f} s: {listed}", result=True)
     return EXIT_OK
 
 
@@ -226,6 +226,6 @@ def learn(args, t0) -> int:
         f"{100 * share:.1f} % of the learned distribution leaves the zones", result=True)
     if share > 0:
         say("warning: the measured process varies more than the design's zones allow (see learn.html)")
-    say(f"wrote {out}/learn.npz, learn.json, learn.html in {time.perf_counter() - t0:.1f} s; generate variants from "
+    say(f"wrote {shown(out)}/learn.npz, learn.json, learn.html in {time.perf_counter() - t0:.1f} s; generate variants from "
         f"it with [sampling] method = \"learned\", model = \"{out / 'learn.npz'}\"", result=True)
     return EXIT_OK

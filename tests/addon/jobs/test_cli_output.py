@@ -61,3 +61,23 @@ def test_reference_and_exaggeration_options(tmp_path):
     res = cli("--out", "x", "--no-render", "--reference", "cmm", cwd=tmp_path)
     assert res.returncode == 2 and "invalid choice: 'cmm'" in res.stderr
     assert not (tmp_path / "x").exists()
+
+
+def test_a_calibrated_run_prints_the_fresh_checks_yield_and_every_subcommand_names_folders_alike(tmp_path):
+    """The calibration set's yield equals the target by construction: the fresh set's is printed.
+    Every subcommand names what it wrote as the user would type it (relative to the working folder)."""
+    import json
+
+    from cli_runner import run_cli
+    preset = ROOT / "presets" / "statistical_six_sigma.toml"
+    out = run_cli("run", preset, "--samples", "2000", "--variants", "2", "--no-render", "--out", "cal", cwd=tmp_path)
+    assert out.returncode == 0, out.stdout + out.stderr
+    check = json.loads((tmp_path / "cal" / "summary.json").read_text())["calibration"]["check"]
+    line = next(ln for ln in out.stdout.splitlines() if ln.startswith("part-level yield"))
+    assert f"{100 * check['yield']:.2f}%" in line and "on a fresh sample set, calibrated to 0.9973" in line
+    assert "wrote cal/ in" in out.stdout
+    ex = run_cli("export", "cal", "--format", "csv", "--variants", "1", cwd=tmp_path)
+    assert ex.returncode == 0 and "wrote cal_csv/ in" in ex.stdout, ex.stdout + ex.stderr
+    elsewhere = tmp_path.parent / f"{tmp_path.name}_elsewhere"
+    ex = run_cli("export", "cal", "--format", "csv", "--variants", "1", "--out", elsewhere, cwd=tmp_path)
+    assert ex.returncode == 0 and f"wrote {elsewhere}/ in" in ex.stdout, ex.stdout + ex.stderr
