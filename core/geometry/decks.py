@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .mesh_files import unreadable_rows
+
 FORMATS = {".inp": "abaqus", ".bdf": "nastran", ".nas": "nastran"}
 
 
@@ -195,18 +197,10 @@ def replace_nodes(text: str, fmt: str, coordinates: dict) -> str:
     return "".join(out)
 
 
-#: The largest coordinate Blender stores (its meshes are float32).
-FLOAT32_MAX = float(np.finfo(np.float32).max)
-
-
 def check_coordinates(path, nodes, xyz) -> None:
     """Refuse node cards with NaN, infinite or float32-overflowing coordinates, naming the first by
     its ID and line in the deck (1-based)."""
-    with np.errstate(invalid="ignore"):
-        checks = ((~np.isfinite(xyz).all(axis=1), "NaN or infinite coordinates"),
-                  (np.abs(xyz).max(axis=1) > FLOAT32_MAX,
-                   f"coordinates beyond {FLOAT32_MAX:.3g}, more than Blender's float32 can hold"))
-    for bad, problem in checks:
+    for bad, problem in unreadable_rows(xyz):
         if len(bad) and bad.any():
             i, n = int(np.argmax(bad)), int(bad.sum())
             node = nodes[i]

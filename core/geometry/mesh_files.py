@@ -26,6 +26,15 @@ FLOAT32_MAX = float(np.finfo(np.float32).max)
 _FLOAT = r"[-+]?(?:nan|inf(?:inity)?|\d+\.?\d*(?:[eE][-+]?\d+)?|\.\d+(?:[eE][-+]?\d+)?)"
 
 
+def unreadable_rows(xyz):
+    """``(mask (N,), problem)`` for the rows of ``xyz`` (N, 3) Blender cannot hold: NaN or infinite
+    coordinates, then coordinates beyond float32 (which it would read as 0 or infinity)."""
+    with np.errstate(invalid="ignore"):
+        return ((~np.isfinite(xyz).all(axis=1), "NaN or infinite coordinates"),
+                (np.abs(xyz).max(axis=1) > FLOAT32_MAX,
+                 f"coordinates beyond {FLOAT32_MAX:.3g}, more than Blender's float32 can hold"))
+
+
 def check_finite(path) -> None:
     """Raise ``ValueError`` when a vertex of the mesh file has a NaN or infinite coordinate, or one
     beyond what Blender stores (float32: a larger number would be read as 0 or infinity)."""
@@ -35,9 +44,7 @@ def check_finite(path) -> None:
         return
     stl = path.suffix.lower() == ".stl"
     what, many = ("triangle corner", "triangle corners") if stl else ("vertex", "vertices")
-    for bad, problem in ((~np.isfinite(xyz).all(axis=1), "NaN or infinite coordinates"),
-                         (np.abs(xyz).max(axis=1) > FLOAT32_MAX,
-                          f"coordinates beyond {FLOAT32_MAX:.3g}, more than Blender's float32 can hold")):
+    for bad, problem in unreadable_rows(xyz):
         if bad.any():
             i, n = int(np.argmax(bad)), int(bad.sum())
             raise ValueError(f"{path.name}: {n} {many if n > 1 else what} {'have' if n > 1 else 'has'} {problem}; "

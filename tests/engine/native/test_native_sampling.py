@@ -111,7 +111,7 @@ def test_the_wrappers_refuse_arrays_the_kernels_would_misread():
     with pytest.raises(KernelArgumentError, match="tris: dtype int32"):
         area.area_normals(np.zeros((1, 3), dtype=np.int32), np.zeros((3, 3)), None, np.zeros((1, 3)),
                           np.zeros((3, 3)), None, -1.0, None)
-    with pytest.raises(KernelArgumentError, match="corner indices"):
-        native.orient_kernel().pairs(3, 3, np.array([0, 1, 3], dtype=np.int32), np.array([0, 3], dtype=np.int32),
-                                     None, np.empty(3, dtype=np.int64), np.zeros(4, dtype=np.int32),
+    with pytest.raises(KernelArgumentError, match=r"bucket: shape \(3,\)"):
+        native.orient_kernel().pairs(3, 3, np.array([0, 1, 2], dtype=np.int32), np.array([0, 3], dtype=np.int32),
+                                     None, np.empty(3, dtype=np.int64), np.zeros(3, dtype=np.int32),
                                      np.zeros(4, dtype=np.int64))
