@@ -2,12 +2,18 @@
 
 The part's own mesh becomes shell elements (S4 quads, S3 triangles) of one
 material and thickness. Each fixture point is one constrained degree of
-freedom at the part's nearest vertex, along x, y or z (CalculiX prescribes
-displacements on global degrees of freedom). One deck holds one ``*STEP`` per
-fixture DOF c, each constraining every fixture DOF (``*BOUNDARY, OP=NEW``) with
-the value 1 (along the DOF's direction) at c and 0 elsewhere, so one run gives
-all influence columns ``S_c`` (V, 3): the displacement field for a unit move of
-DOF c with the others held at nominal (linear static, small displacements).
+freedom ``m . u(p)`` at the part's nearest vertex, along any unit direction m
+(a clamp presses along the sheet's normal, which is rarely a global axis).
+CalculiX prescribes displacements on global degrees of freedom only, so a
+direction off the axes is an exact linear constraint, not a penalty spring:
+``*EQUATION`` ties ``m . u`` of the vertex to the x-DOF of an extra node
+(``m_a u_a + m_b u_b + m_c u_c - u_x(extra) = 0``, the vertex's DOF with the
+largest share eliminated) and that DOF is prescribed. A direction along an axis
+is a plain ``*BOUNDARY`` on the vertex. One deck holds one ``*STEP`` per fixture
+DOF c, each constraining every fixture DOF (``*BOUNDARY, OP=NEW``) with the
+value 1 (along the DOF's direction) at c and 0 elsewhere, so one run gives all
+influence columns ``S_c`` (V, 3): the displacement field for a unit move of DOF
+c with the others held at nominal (linear static, small displacements).
 
 The restrained displacement of a free-state variant u is then
 ``u_r = u - sum_c S_c (m_c . u(p_c))`` (ISO 10579, method of influence
@@ -65,34 +71,25 @@ def find_ccx(explicit=None) -> str:
 
 
 def resolve_fixture(specs, vertices, normals, groups, faces=None) -> list:
-    """Fixture DOFs: each spec's nearest vertex, axis (0, 1, 2) and sign, kind and snap distance.
+    """Fixture DOFs: each spec's nearest vertex and unit direction (any), kind and snap distance.
 
-    Raises ValueError for a direction not along x, y or z, two DOFs on the same
-    vertex and axis, or a fixture that leaves a rigid motion free (naming it) —
-    of the whole part, or, given ``faces``, of any separate piece of it (the
-    stiffness would be singular there)."""
+    Each DOF also gets ``dof`` (0, 1, 2), the vertex's global DOF its constraint
+    prescribes (``aligned``: along that axis) or eliminates (``*EQUATION``).
+
+    Raises ValueError for DOFs on one vertex along dependent directions, or a
+    fixture that leaves a rigid motion free (naming it) — of the whole part,
+    or, given ``faces``, of any separate piece of it (the stiffness would be
+    singular there)."""
     if not specs:
         raise ValueError("fixture.points: the restrained analysis needs fixture points (at least 6, 3-2-1)")
     located = resolve_points(specs, vertices, normals, groups, what="fixture point")
     X = np.asarray(vertices, dtype=float)
-    out, seen = [], set()
+    out = []
     for i, (spec, loc) in enumerate(zip(specs, located)):
-        m = loc["direction"]
-        axis = int(np.argmax(np.abs(m)))
-        if abs(abs(m[axis]) - 1.0) > 1e-3:
-            raise ValueError(f"fixture point '{spec.get('name', i)}': direction {np.round(m, 4).tolist()} is not along "
-                             "x, y or z; CalculiX prescribes displacements along the global axes")
-        sign = 1.0 if m[axis] > 0 else -1.0
-        vertex = loc["vertex"]
-        if (vertex, axis) in seen:
-            raise ValueError(f"fixture point '{spec.get('name', i)}': a second fixture DOF along {'xyz'[axis]} on "
-                             f"vertex {vertex}")
-        seen.add((vertex, axis))
-        direction = np.zeros(3)
-        direction[axis] = sign
         out.append({"name": spec.get("name") or f"F{i + 1}", "kind": spec.get("kind", "locator"),
-                    "point": X[vertex].copy(), "given_point": loc["point"], "vertex": vertex,
-                    "snap_mm": loc["snap_mm"], "direction": direction, "axis": axis, "sign": sign})
+                    "point": X[loc["vertex"]].copy(), "given_point": loc["point"], "vertex": loc["vertex"],
+                    "snap_mm": loc["snap_mm"], "direction": loc["direction"]})
+    assign_node_dofs(out)
     P = np.array([f["point"] for f in out])
     M = np.array([f["direction"] for f in out])
     free = free_rigid_motion(P, M)
@@ -101,6 +98,31 @@ def resolve_fixture(specs, vertices, normals, groups, faces=None) -> list:
     if faces is not None:
         _check_pieces(out, X, faces)
     return out
+
+
+def assign_node_dofs(fixture) -> None:
+    """Give each fixture DOF the global DOF of its vertex that its constraint acts on (``dof``, ``aligned``).
+
+    The DOFs of one vertex get distinct global DOFs, chosen to make the
+    eliminated coefficients as large as they can be (the best of the at most 6
+    assignments); their directions must be linearly independent."""
+    from itertools import permutations
+
+    by_vertex = {}
+    for f in fixture:
+        by_vertex.setdefault(f["vertex"], []).append(f)
+    for vertex, held in by_vertex.items():
+        M = np.array([f["direction"] for f in held])
+        if len(held) > 3 or np.linalg.matrix_rank(M, tol=1e-6) < len(held):
+            names = ", ".join(f"'{f['name']}'" for f in held)
+            raise ValueError(f"fixture points {names}: {len(held)} fixture DOFs on vertex {vertex} along "
+                             f"dependent directions {np.round(M, 4).tolist()}; a vertex holds at most 3, "
+                             "along independent directions")
+        best = max(permutations(range(3), len(held)), key=lambda axes: np.prod(np.abs(M[range(len(held)), axes])))
+        for f, axis in zip(held, best):
+            m = f["direction"]
+            f["dof"] = int(axis)
+            f["aligned"] = bool(np.all(np.abs(np.delete(m, axis)) <= 1e-12))
 
 
 def _check_pieces(fixture, X, faces) -> None:
@@ -182,15 +204,40 @@ def write_deck(path, vertices, faces, material: Material, fixture, cases) -> Pat
             eid += 1
     lines += ["*MATERIAL, NAME=PSE_MATERIAL", "*ELASTIC", f"{material.E:.9g}, {material.nu:.9g}",
               "*SHELL SECTION, ELSET=PART, MATERIAL=PSE_MATERIAL", f"{material.thickness:.9g}"]
-    for values in np.atleast_2d(cases):
-        lines += ["*STEP", "*STATIC", "*BOUNDARY, OP=NEW"]
-        for f, v in zip(fixture, values):
-            dof = f["axis"] + 1
-            lines.append(f"{f['vertex'] + 1}, {dof}, {dof}, {f['sign'] * v:.12g}")
-        lines += ["*NODE FILE, OUTPUT=2D", "U", "*END STEP"]
+    lines += _constraint_lines(X, fixture, np.atleast_2d(cases))
     path = Path(path)
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
     return path
+
+
+def _constraint_lines(X, fixture, cases) -> list:
+    """The extra nodes, ``*EQUATION`` s and steps that hold each fixture DOF at its value per case."""
+    extra = {}                                               # fixture index -> its extra node number
+    for c, f in enumerate(fixture):
+        if not f["aligned"]:
+            extra[c] = len(X) + 1 + len(extra)
+    lines = []
+    if extra:
+        lines.append("*NODE, NSET=PSE_FIXTURE_EXTRA")
+        for c, node in extra.items():                        # at its vertex: where the DOF is
+            x, y, z = X[fixture[c]["vertex"]]
+            lines.append(f"{node}, {x:.9g}, {y:.9g}, {z:.9g}")
+        lines.append("*EQUATION")
+        for c, node in extra.items():
+            f = fixture[c]
+            axes = [f["dof"]] + [a for a in range(3) if a != f["dof"]]
+            terms = [f"{f['vertex'] + 1}, {a + 1}, {float(f['direction'][a])!r}" for a in axes if f["direction"][a] != 0.0]
+            lines += [str(len(terms) + 1), ", ".join(terms + [f"{node}, 1, -1"])]
+    for values in cases:
+        lines += ["*STEP", "*STATIC", "*BOUNDARY, OP=NEW"]
+        for c, (f, v) in enumerate(zip(fixture, values)):
+            if c in extra:
+                lines += [f"{extra[c]}, 1, 1, {v:.12g}", f"{extra[c]}, 2, 3, 0"]
+            else:
+                dof = f["dof"] + 1
+                lines.append(f"{f['vertex'] + 1}, {dof}, {dof}, {np.sign(f['direction'][f['dof']]) * v:.12g}")
+        lines += ["*NODE FILE, OUTPUT=2D", "U", "*END STEP"]
+    return lines
 
 
 def read_frd(path, n_nodes: int) -> np.ndarray:

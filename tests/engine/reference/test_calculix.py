@@ -102,11 +102,69 @@ def test_a_fixture_that_leaves_a_rigid_motion_free_is_refused(ccx):
     no_x = [p for p in points if p["direction"] != "x"]
     with pytest.raises(ValueError, match=r"leaves a rigid motion free: translation along \[1, 0, 0\]"):
         cx.resolve_fixture(no_x, part.vertices, N, part.groups)
-    with pytest.raises(ValueError, match="is not along x, y or z"):
-        cx.resolve_fixture(points[:5] + [{"point": [0.0, 40.0, 0.0], "direction": [1.0, 1.0, 0.0]}],
+    c1 = points[5]["point"]
+    with pytest.raises(ValueError, match=r"fixture points 'C1', 'C2', 'C3': 3 fixture DOFs on vertex \d+ along "
+                                         "dependent directions"):
+        cx.resolve_fixture(points + [{"name": "C2", "point": c1, "direction": [1.0, 1.0, 0.0]},
+                                     {"name": "C3", "point": c1, "direction": [0.0, 1.0, 0.0]}],
                            part.vertices, N, part.groups)
     with pytest.raises(ValueError, match="needs \\[fixture\\] points"):
         StudyConfig.from_dict({"reference": {"mode": "restrained"}, "fixture": {"points": points[:4]}})
+
+
+def rotation(angles):
+    """A rotation (3, 3) about x, then y, then z by ``angles`` (radians)."""
+    out = np.eye(3)
+    for axis, a in enumerate(angles):
+        c, s = np.cos(a), np.sin(a)
+        i, j = [k for k in range(3) if k != axis]
+        r = np.eye(3)
+        r[i, i] = r[j, j] = c
+        r[i, j], r[j, i] = -s, s
+        out = r @ out
+    return out
+
+
+def test_a_rotated_part_in_its_rotated_fixture_gives_the_rotated_influence_fields(ccx):
+    part = hinge_plate(spacing=6.0)
+    import tomllib
+    points = tomllib.loads(PRESET.read_text())["fixture"]["points"]
+    N = vertex_normals(part.vertices, part.faces)
+    fixture = cx.resolve_fixture(points, part.vertices, N, part.groups, part.faces)
+    assert all(f["aligned"] for f in fixture)                     # the preset's are along the axes
+    S, _ = cx.influence_coefficients(part.vertices, part.faces, cx.Material(1.2), fixture, ccx=ccx)
+    R = rotation([0.3, -0.7, 1.1])
+    V = part.vertices @ R.T
+    turned = [{"name": p["name"], "point": (R @ part.vertices[f["vertex"]]).tolist(),
+               "direction": (R @ f["direction"]).tolist(), "kind": p["kind"]} for p, f in zip(points, fixture)]
+    fixture_r = cx.resolve_fixture(turned, V, vertex_normals(V, part.faces), {}, part.faces)
+    assert not any(f["aligned"] for f in fixture_r)                # every one is an *EQUATION now
+    assert [f["vertex"] for f in fixture_r] == [f["vertex"] for f in fixture]
+    S_r, _ = cx.influence_coefficients(V, part.faces, cx.Material(1.2), fixture_r, ccx=ccx)
+    assert np.abs(S_r - S @ R.T).max() <= 1e-3 * np.abs(S).max()
+    # each DOF holds m . u at its vertex to the value prescribed, 1 in its own case and 0 in the others
+    held = np.array([[f["direction"] @ S_r[c, f["vertex"]] for f in fixture_r] for c in range(len(fixture_r))])
+    np.testing.assert_allclose(held, np.eye(len(fixture_r)), atol=2e-5)
+
+
+def test_clamps_along_the_normal_of_a_bent_sheet_hold_it_there(ccx):
+    V0, F = strip(nx=20, ny=4)
+    bend = V0[:, 0] > 50.0                                         # a 30 degree bend at x = 50
+    V = V0.copy()
+    V[bend, 0] = 50.0 + (V0[bend, 0] - 50.0) * np.cos(np.pi / 6)
+    V[bend, 2] = (V0[bend, 0] - 50.0) * np.sin(np.pi / 6)
+    N = vertex_normals(V, F)
+    base = [{"point": V[i].tolist(), "direction": d} for i in (0, 1, 4) for d in "xyz"]
+    clamps = [{"point": V[i].tolist(), "kind": "clamp"} for i in np.flatnonzero(V0[:, 0] == 100.0)]
+    fixture = cx.resolve_fixture(base + clamps, V, N, {}, F)
+    m = np.array([f["direction"] for f in fixture[len(base):]])
+    np.testing.assert_allclose(m, N[[f["vertex"] for f in fixture[len(base):]]])      # the default: the normal
+    assert np.abs(m @ [0.0, 0.0, 1.0]).max() < 0.9                                      # none along an axis
+    S, _ = cx.influence_coefficients(V, F, cx.Material(1.0), fixture, ccx=ccx)
+    tip = S[len(base):].sum(axis=0)                      # every clamp moved 1 mm along its normal
+    for f in fixture[len(base):]:
+        assert f["direction"] @ tip[f["vertex"]] == pytest.approx(1.0, abs=2e-5)
+    assert np.abs(tip[np.flatnonzero(V0[:, 0] == 100.0)] @ [0.0, 1.0, 0.0]).max() < 1e-3  # not pushed sideways
 
 
 def test_missing_or_failing_calculix_is_a_clear_error(monkeypatch, tmp_path):
