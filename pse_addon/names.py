@@ -24,6 +24,7 @@ FIT_KEYS = "fit"                         # its role in the record of scene/made.
 FIT_RESIDUAL = "PSE_fit_residual"        # per-vertex residual of the fit, mm
 FIT_COLOR = "PSE_fit_color"              # colour: |residual| / its maximum
 RESULTS = "pse_results"                  # ID property holding the stored study
+FIXTURE_FIELDS = "pse_fixture_fields"    # a restrained study's influence fields S (N V 3,) float32, beside it
 CONFIG = "pse_config"                    # ID property: the whole study configuration (JSON)
 LEGEND = "pse_legend"                    # ID property: what the render legends say (JSON)
 STASH = "pse_stash"                      # ID property: scene settings a study changed, restored by Clear

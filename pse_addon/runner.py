@@ -93,7 +93,7 @@ def apply_zones(part, geo, computed):
     bridge_zones.write_zones(part, env.control_points(), zones.radii, zones.frozen, geo.mm_per_unit)
     notes = []
     _influence_groups(part, prep.W, env.counts, notes)
-    store.save_zones(part, zones, env, geo.mm_per_unit)
+    store.save_zones(part, zones, env, geo.mm_per_unit, prep.reference)
     s = part.pse
     r = zones.radii[~zones.frozen]
     s.radius_min, s.radius_mean, s.radius_max = float(r.min()), float(r.mean()), float(r.max())
@@ -302,11 +302,19 @@ def safe_normals(geo) -> np.ndarray:
     return np.where(np.linalg.norm(N, axis=1)[:, None] == 0, [0.0, 0.0, 1.0], N)
 
 
-def study_reference(cfg, env, W, geo, normals):
-    """The deviation reference of the part's study, built from the scene. A restrained study gives
-    the free state's (nominal): its restrained state would need CalculiX at every call."""
+def study_reference(cfg, env, W, geo, normals, stored=None):
+    """The deviation reference of the part's study, built from the scene; a restrained study's from
+    the fixture and influence fields ``stored`` with its zones (:func:`store.load_results`), with no
+    CalculiX run.
+
+    Raises ValueError for a restrained study whose fields are not stored (or are of another mesh)."""
     if cfg.reference.mode == "restrained":
-        return core.reference.datums.nominal()
+        fixture = (stored or {}).get("fixture")
+        S = (stored or {}).get("fixture_sensitivity")
+        if not fixture or S is None or S.shape[1] != len(geo.vertices):
+            raise ValueError("this restrained study's fixture influence fields are not in the file (or the mesh "
+                             "has changed since): compute the zones again")
+        return core.reference.datums.restrained(env, fixture, S, normals)
     limits = core.study.preparation.resolve_limits(cfg, len(geo.vertices), geo.groups or {})
     return core.study.preparation.make_reference(cfg, env, W, geo.vertices, normals, limits.required, geo.groups or {},
                                      geo.faces)
@@ -363,7 +371,7 @@ def clear_results(part, scenes=None) -> None:
     bridge_lattice.remove_lattice(part)
     if (obj := legend.find_legend()) is not None and obj.get(names.PART) == part.name:
         legend.remove_legend()
-    for key in (names.RESULTS, names.LEGEND):
+    for key in (names.RESULTS, names.LEGEND, names.FIXTURE_FIELDS):
         if key in part:
             del part[key]
     s = part.pse

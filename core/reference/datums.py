@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["Reference", "MODES", "nominal", "best_fit", "locators", "restrained", "rigid_rows",
+__all__ = ["Reference", "MODES", "nominal", "best_fit", "locators", "restrained", "on_envelope", "rigid_rows",
            "resolve_points", "describe_motion"]
 
 MODES = ("nominal", "best_fit", "locators", "restrained")
@@ -300,6 +300,22 @@ def restrained(envelope, fixture, sensitivity, normals, notes=None) -> Reference
     S = np.asarray(sensitivity, dtype=float)
     basis = np.einsum("vc,nvc->vn", np.asarray(normals, dtype=float), S)
     return Reference("restrained", theta, [], list(notes or []), S, basis, list(fixture))
+
+
+def on_envelope(reference: Reference, envelope, W, normals, points, required) -> Reference:
+    """The same reference for another envelope of the same part (a resolution sweep).
+
+    The datums (locators, the fixture and its influence fields ``S``) belong to the
+    part, not to the envelope: only ``theta``, which goes through the control
+    points, is rebuilt, with no second CalculiX run. ``W`` (V, g) are the new
+    envelope's weights of ``points`` (V, 3); ``required`` (V,) bool."""
+    if reference.mode == "restrained":
+        return restrained(envelope, reference.fixture, reference.sensitivity, normals, reference.notes)
+    if reference.mode == "locators":
+        return locators(envelope, reference.locators)
+    if reference.mode == "best_fit":
+        return best_fit(W, normals, points, required)
+    return nominal()
 
 
 def describe_motion(v) -> str:

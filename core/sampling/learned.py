@@ -163,9 +163,15 @@ def outside_zones_share(sampler, radii, q: int = 20000) -> float:
     return float(np.mean(np.any(np.linalg.norm(D, axis=2) > np.asarray(radii)[None, :] * (1 + 1e-9), axis=1)))
 
 
-def mode_deviation(W, normals, mode, variance, sigmas: float = 3.0) -> np.ndarray:
+def mode_deviation(W, normals, mode, variance, sigmas: float = 3.0, reference=None, points=None) -> np.ndarray:
     """The deviation along the normal (V,) mm of a shape mode at ``sigmas`` standard deviations
-    (``variance``: the mode's shape variance, mm^2 per vertex)."""
+    (``variance``: the mode's shape variance, mm^2 per vertex).
+
+    ``reference`` (with the vertices ``points`` (V, 3)): measured as the study measures
+    (restrained in its fixture, located, best fit); default the free deviation."""
     field = np.asarray(W @ mode)
     rms = float(np.sqrt(np.mean(np.sum(field ** 2, axis=1)))) or 1.0
-    return sigmas * np.sqrt(max(float(variance), 0.0)) * np.einsum("vc,vc->v", normals, field) / rms
+    scale = sigmas * np.sqrt(max(float(variance), 0.0)) / rms
+    if reference is not None and not reference.is_nominal:
+        return reference.deviations(W, normals, points, scale * np.asarray(mode)[None])[:, 0]
+    return scale * np.einsum("vc,vc->v", normals, field)

@@ -68,6 +68,37 @@ class StudyBundle:
                    for f, p, m in zip(info.get("fixture") or [], a["fixture_points"], a["fixture_directions"])]
         return ref.restrained(self.envelope, fixture, a["fixture_sensitivity"], self.normals, info.get("notes"))
 
+    def measure_shape(self, displacements, W=None, reference=None) -> dict:
+        """A shape of the part (control moves ``displacements`` (g, 3), mm) measured as the study measures.
+
+        Returns ``reference`` (mode), ``deviation`` (V,) mm, ``largest_mm`` (the largest
+        |deviation| over the required vertices), ``rho`` (the largest deviation / limit) and
+        ``conforms``; a restrained study adds the free state's ``free_deviation``,
+        ``free_largest_mm`` and ``free_rho``. ``W``: the envelope's weights of the
+        vertices, ``reference``: :meth:`reference`, if the caller has them."""
+        from ..zones.tolerance import deviations as free_deviations
+
+        W = self.envelope.weights(self.vertices, outside="clamp") if W is None else W
+        ref = self.reference(W) if reference is None else reference
+        D = np.asarray(displacements, dtype=float)[None]
+        out = {"reference": ref.mode}
+        d = ref.deviations(W, self.normals, self.vertices, D)[:, 0]
+        out.update(self._judged(d, ""))
+        if ref.mode == "restrained":
+            out.update(self._judged(free_deviations(W, self.normals, D)[:, 0], "free_"))
+        return out
+
+    def _judged(self, d, prefix) -> dict:
+        """Largest |d| and d / limit over the required vertices."""
+        req = self.required.astype(bool)
+        ratio = np.where(d >= 0, d / np.where(req, self.tol_upper, 1.0), d / np.where(req, self.tol_lower, -1.0))
+        rho = float(np.max(ratio[req])) if req.any() else 0.0
+        out = {f"{prefix}deviation": d, f"{prefix}largest_mm": float(np.max(np.abs(d[req]))) if req.any() else 0.0,
+               f"{prefix}rho": rho}
+        if not prefix:
+            out["conforms"] = bool(rho <= 1.0 + 1e-12)
+        return out
+
     def radii_rows(self) -> list:
         """Rows ``i, j, k, x, y, z, radius_mm, frozen`` (the paper's Table II)."""
         counts = tuple(int(c) for c in self.arrays["counts"])

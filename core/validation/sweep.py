@@ -5,7 +5,9 @@ can represent a given deformation.
 For each envelope in the sweep (Bezier with 2..6 control points per axis, and
 quadratic B-splines): radius statistics, the RMS variation amplitude of its
 sampled variants (normal deviation over vertices and samples), and the residual
-RMS of its best (unconstrained) fit to a reference deformation — a smooth
+RMS of its best (unconstrained) fit to a reference deformation (the zones and
+the variation measured as the study measures its deviations: restrained, located
+or best fit) — a smooth
 field independent of every envelope, so that finer envelopes can show their
 better representation.
 """
@@ -18,10 +20,10 @@ import warnings
 import numpy as np
 
 from ..envelope.volume import Envelope
+from ..reference.datums import nominal, on_envelope
 from ..runtime.budget import variant_chunks
 from ..sampling.sampler import Sampler
 from ..zones.radii import solve_radii
-from ..zones.tolerance import deviations
 from .fitting import fit_measured
 
 __all__ = ["default_envelopes", "study_envelopes", "around_study", "reference_deformation", "resolution_sweep"]
@@ -91,7 +93,7 @@ def reference_deformation(points, amplitude=0.5) -> np.ndarray:
 
 def resolution_sweep(points, normals, tolerance, envelopes=None, mode="worst_case", eta=3.0,
                      max_radius=10.0, padding=0.02, samples=300, seed=0, reference=None, progress=None,
-                     frame="aabb"):
+                     frame="aabb", datum=None):
     """Run the sweep. Returns a list of dict rows (see the module docstring).
 
     Parameters
@@ -102,10 +104,17 @@ def resolution_sweep(points, normals, tolerance, envelopes=None, mode="worst_cas
         Envelope specs (see :func:`default_envelopes`, :func:`study_envelopes`).
     reference : ndarray (V, 3), optional
         Reference displacement field, mm (default :func:`reference_deformation`).
+    datum : Reference, optional
+        How the study measures deviations (default nominal): every envelope's zones
+        and variation are measured the same way (a restrained study's fixture, its
+        locators, its best fit), rebuilt for that envelope
+        (:func:`core.reference.datums.on_envelope`).
     """
     X = np.asarray(points, dtype=float)
     N = np.asarray(normals, dtype=float)
     ref = reference_deformation(X) if reference is None else np.asarray(reference, dtype=float)
+    datum = nominal() if datum is None else datum
+    required = getattr(tolerance, "required", np.ones(len(X), dtype=bool))
     rows = []
     envelopes = envelopes or default_envelopes()
     for i, spec in enumerate(envelopes):
@@ -116,17 +125,19 @@ def resolution_sweep(points, normals, tolerance, envelopes=None, mode="worst_cas
         env = Envelope.around(X, counts=counts, basis=basis, degree=degree, knots=spec.get("knots"),
                               weights=spec.get("weights"), frame=frame, padding=padding)
         W = env.weights(X)
+        measured_as = on_envelope(datum, env, W, N, X, required)
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            zones = solve_radii(env, X, N, tolerance, mode=mode, eta=eta, max_radius=max_radius, weights=W)
+            zones = solve_radii(env, X, N, tolerance, mode=mode, eta=eta, max_radius=max_radius, weights=W,
+                                reference=measured_as)
         D = Sampler(zones.radii, eta=eta, truncate=(mode == "worst_case"), seed=seed).draw(samples)
-        squares = sum(float(np.sum(deviations(W, N, D[sl]) ** 2))        # (V, k) at a time, never (V, samples)
+        squares = sum(float(np.sum(measured_as.deviations(W, N, X, D[sl]) ** 2))   # (V, k) at a time
                       for sl in variant_chunks(len(X), len(D)))
         fit = fit_measured(env, X, N, X + ref, np.full(env.g, 1e9), W, correspondence="vertices")
         r = zones.radii[~zones.frozen]
         rows.append({"label": label, "role": spec.get("role", "sweep"), "counts": list(counts), "basis": basis,
                      "degree": list(env.degrees),
-                     "g": env.g, "radius_min_mm": float(r.min()), "radius_mean_mm": float(r.mean()),
+                     "g": env.g, "reference": measured_as.mode, "radius_min_mm": float(r.min()), "radius_mean_mm": float(r.mean()),
                      "radius_max_mm": float(r.max()),
                      "rms_variation_mm": float(np.sqrt(squares / max(1, len(X) * len(D)))),
                      "reference_fit_rms_mm": fit.free_rms_mm,

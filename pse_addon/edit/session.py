@@ -85,7 +85,7 @@ def begin(context, part) -> Session:
     W = live.column_weights(env, V)
     N = runner.safe_normals(geo)
     limits = core.study.preparation.resolve_limits(cfg, len(V), geo.groups or {})
-    reference = runner.study_reference(cfg, env, W, geo, N)       # a restrained study: the free shape
+    reference = runner.study_reference(cfg, env, W, geo, N, results)
     # Scene writes from here on.
     saved = _remember(part)
     variants.ensure_basis(part)

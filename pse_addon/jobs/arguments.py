@@ -148,3 +148,5 @@ def _sweep(sub) -> None:
     sw.add_argument("--overwrite", action="store_true", help="replace an earlier sweep in --out")
     sw.add_argument("--allow-large", action="store_true",
                     help="run a sweep above the size limits (the estimate of its largest envelope)")
+    sw.add_argument("--ccx", help="CalculiX executable for a restrained preset (default: PSE_CCX, then ccx on the "
+                                  "PATH)")

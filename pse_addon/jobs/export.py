@@ -50,7 +50,8 @@ def export_part(context, part, folder, fmt: str, variants=None, overwrite: bool 
     W = env.weights(V, outside="clamp")
     N = runner.safe_normals(geo)
     deck = deck_spec(part, context.scene, fmt, len(V)) if fmt in core.study.export.DECK_FORMATS else None
-    reference = runner.study_reference(config_store.config_of(part), env, W, geo, N) if fmt == "csv" else None
+    reference = runner.study_reference(config_store.config_of(part), env, W, geo, N, res) \
+        if fmt == "csv" else None
     out = Path(folder) / f"{part.name}_{fmt}"
     with core.study.folders.staging_folder(out, kind="export", overwrite=overwrite) as tmp:
         files = core.study.export.write_variant_files(tmp, fmt, V, geo.faces, N, W, res["displacements"], chosen,

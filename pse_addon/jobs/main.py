@@ -137,7 +137,7 @@ def _report_extras(args, cfg, result, labels, tmp: Path) -> dict:
     extras = {"labels": labels}
     if args.sweep:
         say("  resolution sweep")
-        extras["sweep"] = _sweep_rows(cfg, result.vertices, result.normals, result.limits)
+        extras["sweep"] = _sweep_rows(cfg, result.vertices, result.normals, result.limits, datum=result.reference)
         extras["sweep_plot"] = report.sweep_plot(extras["sweep"], tmp / "sweep.png")
     return extras
 
@@ -276,14 +276,15 @@ def _pattern_labels(result, count=12):
     return ops.label_variants(W, result.normals, pats, D)
 
 
-def _sweep_rows(cfg, vertices, normals, limits, max_count=6, samples=300):
-    """The study's own envelope and its six neighbours first, then the default sweep."""
+def _sweep_rows(cfg, vertices, normals, limits, max_count=6, samples=300, datum=None):
+    """The study's own envelope and its six neighbours first, then the default sweep, each measured as
+    the study measures (``datum``: its deviation reference)."""
     z = cfg.zones
     return core.validation.sweep.resolution_sweep(vertices, normals, limits,
                                        envelopes=core.validation.sweep.around_study(cfg.envelope, max_count),
                                        mode=z.mode, eta=z.eta, max_radius=z.max_radius or None,
                                        padding=cfg.envelope.padding, samples=samples, seed=cfg.sampling.seed,
-                                       frame=cfg.envelope.frame)
+                                       frame=cfg.envelope.frame, datum=datum)
 
 
 def _sweep(args, t0) -> int:
@@ -300,9 +301,14 @@ def _sweep(args, t0) -> int:
     if over and not args.allow_large:
         raise ValueError(f"this sweep is too large to run by default ({', '.join(over)}): {estimate.describe()} "
                          "for its largest envelope; give a smaller --max-count, or allow large jobs (--allow-large)")
-    prep = core.study.preparation.prepare_study(cfg, geo.vertices, geo.faces, geo.groups)
-    say(f"PSE Variation: resolution sweep on '{part.name}' ({len(geo.vertices)} vertices)")
-    rows = _sweep_rows(cfg, prep.vertices, prep.normals_safe, prep.limits, args.max_count, args.samples)
+    if cfg.reference.mode == "restrained":
+        say("  fixture influence coefficients (CalculiX), once for every envelope")
+    prep = core.study.preparation.prepare_study(cfg, geo.vertices, geo.faces, geo.groups,
+                                                compliant={"ccx": args.ccx})
+    say(f"PSE Variation: resolution sweep on '{part.name}' ({len(geo.vertices)} vertices), deviations "
+        f"{prep.reference.describe()}")
+    rows = _sweep_rows(cfg, prep.vertices, prep.normals_safe, prep.limits, args.max_count, args.samples,
+                       datum=prep.reference)
     with core.study.folders.staging_folder(out, kind="sweep", overwrite=args.overwrite, inputs=inputs) as tmp:
         (tmp / "sweep.json").write_text(json.dumps(rows, indent=2) + "\n", encoding="utf-8")
         plot = report.sweep_plot(rows, tmp / "sweep.png")

@@ -239,6 +239,10 @@ def _sweep_section(rows, plot_path) -> str:
              "variants, and how closely it can reproduce a smooth reference deformation (unconstrained fit).</p>"]
     parts.append("<p>First the study's own envelope (★), then its neighbours with one control point more and "
                  "one less along each axis, then the default sweep.</p>")
+    measured = {r.get("reference", "nominal") for r in rows}
+    if measured != {"nominal"}:
+        parts.append(f"<p>Zones and variation measured as the study measures its deviations: "
+                     f"{html.escape(', '.join(sorted(measured)))} (the datums rebuilt for each envelope).</p>")
     parts.append(html_table(["envelope", "g", "radius min / mean / max (mm)", "variation RMS (mm)",
                          "reference fit RMS (mm)"], [
         (("<b>★ " if r.get("role") == "study" else "") + html.escape(r["label"])

@@ -30,6 +30,12 @@ def mode_figure(vertices, deviation_mm, title) -> str | None:
     return figure_png(fig)
 
 
+def measured_mode(info) -> str:
+    """How the mode's deviation is measured, as a word before "deviation"."""
+    return {"restrained": "restrained", "locators": "located", "best_fit": "best-fit"}.get(
+        info.get("reference", "nominal"), "free")
+
+
 def write_learn_report(path: Path, model, mode_fields, parts: list, info: dict) -> Path:
     """Write learn.html. ``mode_fields``: per mode the deviation (V,) at +3 sigma; ``parts``: rows of
     the fits (name, verdict, residual, coverage)."""
@@ -46,13 +52,17 @@ def write_learn_report(path: Path, model, mode_fields, parts: list, info: dict) 
         img = mode_figure(info["vertices"], field, f"mode {i + 1}: {100 * share:.1f} % of the variance, "
                                                    "shown at +3 sigma")
         out.append(f"<h3>Mode {i + 1} — {100 * share:.1f} % of the shape variance (sigma {np.sqrt(var):.4f} mm "
-                   f"RMS over the part; deviation up to {np.max(np.abs(field)):.3f} mm at 3 sigma)</h3>")
+                   f"RMS over the part; {measured_mode(info)} deviation up to {np.max(np.abs(field)):.3f} mm at 3 sigma)</h3>")
         if img:
             out.append(f'<img src="data:image/png;base64,{img}" alt="mode {i + 1}">')
     out.append("<h2>Parts</h2>")
-    out.append(html_table(["file", "verdict", "residual RMS (mm)", "coverage"],
+    measured = {"restrained": "restrained in its fixture", "locators": "on its locators",
+                "best_fit": "best fitted"}.get(info.get("reference", "nominal"), "nominal")
+    out.append(f"<p>Deviations measured as the study measures them: {measured}.</p>")
+    out.append(html_table(["file", "verdict", "residual RMS (mm)", "coverage", "largest deviation (mm)", "rho"],
                       [(html.escape(p["file"]), html.escape(p["verdict"]), f"{p['residual_rms_mm']:.4f}",
-                        f"{100 * p['coverage']:.0f} %") for p in parts]))
+                        f"{100 * p['coverage']:.0f} %", f"{p.get('largest_mm', float('nan')):.4f}",
+                        f"{p.get('rho', float('nan')):.3f}") for p in parts]))
     if plt is None:
         out.append("<p><em>matplotlib is not available: the mode plots are left out.</em></p>")
     path.write_text(f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>PSE Variation: learned modes</title>"

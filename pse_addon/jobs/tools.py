@@ -45,18 +45,24 @@ def fit(args, t0) -> int:
         f"({'corresponding vertices' if correspondence == 'vertices' else 'point to surface'}"
         f"{', registered' if args.register else ''})")
     limit = core.validation.fitting.tolerance_scale(bundle.tol_lower, bundle.tol_upper, bundle.required)
-    result = core.validation.fitting.fit_measured(bundle.envelope, bundle.vertices, bundle.normals, measured, bundle.radii,
-                                       variants=bundle.displacements, noise_mm=args.noise, faces=bundle.faces,
-                                       correspondence=correspondence, register=args.register, limit_mm=limit)
+    W = bundle.envelope.weights(bundle.vertices)
+    result = core.validation.fitting.fit_measured(bundle.envelope, bundle.vertices, bundle.normals, measured,
+                                                  bundle.radii, weights=W, variants=bundle.displacements,
+                                                  noise_mm=args.noise, faces=bundle.faces,
+                                                  correspondence=correspondence, register=args.register,
+                                                  limit_mm=limit)
+    shape = bundle.measure_shape(result.free_displacements, W)      # the measured part, as the study measures
     with core.study.folders.staging_folder(out, kind="fit", overwrite=args.overwrite, inputs=inputs) as tmp:
-        info = result.to_json()
+        info = dict(result.to_json(), **_shape_summary(shape))
         if result.nearest_variant is not None:
             info["nearest_variant_key"] = f"PSE_{result.nearest_variant + 1:04d}"   # frame = index + 1
         info["study"] = str(study)
         (tmp / "fit.json").write_text(json.dumps(info, indent=2) + "\n", encoding="utf-8")
         np.savez_compressed(tmp / "fit.npz", displacements=result.displacements, residual=result.residual,
-                            free_displacements=result.free_displacements)
+                            free_displacements=result.free_displacements, deviation=shape["deviation"],
+                            **({"free_deviation": shape["free_deviation"]} if "free_deviation" in shape else {}))
     say(f"{result.verdict}: {result.reason}", result=True)
+    say(f"  {_shape_line(shape)}")
     if result.mode == "scan":
         say(f"  coverage {100 * result.coverage:.0f} % of the part, {result.matched_points} of {len(measured)} "
             "scan points on its surface")
@@ -72,6 +78,21 @@ def fit(args, t0) -> int:
         say(f"note: {note}")
     say(f"wrote {shown(out)}/fit.json, fit.npz in {time.perf_counter() - t0:.1f} s")
     return EXIT_OK
+
+
+def _shape_summary(shape) -> dict:
+    """What fit.json and learn.json record of a measured shape (no per-vertex arrays)."""
+    return {k: v for k, v in shape.items() if not k.endswith("deviation")}
+
+
+def _shape_line(shape) -> str:
+    """The measured shape as the study measures it, in one line."""
+    how = {"restrained": "restrained in its fixture", "locators": "on its locators", "best_fit": "best fitted"}
+    line = (f"measured {how.get(shape['reference'], 'nominal')}: largest deviation {shape['largest_mm']:.4f} mm, "
+            f"rho {shape['rho']:.3f} ({'conforms' if shape['conforms'] else 'does not conform'})")
+    if "free_rho" in shape:
+        line += f"; free state {shape['free_largest_mm']:.4f} mm, rho {shape['free_rho']:.3f}"
+    return line
 
 
 def operations(args, t0) -> int:
@@ -170,6 +191,30 @@ def _fit_one(args, bundle, W, limit, path: Path):
         raise ValueError(f"{path.name}: {exc}") from None
 
 
+def _fit_all(args, bundle, W, ref, files):
+    """Fit every file of a batch: the fitted control moves of the parts kept (list of (g, 3)) and a row
+    per part read (its verdict, residual, coverage and deviation as the study measures it)."""
+    limit = core.validation.fitting.tolerance_scale(bundle.tol_lower, bundle.tol_upper, bundle.required)
+    bar = Bar("fits", len(files))
+    bar(0)
+    fits, rows = [], []
+    for n, path in enumerate(files):
+        fit = _fit_one(args, bundle, W, limit, path)
+        bar(n + 1)
+        if isinstance(fit, str):                     # a file of the folder that is no measured part
+            say(f"warning: {path.name} left out (it could not be read as a measured part: {fit})")
+            continue
+        if fit.verdict in ("not this part", "insufficient coverage"):
+            say(f"warning: {path.name} left out ({fit.verdict}: {fit.reason})")
+        else:
+            fits.append(fit.free_displacements)
+        shape = bundle.measure_shape(fit.free_displacements, W, ref)
+        rows.append({"file": path.name, "verdict": fit.verdict, "residual_rms_mm": fit.free_rms_mm,
+                     "coverage": fit.coverage, "mode": fit.mode, "registration": fit.registration,
+                     **_shape_summary(shape)})
+    return fits, rows
+
+
 def learn(args, t0) -> int:
     """``learn STUDY --measured DIR``: fit every measured part, learn the mean, covariance and modes."""
     from . import report_learn
@@ -191,30 +236,18 @@ def learn(args, t0) -> int:
     say(f"PSE Variation: learning from {len(files)} measured parts in {args.measured}")
     if skipped:
         say(f"note: not measured parts, left out: {', '.join(skipped[:5])}{' ...' if len(skipped) > 5 else ''}")
-    limit = core.validation.fitting.tolerance_scale(bundle.tol_lower, bundle.tol_upper, bundle.required)
     W = bundle.envelope.weights(bundle.vertices)
-    bar = Bar("fits", len(files))
-    bar(0)
-    fits, rows = [], []
-    for n, path in enumerate(files):
-        fit = _fit_one(args, bundle, W, limit, path)
-        bar(n + 1)
-        if isinstance(fit, str):                     # a file of the folder that is no measured part
-            say(f"warning: {path.name} left out (it could not be read as a measured part: {fit})")
-            continue
-        if fit.verdict in ("not this part", "insufficient coverage"):
-            say(f"warning: {path.name} left out ({fit.verdict}: {fit.reason})")
-        else:
-            fits.append(fit.free_displacements)
-        rows.append({"file": path.name, "verdict": fit.verdict, "residual_rms_mm": fit.free_rms_mm,
-                     "coverage": fit.coverage, "mode": fit.mode, "registration": fit.registration})
+    ref = bundle.reference(W)                       # each part and mode measured as the study measures
+    fits, rows = _fit_all(args, bundle, W, ref, files)
     if len(fits) < 2:
         raise ValueError(f"only {len(fits)} of the {len(files)} files in {folder} are measured parts of this study "
                          "(see the warnings above); learning needs at least 2")
     model = core.sampling.learned.learn(np.array(fits), weights=W)        # the modes of the part's shape
     share = core.sampling.learned.outside_zones_share(core.sampling.learned.LearnedSampler(model, seed=0), bundle.radii)
-    fields = [core.sampling.learned.mode_deviation(W, bundle.normals, m, v, 3.0) for v, m in zip(model.variances, model.modes)]
-    info = {"study": str(study), "parts": rows, "used": len(fits), "modes": int(len(model.explained)),
+    fields = [core.sampling.learned.mode_deviation(W, bundle.normals, m, v, 3.0, ref, bundle.vertices)
+              for v, m in zip(model.variances, model.modes)]
+    info = {"study": str(study), "reference": ref.mode, "parts": rows, "used": len(fits),
+            "modes": int(len(model.explained)),
             "explained": model.explained.tolist(), "outside_zones_share": share}
     with core.study.folders.staging_folder(out, kind="learn", overwrite=args.overwrite, inputs=inputs) as tmp:
         model.save(tmp / "learn.npz")

@@ -24,7 +24,36 @@ def save_results(part, result, mm_per_unit) -> None:
         "rho": result.mc.rho.tolist(),
     }
     data.update(_envelope_fields(env))
+    _store_fixture(part, data, result.reference)
     part[names.RESULTS] = data
+
+
+def _store_fixture(part, data, reference) -> None:
+    """A restrained study's fixture DOFs into ``data`` and its influence fields S into their own ID
+    property (float32, read back without a Python list: 29 MB at 100k vertices and 12 DOFs); nothing,
+    and an earlier study's fields removed, for another reference."""
+    if reference is None or reference.mode != "restrained":
+        if names.FIXTURE_FIELDS in part:
+            del part[names.FIXTURE_FIELDS]
+        return
+    data["fixture"] = json.dumps([{"name": f["name"], "kind": f["kind"], "vertex": int(f["vertex"]),
+                                   "point": [float(x) for x in f["point"]],
+                                   "direction": [float(x) for x in f["direction"]],
+                                   "snap_mm": float(f["snap_mm"])} for f in reference.fixture])
+    part[names.FIXTURE_FIELDS] = np.ascontiguousarray(reference.sensitivity, dtype=np.float32).ravel()
+
+
+def _load_fixture(part, d, out) -> None:
+    """The stored fixture DOFs and influence fields (N, V, 3), where the study is restrained."""
+    fields = part.get(names.FIXTURE_FIELDS)
+    if "fixture" not in d or fields is None:
+        return
+    fixture = [dict(f, point=np.asarray(f["point"]), direction=np.asarray(f["direction"]))
+               for f in json.loads(d["fixture"])]
+    S = np.asarray(fields, dtype=np.float32).astype(float)
+    if fixture and S.size % (3 * len(fixture)) == 0:
+        out["fixture"] = fixture
+        out["fixture_sensitivity"] = S.reshape(len(fixture), -1, 3)
 
 
 def _envelope_fields(env) -> dict:
@@ -36,11 +65,12 @@ def _envelope_fields(env) -> dict:
     return out
 
 
-def save_zones(part, zones, env, mm_per_unit) -> None:
-    """Store radii alone (zones computed, no variants yet)."""
+def save_zones(part, zones, env, mm_per_unit, reference=None) -> None:
+    """Store radii alone (zones computed, no variants yet), and a restrained study's fixture."""
     data = {"radii": zones.radii.tolist(), "frozen": zones.frozen.astype(int).tolist(),
             "mm_per_unit": float(mm_per_unit), "n_variants": 0}
     data.update(_envelope_fields(env))
+    _store_fixture(part, data, reference)
     part[names.RESULTS] = data
 
 
@@ -65,6 +95,7 @@ def load_results(part) -> dict | None:
         if k.startswith("env_"):
             env[k[4:]] = v
     out["envelope"] = _envelope_from(env)
+    _load_fixture(part, d, out)
     return out
 
 

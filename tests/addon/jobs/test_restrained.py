@@ -27,7 +27,7 @@ def ccx():
         pytest.skip(str(exc))
 
 
-def test_the_timeline_plays_the_restrained_or_the_free_shapes(part, demo_geometry, ccx, monkeypatch):
+def test_the_timeline_plays_the_restrained_or_the_free_shapes(part, demo_geometry, ccx, monkeypatch, tmp_path):
     assert bpy.ops.pse.preset_apply(filepath=str(PRESET)) == {"FINISHED"}
     part.pse.samples, part.pse.variants = 300, 3
     # Two variants' fields at a time: the restrained keys come in two chunks (1-2, 3), as at a million vertices.
@@ -61,7 +61,22 @@ def test_the_timeline_plays_the_restrained_or_the_free_shapes(part, demo_geometr
         np.testing.assert_allclose(col, colormaps.deviation_colors(d / 1.0), atol=2e-3)
     summary = res["summary"]
     assert summary["free_state"] and summary["restrained_state"]["yield"] == summary["yield"]["value"]
+    # Saved and reopened, the part's csv export still measures it restrained (no second CalculiX run).
+    name = part.name
+    bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "held.blend"))
+    bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "held.blend"))
+    part = bpy.data.objects[name]
+    stored = ext("pse_addon.scene.store").load_results(part)
+    np.testing.assert_allclose(stored["fixture_sensitivity"], S, atol=1e-6 * np.abs(S).max())
+    monkeypatch.setenv("PSE_CCX", str(tmp_path / "no_ccx_here"))          # it must not need CalculiX now
+    folder, files = ext("pse_addon.jobs.export").export_part(bpy.context, part, tmp_path, "csv", "1-2")
+    for q in (1, 2):
+        rows = np.loadtxt(folder / f"variant_{q:04d}.csv", delimiter=",", skiprows=1)
+        np.testing.assert_allclose(rows[:, 1:4], V + held[q - 1], atol=1e-4)            # the restrained shape
+        np.testing.assert_allclose(rows[:, 4:7], held[q - 1], atol=1e-5)
+        np.testing.assert_allclose(rows[:, 7], np.einsum("vc,vc->v", held[q - 1], N), atol=1e-5)
     assert bpy.ops.pse.results_clear() == {"FINISHED"}
+    assert names.FIXTURE_FIELDS not in part
     assert part.data.shape_keys is None
 
 
@@ -98,12 +113,54 @@ def test_the_command_line_keeps_the_deck_and_reports_both_states(tmp_path, ccx):
                         cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
     assert op.returncode == 0, op.stdout + op.stderr
     assert json.loads((res / "operations_bend" / "operations.json").read_text())["reference"] == "restrained"
+    # fit and learn measure a measured part restrained too: here the free shapes of two variants, as meshes
+    def cli(*words):
+        done = subprocess.run([sys.executable, str(CLI), *words], cwd=tmp_path, env=env, capture_output=True,
+                              text=True, timeout=600)
+        assert done.returncode == 0, done.stdout + done.stderr
+        return done.stdout
+    cli("export", "res", "--format", "obj", "--out", "obj")
+    said = cli("fit", "res", "--measured", "obj/variant_0001.obj", "--out", "fitted")
+    info = json.loads((tmp_path / "fitted" / "fit.json").read_text())
+    assert info["reference"] == "restrained" and "measured restrained in its fixture" in said
+    fitted = np.load(tmp_path / "fitted" / "fit.npz")
+    dP = fitted["free_displacements"]                   # the fitted shape, held by hand: u - sum_c S_c m_c . u(p_c)
+    u = np.asarray(W @ dP)
+    moves = np.einsum("nc,nc->n", np.asarray(b.envelope.weights(b.fixture_points, outside="clamp") @ dP),
+                      b.fixture_directions)
+    held = u - np.einsum("n,nvc->vc", moves, b.fixture_sensitivity)
+    np.testing.assert_allclose(fitted["deviation"], np.einsum("vc,vc->v", held, b.normals), atol=1e-9)
+    np.testing.assert_allclose(fitted["free_deviation"], np.einsum("vc,vc->v", u, b.normals), atol=1e-9)
+    # ... and it is the variant's restrained deviation, as closely as the fit reproduces the variant
+    assert np.abs(fitted["deviation"] - b.arrays["variant_restrained"][0]).max() < 0.1 * np.abs(held).max()
+    assert np.abs(fitted["deviation"] - fitted["free_deviation"]).max() > 1e-2
+    cli("learn", "res", "--measured", "obj", "--out", "learned")
+    learned = json.loads((tmp_path / "learned" / "learn.json").read_text())
+    assert learned["reference"] == "restrained" and all(p["reference"] == "restrained" for p in learned["parts"])
+    assert "restrained deviation up to" in (tmp_path / "learned" / "learn.html").read_text()
     # CalculiX missing: a clear error naming where to get it, nothing written
     bad = subprocess.run([sys.executable, str(CLI), "run", str(PRESET), "--out", "res2", "--samples", "100",
                           "--variants", "1", "--no-render", "--ccx", str(tmp_path / "nowhere" / "ccx")],
                          cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
     assert bad.returncode == 2 and "apt-get install calculix-ccx" in bad.stderr and "Traceback" not in bad.stderr
     assert not (tmp_path / "res2").exists()
+
+
+@pytest.mark.main_blender_only
+def test_a_sweep_of_a_restrained_preset_measures_every_envelope_restrained(tmp_path, ccx):
+    from mesh_files import write_obj
+
+    part = core.hinge_plate(spacing=8.0)
+    write_obj(tmp_path / "coarse.obj", part.vertices, part.faces)
+    env = {k: v for k, v in os.environ.items() if k != "BLENDER_USER_RESOURCES"}
+    out = subprocess.run([sys.executable, str(CLI), "sweep", str(PRESET), "--mesh", "coarse.obj", "--max-count", "3",
+                          "--samples", "30", "--out", "sw", "--ccx", ccx], cwd=tmp_path, env=env,
+                         capture_output=True, text=True, timeout=900)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "restrained in its fixture" in out.stdout
+    rows = json.loads((tmp_path / "sw" / "sweep.json").read_text())
+    assert len(rows) > 3 and {r["reference"] for r in rows} == {"restrained"}
+    assert "measured as the study measures" in (tmp_path / "sw" / "sweep.html").read_text()
 
 
 def test_a_deck_gives_its_material_and_keeps_its_quads_for_calculix(tmp_path, ccx):

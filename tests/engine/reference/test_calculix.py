@@ -94,6 +94,55 @@ def test_free_and_restrained_results_side_by_side(restrained):
     assert arrays["free_rho"].shape == (1000,) and s["material"] == {"thickness": 1.2, "E": 210000.0, "nu": 0.3}
 
 
+def test_a_restrained_study_is_measured_restrained_on_every_envelope_of_a_sweep(restrained):
+    from core.envelope.volume import Envelope
+    from core.reference.datums import on_envelope
+    from core.validation.sweep import resolution_sweep
+    from core.zones.radii import solve_radii
+    from core.zones.tolerance import deviations
+
+    part, res = restrained
+    ref, X, N, req = res.reference, res.vertices, res.normals, res.limits.required
+    same = on_envelope(ref, res.envelope, res.weights, N, X, req)
+    np.testing.assert_array_equal(same.theta, ref.theta)
+    env = Envelope.around(X, counts=(3, 3, 2), padding=0.02)          # as the sweep builds it
+    W = env.weights(X)
+    other = on_envelope(ref, env, W, N, X, req)
+    assert other.mode == "restrained" and other.theta.shape == (len(ref.fixture), env.g, 3)
+    # A rigid move of the control net moves the part rigidly (linear precision): the fixture puts it back.
+    t, w = np.array([0.2, -0.1, 0.3]), np.array([1e-3, -2e-3, 1.5e-3])
+    dP = t + np.cross(w, env.control_points())
+    free = deviations(W, N, dP[None])[:, 0]
+    held = other.deviations(W, N, X, dP[None])[:, 0]
+    assert np.abs(held).max() < 1e-3 * np.abs(free).max()
+    spec = [("3x3x2", (3, 3, 2), "bezier", None)]
+    rows = resolution_sweep(X, N, res.limits, envelopes=spec, samples=50, datum=ref)
+    plain = resolution_sweep(X, N, res.limits, envelopes=spec, samples=50)
+    zones = solve_radii(env, X, N, res.limits, max_radius=10.0, weights=W, reference=other)
+    assert rows[0]["reference"] == "restrained" and plain[0]["reference"] == "nominal"
+    assert rows[0]["radius_mean_mm"] == pytest.approx(zones.radii[~zones.frozen].mean(), rel=1e-9)
+    assert rows[0]["radius_mean_mm"] > 1.2 * plain[0]["radius_mean_mm"]        # held, the part may vary more
+
+
+def test_a_shape_is_measured_as_its_restrained_study_measures(restrained):
+    from core.study.bundle import StudyBundle
+
+    part, res = restrained
+    b = StudyBundle(res.bundle().arrays, res.summary())
+    restrained_d = b.arrays["variant_restrained"]
+    for k in (0, 3):
+        shape = b.measure_shape(res.displacements[k])
+        assert shape["reference"] == "restrained"
+        np.testing.assert_allclose(shape["deviation"], restrained_d[k], atol=1e-9)
+        free = np.einsum("vc,vc->v", np.asarray(res.weights) @ res.displacements[k], res.normals)
+        np.testing.assert_allclose(shape["free_deviation"], free, atol=1e-9)
+        req = res.limits.required
+        ratio = np.maximum(restrained_d[k] / res.limits.upper, restrained_d[k] / res.limits.lower)
+        assert shape["rho"] == pytest.approx(ratio[req].max(), rel=1e-9)
+        assert shape["conforms"] == (ratio[req].max() <= 1.0)
+        assert shape["largest_mm"] == pytest.approx(np.abs(restrained_d[k][req]).max(), rel=1e-9)
+
+
 def test_a_fixture_that_leaves_a_rigid_motion_free_is_refused(ccx):
     part = hinge_plate(spacing=6.0)
     N = vertex_normals(part.vertices, part.faces)
