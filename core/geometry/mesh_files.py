@@ -5,6 +5,11 @@ so a study would run on another part. :func:`check_finite` reads the
 coordinates of STL (binary and ASCII), OBJ, PLY (ASCII and binary) and glTF
 (.gltf with its buffers, .glb) itself and raises a ``ValueError`` that names
 how many vertices are not finite and the first of them.
+
+Blender holds coordinates in float32, which at car-body positions (2000 mm)
+rounds them by up to 1e-4 mm. :func:`own_coordinates` gives back each vertex's
+coordinates as the file writes them (float64 for OBJ, ASCII STL and PLY, binary
+PLY of doubles), matched through their float32 image.
 """
 
 from __future__ import annotations
@@ -17,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["read_coordinates", "check_finite", "FORMATS"]
+__all__ = ["read_coordinates", "check_finite", "own_coordinates", "FORMATS"]
 
 FORMATS = (".stl", ".obj", ".ply", ".gltf", ".glb")
 
@@ -50,6 +55,37 @@ def check_finite(path) -> None:
             raise ValueError(f"{path.name}: {n} {many if n > 1 else what} {'have' if n > 1 else 'has'} {problem}; "
                              f"the first is {what} {i} ({', '.join(f'{c:g}' for c in xyz[i])}). Blender's importer "
                              "would read them as 0 and the study would run on another part: fix the file")
+
+
+def own_coordinates(co32, xyz) -> np.ndarray | None:
+    """The file's own coordinates (V, 3) float64 of the vertices ``co32`` (V, 3) Blender read from it.
+
+    Each vertex is matched to the file's rows whose float32 rounding it is (bit for bit). None
+    when some vertex matches none (moved since, or the importer transformed the file), or when
+    rows that differ in the file round to the same float32 (which one a vertex is cannot be told).
+
+    Parameters
+    ----------
+    co32 : ndarray (V, 3) float32
+        The coordinates Blender holds, in file units.
+    xyz : ndarray (N, 3) float64
+        :func:`read_coordinates` of the file (STL: triangle corners, so N = 3 x triangles).
+    """
+    xyz = np.asarray(xyz, dtype=float).reshape(-1, 3)
+    image = np.ascontiguousarray(xyz, dtype=np.float32).view(np.int32).reshape(-1, 3)
+    held = np.ascontiguousarray(co32, dtype=np.float32).view(np.int32).reshape(-1, 3)
+    if not len(xyz) or not len(held):
+        return None
+    keys, inverse = np.unique(np.vstack([image, held]), axis=0, return_inverse=True)
+    inverse = inverse.ravel()
+    of_file, of_vertex = inverse[:len(xyz)], inverse[len(xyz):]
+    value = np.full((len(keys), 3), np.nan)
+    value[of_file] = xyz
+    found = np.zeros(len(keys), dtype=bool)
+    found[of_file] = True
+    if not found[of_vertex].all() or not np.array_equal(value[of_file], xyz):
+        return None
+    return value[of_vertex]
 
 
 def read_coordinates(path) -> np.ndarray | None:

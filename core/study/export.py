@@ -101,12 +101,15 @@ def write_ply(path, vertices, faces) -> Path:
 
 
 def write_obj(path, vertices, faces) -> Path:
-    """ASCII OBJ, vertices in the study's order (12 significant digits), polygons 1-based."""
+    """ASCII OBJ, vertices in the study's order, polygons 1-based.
+
+    Each coordinate is the shortest text that reads back to its float64 (a nominal read from an
+    OBJ writes the file's own numbers back)."""
     V = np.asarray(vertices, dtype=float)
     F = np.asarray(faces, dtype=np.int64)
     with open(path, "w", encoding="ascii", newline="\n") as fh:
         fh.write("# PSE Variation variant\n")
-        np.savetxt(fh, V, fmt="v %.12g %.12g %.12g")
+        fh.write("".join("v %r %r %r\n" % tuple(row) for row in V.tolist()))
         for row in F:
             fh.write("f " + " ".join(str(i + 1) for i in row if i >= 0) + "\n")
     return Path(path)

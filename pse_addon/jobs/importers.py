@@ -105,6 +105,7 @@ def import_part(spec: str, scene):
         return obj, GLTF_MM_PER_UNIT
     obj.data.transform(obj.matrix_basis)      # bake any importer transform into the data
     obj.matrix_basis = Matrix.Identity(4)
+    obj[names.SOURCE_MESH] = str(path)        # its own (float64) coordinates: scene.mesh.own_coordinates
     return obj, None
 
 

@@ -26,7 +26,7 @@ def read_points(spec, unit, scene):
     co = np.empty(len(obj.data.vertices) * 3, dtype=np.float32)
     obj.data.vertices.foreach_get("co", co)
     scale = importers.UNITS_MM[unit] if unit else (file_mm or 1.0)
-    return co.reshape(-1, 3).astype(float) * scale, mesh.faces_of(obj.data)
+    return mesh.own_coordinates(obj, co) * scale, mesh.faces_of(obj.data)
 
 
 def fit(args, t0) -> int:

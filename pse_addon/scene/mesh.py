@@ -7,6 +7,7 @@ Python loop runs over vertices.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import bpy
 import numpy as np
@@ -81,9 +82,40 @@ def read_part(obj, depsgraph, scene) -> PartGeometry:
            for m in obj.modifiers):
         notes.append("the part has deforming modifiers: the study uses the evaluated shape, and variant "
                      "shape keys act before those modifiers")
-    source = deck_coordinates(obj, co)
-    vertices = (co.reshape(-1, 3).astype(float) if source is None else source) * mm
+    vertices = own_coordinates(obj, co) * mm
     return PartGeometry(vertices, faces, groups, mm, notes)
+
+
+def own_coordinates(obj, co32) -> np.ndarray:
+    """A part's vertex coordinates (V, 3) float64 in its units: those of the deck or mesh file it was
+    imported from where it still has them (:func:`deck_coordinates`, :func:`file_coordinates`), else
+    Blender's float32 ones ``co32`` (V 3,)."""
+    source = deck_coordinates(obj, co32)
+    if source is None:
+        source = file_coordinates(obj, co32)
+    return co32.reshape(-1, 3).astype(float) if source is None else source
+
+
+#: The last mesh file read for its coordinates: (path, mtime, size) -> (N, 3) float64.
+_FILE_CACHE = {}
+
+
+def file_coordinates(obj, co32) -> np.ndarray | None:
+    """A part imported from an STL, OBJ or PLY file: its vertices' coordinates as the file writes them
+    (float64), where every vertex is still where the file put it; else None."""
+    path = obj.get(names.SOURCE_MESH)
+    if not isinstance(path, str):
+        return None
+    try:
+        stat = Path(path).stat()
+        key = (path, stat.st_mtime_ns, stat.st_size)
+        if key not in _FILE_CACHE:
+            _FILE_CACHE.clear()                  # one file at a time: a 1M-vertex OBJ is 24 MB here
+            _FILE_CACHE[key] = core.geometry.mesh_files.read_coordinates(path)
+        xyz = _FILE_CACHE[key]
+    except (OSError, ValueError, UnicodeDecodeError):
+        return None
+    return None if xyz is None else core.geometry.mesh_files.own_coordinates(co32.reshape(-1, 3), xyz)
 
 
 def deck_coordinates(obj, co32) -> np.ndarray | None:

@@ -174,6 +174,41 @@ def test_a_deck_at_car_body_coordinates_keeps_its_float64_nodes(tmp_path):
         np.testing.assert_allclose(got, shapes[q], atol=1e-9, rtol=0)
 
 
+@pytest.mark.main_blender_only
+@pytest.mark.parametrize("fmt", ["obj", "ply", "stl"])
+def test_a_mesh_file_at_car_body_coordinates_keeps_its_own_precision(tmp_path, fmt):
+    """An OBJ, ASCII PLY or ASCII STL with 13-digit coordinates near 2000 mm: the study keeps the
+    file's float64 numbers (not Blender's float32 image of them), and an OBJ export of the nominal
+    writes them back as they read."""
+    V, quads, tris = sheet()
+    V = V + np.array([1999.0747383556, -812.3456789012, 1043.2109876543])
+    F = np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]], tris])
+    text = {"obj": lambda: "".join(f"v {x!r} {y!r} {z!r}\n" for x, y, z in V.tolist())
+                   + "".join(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in F),
+            "ply": lambda: (f"ply\nformat ascii 1.0\nelement vertex {len(V)}\nproperty double x\nproperty double y\n"
+                            f"property double z\nelement face {len(F)}\nproperty list uchar int vertex_indices\n"
+                            "end_header\n" + "".join(f"{x!r} {y!r} {z!r}\n" for x, y, z in V.tolist())
+                            + "".join(f"3 {a} {b} {c}\n" for a, b, c in F)),
+            "stl": lambda: "solid panel\n" + "".join(
+                "facet normal 0 0 1\nouter loop\n" + "".join(f"vertex {x!r} {y!r} {z!r}\n" for x, y, z in V[t].tolist())
+                + "endloop\nendfacet\n" for t in F) + "endsolid panel\n"}[fmt]()
+    (tmp_path / f"panel.{fmt}").write_text(text)
+    run = cli("run", str(PRESET), "--mesh", f"panel.{fmt}", "--out", "res", "--no-render", "--samples", "200",
+              "--variants", "2", cwd=tmp_path)
+    assert run.returncode == 0, run.stdout + run.stderr
+    bundle, shapes = expected_shapes(tmp_path / "res")
+    # the importer may order the vertices its own way: compare as sets of rows
+    assert sorted(map(tuple, bundle.vertices.tolist())) == sorted(map(tuple, V.tolist()))   # float64, exact
+    assert np.max(np.abs(V.astype(np.float32) - V)) > 1e-5             # what a float32 image would lose
+    out = cli("export", "res", "--format", "obj", cwd=tmp_path)
+    assert out.returncode == 0, out.stdout + out.stderr
+    rows = [ln.split()[1:] for ln in (tmp_path / "res_obj" / "nominal.obj").read_text().splitlines()
+            if ln.startswith("v ")]
+    assert sorted(tuple(map(float, r)) for r in rows) == sorted(map(tuple, V.tolist()))
+    if fmt == "obj":                                                   # the very text of the source's lines
+        assert [" ".join(r) for r in rows] == [ln[2:] for ln in text.splitlines() if ln.startswith("v ")]
+
+
 def _read_binary_stl(path):
     data = path.read_bytes()
     n = struct.unpack("<I", data[80:84])[0]

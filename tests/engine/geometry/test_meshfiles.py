@@ -7,6 +7,7 @@ import struct
 import numpy as np
 import pytest
 
+from core.geometry import mesh_files
 from core.geometry.mesh_files import check_finite, read_coordinates
 
 V = np.array([[0.0, 0.0, 0.0], [10.0, 0.0, 0.0], [0.0, 5.0, 0.0], [10.0, 5.0, 2.5]])
@@ -74,3 +75,22 @@ def test_coordinates_beyond_float32_are_refused_not_read_as_zero(tmp_path):
                                       + "".join(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in F))
     with pytest.raises(ValueError, match=r"big.obj: 1 vertex has coordinates beyond 3.4e\+38.*the first is vertex 1"):
         check_finite(tmp_path / "big.obj")
+
+
+def test_own_coordinates_give_each_vertex_the_file_s_float64_numbers():
+    rng = np.random.default_rng(3)
+    xyz = rng.uniform(-1.0, 1.0, (200, 3)) + [1999.0747383556, -812.3456789012, 1043.2109876543]
+    order = rng.permutation(len(xyz))
+    co32 = xyz[order].astype(np.float32)                      # what Blender holds, in its own order
+    got = mesh_files.own_coordinates(co32, xyz)
+    assert np.array_equal(got, xyz[order])
+    assert np.max(np.abs(co32 - xyz[order])) > 1e-5           # what the float32 image loses
+    corners = xyz[rng.integers(0, len(xyz), (300, 3))].reshape(-1, 3)     # STL: every corner of every facet
+    used = np.unique(corners, axis=0)
+    assert np.array_equal(mesh_files.own_coordinates(used.astype(np.float32), corners), used)
+    moved = co32.copy()
+    moved[7, 0] += 0.5                                        # edited in Blender since: no longer the file's
+    assert mesh_files.own_coordinates(moved, xyz) is None
+    twin = np.vstack([xyz, xyz[:1] + [1e-9, 0.0, 0.0]])       # two rows of the file with one float32 image
+    assert mesh_files.own_coordinates(co32, twin) is None
+    assert mesh_files.own_coordinates(co32[:0], xyz) is None
