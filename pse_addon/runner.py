@@ -11,7 +11,6 @@ user error leaves the scene as it was.
 from __future__ import annotations
 
 import sys
-import time
 from dataclasses import dataclass
 
 import bpy
@@ -24,37 +23,6 @@ from .scene import ghost, heatmap, legend, made, markers, mesh, net, stash, stor
 from .scene import lattice as bridge_lattice
 from .scene import variants as bridge_variants
 from .scene import zones as bridge_zones
-
-
-class Progress:
-    """Window-manager progress, and one line per phase on stdout in background
-    mode (a detail line, e.g. the zone solver's round, every few seconds)."""
-
-    def __init__(self, context, echo=None, every=3.0):
-        self.wm = context.window_manager if context is not None else None
-        self.phase = None
-        self.t0 = self.last = time.perf_counter()
-        self.echo = bpy.app.background if echo is None else echo
-        self.every = every
-        if self.wm is not None:
-            self.wm.progress_begin(0, 100)
-
-    def __call__(self, phase, fraction, detail=None):
-        if self.wm is not None:
-            self.wm.progress_update(int(100 * fraction))
-        if not self.echo:
-            return
-        now = time.perf_counter()
-        if phase != self.phase:
-            self.phase, self.last = phase, now
-            print(f"  {phase} ({now - self.t0:.1f} s)" + (f": {detail}" if detail else ""), flush=True)
-        elif detail and now - self.last >= self.every:
-            self.last = now
-            print(f"    {detail} ({now - self.t0:.1f} s)", flush=True)
-
-    def end(self):
-        if self.wm is not None:
-            self.wm.progress_end()
 
 
 def _prepare(context, part, cfg, progress=None, allow_large=False):

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["read_coordinates", "check_finite", "own_coordinates", "FORMATS"]
+__all__ = ["read_coordinates", "check_finite", "own_coordinates", "face_notes", "FORMATS"]
 
 FORMATS = (".stl", ".obj", ".ply", ".gltf", ".glb")
 
@@ -86,6 +86,31 @@ def own_coordinates(co32, xyz) -> np.ndarray | None:
     if not found[of_vertex].all() or not np.array_equal(value[of_file], xyz):
         return None
     return value[of_vertex]
+
+
+def face_notes(path) -> list:
+    """What Blender's importer drops of an OBJ's faces without a word, in words: faces that refer to
+    a vertex the file does not have (an index beyond its vertices, or 0)."""
+    path = Path(path)
+    if path.suffix.lower() != ".obj":
+        return []
+    count, bad, first = 0, 0, None
+    for n, line in enumerate(path.read_bytes().decode("utf-8", "replace").splitlines(), start=1):
+        if line.startswith(("v ", "v\t")):
+            count += 1
+        elif line.startswith(("f ", "f\t")):
+            try:
+                refs = [int(w.split("/")[0]) for w in line.split()[1:]]
+            except ValueError:
+                refs = [0]
+            # negative indices count back from the vertices read so far
+            if any(r == 0 or r > count or -r > count for r in refs):
+                bad += 1
+                first = first or n
+    if not bad:
+        return []
+    return [f"{bad} {'faces refer' if bad > 1 else 'face refers'} to vertices the file does not have (the "
+            f"first on line {first}): Blender's importer leaves {'them' if bad > 1 else 'it'} out"]
 
 
 def read_coordinates(path) -> np.ndarray | None:

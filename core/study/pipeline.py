@@ -65,7 +65,8 @@ def run_study(config: StudyConfig, vertices, faces, groups=None, progress=None,
         Named vertex groups for tolerance regions and exclusions.
     progress : callable(phase: str, fraction: float, detail: str | None = None), optional
         Called as each long phase advances (``detail`` names the step, e.g.
-        the zone solver's round).
+        the zone solver's round); with the phase ``"note"``, ``detail`` is a note
+        of the study (also in ``StudyResult.messages``) as it arises.
     allow_large : bool
         Run a study above the size limits of :mod:`core.runtime.budget`.
     mates : dict of str -> (vertices (n, 3), faces), optional
@@ -94,13 +95,18 @@ def run_study(config: StudyConfig, vertices, faces, groups=None, progress=None,
     prep = prepare_study(config, vertices, faces, groups, report, timings, allow_large=allow_large, mates=mates,
                          compliant=compliant)
     messages = list(prep.messages)
+    tell = _teller(messages, report)
+    tell()
     zones = _zones_stage(config, prep, report, timings, messages)
+    tell()
     sampling = _sampling_stage(config, prep, zones, messages)
+    tell()
     run = _monte_carlo_runner(config, prep, sampling, report)
     t0 = time.perf_counter()
     mc = run(zones.radii, config.sampling.seed, config.sampling.variants, "monte carlo")
     timings["monte_carlo"] = time.perf_counter() - t0
     cal = _calibration_stage(config, run, mc, zones.radii, timings, messages)
+    tell()
     free = _free_state_stage(config, prep, sampling, cal.radii, report, timings)
     _exact_statistics(prep, cal.mc, sampling.sampler(cal.radii, config.sampling.seed))
     t0 = time.perf_counter()
@@ -110,6 +116,7 @@ def run_study(config: StudyConfig, vertices, faces, groups=None, progress=None,
     measures = _measure_summary(prep, cal.mc, cal.radii)
     timings["eta_table_contributors"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_all
+    tell()
     return StudyResult(
         config=config, vertices=prep.vertices, faces=prep.faces, normals=prep.normals, limits=prep.limits,
         envelope=prep.envelope, zones=zones.result, radii=cal.radii, radii_uncalibrated=cal.radii_uncalibrated,
@@ -118,6 +125,18 @@ def run_study(config: StudyConfig, vertices, faces, groups=None, progress=None,
         mesh_problems=prep.mesh_problems, weights=prep.W, t_joint_edges=prep.t_joint_edges,
         reference=prep.reference, measures=prep.measures, measure_summary=measures, free_mc=free,
         learned=sampling.learned)
+
+
+def _teller(messages, report):
+    """``tell()``: hand the messages added since the last call to ``report`` as notes (phase
+    ``"note"``), so that they are shown beside the phase they arose in."""
+    told = [0]
+
+    def tell():
+        for m in messages[told[0]:]:
+            report("note", 0.0, m)
+        told[0] = len(messages)
+    return tell
 
 
 @dataclass

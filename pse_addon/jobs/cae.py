@@ -43,21 +43,17 @@ def read_deck(path, with_ids: bool = False) -> tuple:
         import meshio
     except ImportError:  # pragma: no cover - meshio is a bundled dependency
         raise ValueError("reading CAE decks needs the meshio package") from None
+    cards = core.geometry.deck_checks.check_deck(path)     # a bad card named by its ID and line, not by meshio
     try:
         m = meshio.read(str(path), file_format=fmt)
     except Exception as exc:  # meshio raises many kinds of errors on bad decks
         raise ValueError(f"could not read {path.name} as {fmt}: {exc}") from None
-    notes = []
+    notes = cards.notes()                           # elements left out, mid-side nodes, by the deck's own types
     blocks = {3: [], 4: []}
-    skipped = {}
     for cell in m.cells:
         k = _SHELLS.get(cell.type)
-        if k is None:
-            skipped[cell.type] = skipped.get(cell.type, 0) + len(cell.data)
-            continue
-        blocks[k].append(np.asarray(cell.data)[:, :k])
-    if skipped:
-        notes.append("ignored non-shell elements: " + ", ".join(f"{n} {t}" for t, n in skipped.items()))
+        if k is not None:
+            blocks[k].append(np.asarray(cell.data)[:, :k])
     faces = [np.concatenate(b) for b in blocks.values() if b]
     if not faces:
         raise ValueError(f"{path.name} has no shell elements (S3, S4, S4R, CTRIA3, CQUAD4)")
@@ -65,13 +61,14 @@ def read_deck(path, with_ids: bool = False) -> tuple:
     remap = np.full(len(m.points), -1, dtype=np.int64)
     remap[used] = np.arange(len(used))
     if len(used) < len(m.points):
-        notes.append(f"dropped {len(m.points) - len(used)} nodes no shell element uses")
+        n = len(m.points) - len(used)
+        notes.append(f"left out {n} nodes that are no shell's corner (mid-side nodes, nodes of the elements "
+                     "left out, or of none)" if notes else f"left out {n} nodes no element uses")
     points = np.asarray(m.points, dtype=float)
     if points.shape[1] == 2:
         points = np.column_stack([points, np.zeros(len(points))])
     if not with_ids:
         return points[used], [remap[f] for f in faces], notes
-    from ... import core
     ids = core.geometry.decks.node_ids(path, points)
     return points[used], [remap[f] for f in faces], notes, ids[used]
 

@@ -69,7 +69,7 @@ def import_part(spec: str, scene):
         scene.unit_settings.scale_length = 0.001
         obj = create_part_object(path.stem, vertices, faces, scene)
         scene.unit_settings.scale_length = saved
-        obj["pse_import_notes"] = notes
+        obj[names.IMPORT_NOTES] = notes
         mark_deck(obj, path, node_ids, None)
         return obj, None
     before = set(bpy.data.objects)
@@ -106,6 +106,9 @@ def import_part(spec: str, scene):
     obj.data.transform(obj.matrix_basis)      # bake any importer transform into the data
     obj.matrix_basis = Matrix.Identity(4)
     obj[names.SOURCE_MESH] = str(path)        # its own (float64) coordinates: scene.mesh.own_coordinates
+    notes = core.geometry.mesh_files.face_notes(path)
+    if notes:
+        obj[names.IMPORT_NOTES] = notes
     return obj, None
 
 

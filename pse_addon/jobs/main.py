@@ -22,7 +22,8 @@ from pathlib import Path
 import bpy
 
 from ... import core
-from .. import runner, units
+from .. import names, runner, units
+from ..progress import Progress
 from ..scene import mesh as bridge_mesh
 from ..scene import saving
 from . import cae, importers, render, report, tools
@@ -89,22 +90,30 @@ def _run(args, t0) -> int:
     bpy.ops.wm.read_homefile(use_empty=True)
     scene = bpy.context.scene
     say(f"PSE Variation: preset '{cfg.name}'")
+    progress = Progress(None, echo=not OUTPUT["quiet"], say=say)
+    progress.begin("part", show=False)           # the next line says what it read
     part = _load_part(args, scene)
     say(f"  part '{part.name}': {len(part.data.vertices)} vertices "
         f"(1 unit = {units.mm_per_unit(scene):g} mm)")
+    for note in part.get(names.IMPORT_NOTES, []):
+        progress.note(str(note))
     bpy.context.view_layer.objects.active = part
     part.select_set(True)
     with core.study.folders.staging_folder(out, kind="study", overwrite=args.overwrite, inputs=inputs) as tmp:
         say(f"  study: Q = {cfg.sampling.samples}, K = {cfg.sampling.variants}, {cfg.zones.mode}")
-        progress = runner.Progress(None, echo=not OUTPUT["quiet"])
         mates = _load_mates(cfg, args, scene)
         compliant = {"ccx": args.ccx, "keep": tmp / "ccx",
                      "deck_material": cae.deck_material(args.mesh) if args.mesh else None}
         inputs = runner.study_inputs(bpy.context, part, cfg, allow_large=args.allow_large, mates=mates,
                                      compliant=compliant, threads=args.threads)
+        for note in inputs.geo.notes:
+            progress.note(note)
         result = runner.compute_study(inputs, progress)
         labels = _pattern_labels(result)         # the last use of the weights here: apply_study drops them
+        progress("scene", 0.0)
         result, notes = runner.apply_study(bpy.context, part, inputs, result, exaggerate, release_weights=True)
+        for note in notes:
+            progress.note(note)
         say(f"  display: deformation x {result.display['exaggeration']:g}"
             f"{' (auto)' if exaggerate == 'auto' else ''}")
         bundle = result.bundle()
@@ -113,9 +122,10 @@ def _run(args, t0) -> int:
         core.runtime.memory.release_free_memory()        # the bundle's buffers, before the report's plots
         images = {}
         if not args.no_render:
+            progress("render", 0.0)
             images = _render(args, scene, part, result, tmp)
-        extras = _report_extras(args, cfg, result, labels, tmp)
-        say("  report")
+        extras = _report_extras(args, cfg, result, labels, tmp, progress)
+        progress("report", 0.0)
         report.write_report(tmp / "report.html", bundle.summary, bundle, images, extras)
         # The study's arrays, all written by now, are dropped before Blender writes the file; the
         # save does not evaluate the scene, which would copy every shape key (see saving.py).
@@ -123,27 +133,30 @@ def _run(args, t0) -> int:
         del result, bundle, extras
         core.runtime.memory.release_free_memory()
         scene.frame_current = 1                  # the file opens on variant 1
+        progress("saving", 0.0)
         with contextlib.redirect_stdout(io.StringIO()) if not args.verbose else contextlib.nullcontext():
             saving.save_copy_unevaluated(tmp / "study.blend")
         for leftover in tmp.glob("*.blend1"):
             leftover.unlink()
-    _say_result(args, out, s, notes, t0)
+    _say_result(out, s, progress, t0)
     return EXIT_OK
 
 
-def _report_extras(args, cfg, result, labels, tmp: Path) -> dict:
+def _report_extras(args, cfg, result, labels, tmp: Path, progress) -> dict:
     """What the report shows beside the study: the variants' operation labels and, with --sweep,
     the resolution sweep."""
     extras = {"labels": labels}
     if args.sweep:
-        say("  resolution sweep")
+        progress("resolution sweep", 0.0)
         extras["sweep"] = _sweep_rows(cfg, result.vertices, result.normals, result.limits, datum=result.reference)
         extras["sweep_plot"] = report.sweep_plot(extras["sweep"], tmp / "sweep.png")
     return extras
 
 
-def _say_result(args, out: Path, s: dict, notes, t0: float) -> None:
-    """The run's last lines: the yield and radii, its notes, and what it wrote."""
+def _say_result(out: Path, s: dict, progress, t0: float) -> None:
+    """The run's last lines: each phase's own time, the yield and radii, and what it wrote (the
+    notes were printed as they arose)."""
+    say(f"  time: {progress.timeline(since=t0)}")
     y, cal = s["yield"], s.get("calibration")
     radii = f"radii {s['zones']['radius_mm']['min']:.3f}-{s['zones']['radius_mm']['max']:.3f} mm"
     if cal and cal.get("check"):
@@ -154,8 +167,6 @@ def _say_result(args, out: Path, s: dict, notes, t0: float) -> None:
     else:
         say(f"part-level yield {100 * y['value']:.2f}% (95% CI {100 * y['ci95'][0]:.2f}-{100 * y['ci95'][1]:.2f}%), "
             f"{radii}", result=True)
-    for m in notes:
-        say(f"{'warning' if 'implausible' in m else 'note'}: {m}")
     files = [f"{p.name}{'/' if p.is_dir() else ''}" for p in sorted(out.iterdir()) if not p.name.startswith(".")]
     say(f"wrote {shown(out)}/ in {time.perf_counter() - t0:.1f} s: {', '.join(files)}", result=True)
 
@@ -237,9 +248,9 @@ def _render(args, scene, part, result, tmp: Path) -> dict:
     bar = Bar("turntable", frames)
     bar(0)                                      # the phase starts (a line, or the empty bar on a terminal)
     paths = render.render_frames(scene, tmp / "turntable", frames, progress=bar)
-    say("  encoding turntable.mp4")
+    say("    encoding turntable.mp4")
     render.encode_mp4(tmp / "turntable", frames, tmp / "turntable.mp4")
-    say("  contact sheet and risk map")
+    say("    contact sheet and risk map")
     stills = render.render_contact_sheet(scene, part, tmp / "variants", result.mc.rho)
     sheet = report.contact_sheet(stills, result.mc.rho, tmp / "contact_sheet.png",
                                  exaggeration=result.display.get("exaggeration", 1.0))
@@ -248,7 +259,7 @@ def _render(args, scene, part, result, tmp: Path) -> dict:
     which = "RISK" if result.mc.exceed_prob[result.limits.required].max() > 0 else "STD"
     risk = render.render_risk_map(scene, part, tmp / "risk_map.png", which)
     images = {"turntable": paths[0], "contact_sheet": sheet, "risk_map": risk, "risk_kind": which}
-    say("  envelope views")
+    say("    envelope views")
     K = len(result.displacements)
     images.update(render.render_envelope(scene, part, tmp, result.display.get("exaggeration", 1.0),
                                          result.mc.rho[:K]))

@@ -13,6 +13,7 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, St
 from ... import core
 from .. import names, runner, validation
 from ..active import required_part
+from ..progress import Progress
 from ..properties import config_store, presets
 from ..scene import lattice as bridge_lattice
 from ..scene import store
@@ -23,7 +24,7 @@ class PSEOperator:
     bl_options = {"REGISTER", "UNDO"}
 
     def execute(self, context):
-        progress = runner.Progress(context)
+        progress = Progress(context)
         try:
             return self.run(context, progress)
         except ValueError as exc:

@@ -82,6 +82,10 @@ def read_part(obj, depsgraph, scene) -> PartGeometry:
            for m in obj.modifiers):
         notes.append("the part has deforming modifiers: the study uses the evaluated shape, and variant "
                      "shape keys act before those modifiers")
+    scale = tuple(obj.scale)
+    if any(abs(c - 1.0) > 1e-6 for c in scale):
+        notes.append(f"the object's scale ({', '.join(f'{c:g}' for c in scale)}) is not applied: the study is of "
+                     "its mesh data, in its own axes and size (apply the scale, Ctrl A, to study it as shown)")
     vertices = own_coordinates(obj, co) * mm
     return PartGeometry(vertices, faces, groups, mm, notes)
 

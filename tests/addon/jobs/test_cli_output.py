@@ -2,9 +2,11 @@
 --verbose, --quiet for scripts; warnings and errors always shown."""
 
 import os
+import re
 import subprocess
 import sys
 
+import pytest
 from addon_helpers import ROOT
 
 CLI = ROOT / "pse_addon" / "cli.py"
@@ -27,6 +29,14 @@ def test_the_run_fits_one_screen_and_hides_blenders_log(tmp_path):
         assert noise not in text, noise
     for phase in ("zones", "monte carlo", "turntable", "report", "part-level yield", "wrote res/"):
         assert phase in out.stdout, phase
+    # each phase's own time, and they add up to the run's
+    timeline = next(ln for ln in lines if ln.startswith("  time: "))
+    items, total = timeline[len("  time: "):].rsplit("; ", 1)
+    own = {name: float(sec) for name, sec in re.findall(r"([a-z ]+) (\d+\.\d) s", items.replace(", ", ","))}
+    assert {"part", "mesh", "zones", "monte carlo", "scene", "render", "report", "saving"} <= set(own), own
+    assert sum(own.values()) == pytest.approx(float(total.split()[0]), abs=0.05 * len(own) + 0.05)
+    wrote = next(ln for ln in lines if ln.startswith("wrote res/"))
+    assert float(re.search(r" in (\d+\.\d) s", wrote)[1]) == pytest.approx(float(total.split()[0]), abs=0.15)
 
 
 def test_verbose_shows_blenders_log_and_quiet_keeps_the_result_and_warnings(tmp_path):
@@ -41,7 +51,12 @@ def test_verbose_shows_blenders_log_and_quiet_keeps_the_result_and_warnings(tmp_
     quiet = cli("--mesh", "m.stl", "--out", "quiet", "--quiet", "--no-render", cwd=tmp_path)
     assert quiet.returncode == 0, quiet.stderr
     lines = quiet.stdout.splitlines()
-    assert any(ln.startswith("warning: the part's largest side") for ln in lines)
+    warned = next(i for i, ln in enumerate(lines) if ln.startswith("warning: the part's largest side"))
+    assert warned < next(i for i, ln in enumerate(lines) if ln.startswith("part-level yield"))
+    # where it arises, before the zones, in the normal output too
+    normal = cli("--mesh", "m.stl", "--out", "normal", "--no-render", cwd=tmp_path).stdout.splitlines()
+    assert next(i for i, ln in enumerate(normal) if ln.startswith("warning: the part's largest side")) \
+        < next(i for i, ln in enumerate(normal) if ln.startswith("  zones"))
     assert any(ln.startswith("part-level yield") for ln in lines) and any(ln.startswith("wrote quiet/") for ln in lines)
     assert not any("monte carlo" in ln or ln.startswith("  ") for ln in lines)
     bad = cli("--out", "x", "--quiet", "--verbose", cwd=tmp_path)

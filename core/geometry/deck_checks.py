@@ -1,0 +1,185 @@
+"""A deck's node and shell element cards checked before its geometry is read.
+
+The shell reader (meshio) stops on a bad card with its own words ("list index out
+of range", "setting an array element with a sequence", a bare node number), which
+name neither the card nor its line. :func:`check_deck` reads the cards itself
+and names the first problem by the deck's node or element ID and its line
+(1-based): a node ID that is not a number, a node card with fewer than three
+coordinates or one that is not a number, a node defined twice, a shell with too
+few nodes, a node reference that is not a number, or one to a node the deck does
+not define.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+from .decks import FORMATS, nastran_float, read_text
+
+__all__ = ["check_deck", "DeckCards", "ABAQUS_SHELLS", "NASTRAN_SHELLS"]
+
+#: Shell element types and the nodes a card of each lists (corners first).
+ABAQUS_SHELLS = {"S3": 3, "S3R": 3, "STRI3": 3, "M3D3": 3, "S4": 4, "S4R": 4, "S4R5": 4, "M3D4": 4, "M3D4R": 4,
+                 "S6": 6, "STRI65": 6, "S8R": 8, "S8R5": 8, "M3D8": 8, "S9R5": 9}
+NASTRAN_SHELLS = {"CTRIA3": 3, "CTRIAR": 3, "CQUAD4": 4, "CQUADR": 4, "CTRIA6": 3, "CQUAD8": 4}
+#: Nastran element cards the study leaves out (counted for a note).
+NASTRAN_OTHERS = {"CBAR", "CBEAM", "CROD", "CONROD", "CTUBE", "CELAS1", "CELAS2", "CELAS3", "CELAS4", "CDAMP1",
+                  "CDAMP2", "CBUSH", "CGAP", "CHEXA", "CPENTA", "CTETRA", "CPYRAM", "CSHEAR", "CWELD", "CFAST",
+                  "RBE2", "RBE3", "RBAR", "CONM2"}
+#: Second-order shells: their mid-side nodes are left out (the study is of the corners).
+SECOND_ORDER = {"S6", "STRI65", "S8R", "S8R5", "M3D8", "S9R5", "CTRIA6", "CQUAD8"}
+_TYPE = re.compile(r"TYPE\s*=\s*([A-Z0-9]+)", re.IGNORECASE)
+
+
+class DeckCards:
+    """What the scan found: node ID -> line (1-based), shells (ID, line, node references), and the
+    element cards it leaves out, by type (``others``), with the shell types read (``shell_types``)."""
+
+    def __init__(self, name):
+        self.name = name
+        self.nodes = {}
+        self.shells = []
+        self.others = {}
+        self.shell_types = {}
+
+    def other(self, kind) -> None:
+        self.others[kind] = self.others.get(kind, 0) + 1
+
+    def notes(self) -> list:
+        """What a study of the deck's shells leaves out, in words."""
+        out = []
+        if self.others:
+            out.append("left out elements that are not shells: "
+                       + ", ".join(f"{n} {kind}" for kind, n in sorted(self.others.items()))
+                       + " (the study is of the shells)")
+        second = {k: n for k, n in self.shell_types.items() if k in SECOND_ORDER}
+        if second:
+            out.append("second-order shells (" + ", ".join(f"{n} {k}" for k, n in sorted(second.items()))
+                       + "): the study uses their corner nodes, not the mid-side ones")
+        return out
+
+    def node(self, text_id, line, coordinates):
+        """One node card: its ID as written, line, and its coordinate fields as written."""
+        node_id = _integer(text_id, f"{self.name}: line {line}: the node ID {text_id.strip()!r} is not a number")
+        given = [c for c in coordinates[:3] if c.strip()]
+        if len(given) < 3:              # blank is 0 to Abaqus and Nastran, but not to the shell reader
+            raise ValueError(f"{self.name}: node {node_id} on line {line} gives {len(given)} of its 3 coordinates: "
+                             "write all three")
+        for c in coordinates[:3]:
+            try:
+                nastran_float(c)
+            except ValueError:
+                raise ValueError(f"{self.name}: node {node_id} on line {line}: the coordinate {c.strip()!r} is not "
+                                 "a number") from None
+        if node_id in self.nodes:
+            raise ValueError(f"{self.name}: node {node_id} is defined twice, on lines {self.nodes[node_id]} and "
+                             f"{line}")
+        self.nodes[node_id] = line
+
+    def shell(self, kind, fields, line, count):
+        """One shell card: ``fields`` its ID then its node references, as written."""
+        eid = _integer(fields[0], f"{self.name}: line {line}: the element ID {fields[0].strip()!r} is not a number")
+        refs = [f for f in fields[1:] if f.strip()]
+        if len(refs) < count:
+            raise ValueError(f"{self.name}: element {eid} ({kind}) on line {line} lists {len(refs)} of its {count} "
+                             "nodes")
+        nodes = [_integer(r, f"{self.name}: element {eid} on line {line}: the node {r.strip()!r} is not a number")
+                 for r in refs[:count]]
+        self.shells.append((eid, line, nodes))
+        self.shell_types[kind] = self.shell_types.get(kind, 0) + 1
+
+    def check_references(self):
+        for eid, line, nodes in self.shells:
+            for n in nodes:
+                if n not in self.nodes:
+                    raise ValueError(f"{self.name}: element {eid} on line {line} uses node {n}, which the deck "
+                                     "does not define")
+
+
+def _integer(text, message) -> int:
+    try:
+        return int(text.strip())
+    except ValueError:
+        raise ValueError(message) from None
+
+
+def check_deck(path) -> DeckCards:
+    """Check a deck's node and shell element cards; returns what it found.
+
+    Raises
+    ------
+    ValueError
+        The first bad card, named by its node or element ID and line.
+    """
+    path = Path(path)
+    fmt = FORMATS[path.suffix.lower()]
+    cards = DeckCards(path.name)
+    lines = read_text(path).splitlines()
+    (_abaqus if fmt == "abaqus" else _nastran)(lines, cards)
+    cards.check_references()
+    return cards
+
+
+def _abaqus(lines, cards) -> None:
+    block, pending = None, None           # pending: a shell card continued on the next line (a trailing comma)
+    for i, raw in enumerate(lines, start=1):
+        line = raw.strip()
+        if not line or line.startswith("**"):
+            continue
+        if line.startswith("*"):
+            key = line.upper().replace(" ", "")
+            block = None
+            if key.startswith("*NODE") and not key.startswith(("*NODEOUTPUT", "*NODEPRINT", "*NODEFILE")):
+                block = ("node", 0)
+            elif key.startswith("*ELEMENT") and not key.startswith("*ELEMENTOUTPUT"):
+                kind = (_TYPE.search(line) or [None, ""])[1].upper()
+                block = ("shell", kind) if kind in ABAQUS_SHELLS else ("other", kind or "untyped")
+            continue
+        if block is None:
+            continue
+        if block[0] == "other":
+            if pending is None and not line.endswith(","):
+                cards.other(block[1])
+            continue
+        fields = line.split(",")
+        if block[0] == "node":
+            cards.node(fields[0], i, fields[1:4])
+            continue
+        kind = block[1]
+        if pending is not None:
+            fields, first = pending[0] + fields, pending[1]
+        else:
+            first = i
+        if line.endswith(",") and len([f for f in fields[1:] if f.strip()]) < ABAQUS_SHELLS[kind]:
+            pending = (fields[:-1], first)
+            continue
+        pending = None
+        cards.shell(kind, fields, first, ABAQUS_SHELLS[kind])
+
+
+def _nastran(lines, cards) -> None:
+    for i, raw in enumerate(lines, start=1):
+        body = raw.split("$")[0].rstrip()
+        head = body[:8].strip().upper()
+        if "," in body:
+            fields = body.split(",")
+            name = fields[0].strip().upper()
+            if name == "GRID":
+                cards.node(fields[1] if len(fields) > 1 else "", i, fields[3:6])
+            elif name in NASTRAN_SHELLS:
+                cards.shell(name, [fields[1]] + fields[3:], i, NASTRAN_SHELLS[name])
+            elif name.rstrip("*") in NASTRAN_OTHERS:
+                cards.other(name.rstrip("*"))
+        elif head == "GRID":
+            fields = [body[8 + 8 * k: 16 + 8 * k] for k in range(5)]
+            cards.node(fields[0], i, fields[2:5])
+        elif head == "GRID*":
+            fields = [body[8 + 16 * k: 24 + 16 * k] for k in range(4)]
+            nxt = lines[i].split("$")[0] if i < len(lines) else ""
+            cards.node(fields[0], i, fields[2:4] + [nxt[8:24]])
+        elif head in NASTRAN_SHELLS:
+            fields = [body[8 + 8 * k: 16 + 8 * k] for k in range(8)]
+            cards.shell(head, [fields[0]] + fields[2:], i, NASTRAN_SHELLS[head])
+        elif head.rstrip("*") in NASTRAN_OTHERS:
+            cards.other(head.rstrip("*"))
