@@ -66,7 +66,16 @@ def _private_temp() -> Path | None:
 
 def _bootstrap(root: Path | None):
     """Import bpy and make sure the extension is enabled; returns the extension's package name."""
-    import bpy
+    cache = os.environ.get("XDG_CACHE_HOME")
+    if root is not None:                          # Blender makes its thumbnail folders as it starts:
+        os.environ["XDG_CACHE_HOME"] = str(root)  # in the private folder, not the user's ~/.cache
+    try:
+        import bpy
+    finally:
+        if root is not None and cache is None:
+            del os.environ["XDG_CACHE_HOME"]
+        elif root is not None:
+            os.environ["XDG_CACHE_HOME"] = cache
 
     # isort: split
     import addon_utils  # Blender's own module: importable once bpy has put its scripts on the path

@@ -11,7 +11,9 @@ The model (2-core machine of 2026, numpy with OpenBLAS; coefficients fitted to
   g) and three g x g matrices;
 * time: ``T_W V g`` (weights, constraint generation, utilization) plus
   ``T_NEWTON g^3`` (about a hundred dense Newton steps of the interior point
-  method); spatial correlation adds cutting-plane rounds (``x CORRELATED``).
+  method); spatial correlation adds cutting-plane rounds (``x CORRELATED``);
+* the Monte Carlo: ``T_MC Q V g`` per pass over the Q samples (the float32 GEMM of
+  every deviation and its fold), its memory bounded by its tiles.
 
 The estimate is for planning, not a promise: it is usually within a factor of
 two. Local B-spline bases are sparse and cost far less; they are estimated as
@@ -32,6 +34,7 @@ MAX_CONTROL_POINTS = 4096
 
 T_W = 1.0e-7          # s per vertex and control point
 T_NEWTON = 1.7e-8     # s per g^3
+T_MC = 5.0e-11        # s per sample, vertex and control point of one Monte Carlo pass
 CORRELATED = 3.0      # factor for the cutting-plane rounds of correlated statistical zones
 
 
@@ -52,6 +55,12 @@ class Estimate:
     bytes: int
     g: int
     constraints: int
+    #: The Monte Carlo's passes over its samples (0: not estimated) and their time, s.
+    samples: int = 0
+    mc_seconds: float = 0.0
+
+    def describe_monte_carlo(self) -> str:
+        return f"a Monte Carlo of {self.samples:.3g} samples: about {_duration(self.mc_seconds)}"
 
     def describe(self) -> str:
         size = f"{self.bytes / 1024**3:.1f} GB" if self.bytes >= 0.1 * 1024**3 else f"{self.bytes / 1024**2:.0f} MB"
@@ -66,11 +75,13 @@ class Estimate:
             out.append(f"more than {_duration(MAX_SECONDS)}")
         if self.bytes > MAX_BYTES:
             out.append(f"more than {MAX_BYTES / 1024**3:.0f} GB")
+        if self.mc_seconds > MAX_SECONDS:
+            out.append(f"a Monte Carlo of more than {_duration(MAX_SECONDS)}")
         return out
 
 
 def estimate_study(n_vertices: int, counts, mode: str = "worst_case", constraints: int | None = None,
-                   correlated: bool = False) -> Estimate:
+                   correlated: bool = False, samples: int = 0, passes: int = 1) -> Estimate:
     """Estimate the weights + zones cost of a study.
 
     Parameters
@@ -84,6 +95,11 @@ def estimate_study(n_vertices: int, counts, mode: str = "worst_case", constraint
         Sample points where the constraints are imposed (default: every vertex).
     correlated : bool
         Statistical zones with a spatial correlation.
+    samples : int
+        Q, samples of the Monte Carlo (0: not estimated).
+    passes : int
+        Passes of the Monte Carlo over Q samples (a calibration and its check, the free state of a
+        restrained study add some).
     """
     g = 1
     for c in counts:
@@ -96,7 +112,8 @@ def estimate_study(n_vertices: int, counts, mode: str = "worst_case", constraint
     seconds = T_W * (V + m) * g + T_NEWTON * g**3
     if correlated and mode == "statistical":
         seconds *= CORRELATED
-    return Estimate(float(seconds), int(dense + working + newton), g, m)
+    mc = T_MC * float(samples) * V * g * max(1, int(passes))
+    return Estimate(float(seconds), int(dense + working + newton), g, m, int(samples), mc)
 
 
 def estimate_envelopes(n_vertices: int, envelopes, mode: str = "worst_case") -> Estimate:

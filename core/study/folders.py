@@ -15,6 +15,7 @@ was. Nothing the tool did not write is ever deleted or renamed.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
@@ -194,6 +195,25 @@ def _check_not_an_input(target: Path, folder, option: str, inputs) -> None:
                              "what it reads; give another folder for the results")
 
 
+@contextlib.contextmanager
+def _commit_lock(parent: Path):
+    """Hold an exclusive lock on the folder ``parent`` itself (``flock`` on its descriptor: nothing is
+    written), so that two runs committing into it at once take turns; the second then finds the
+    first's result and replaces it only with --overwrite. Where folders cannot be locked (Windows),
+    commits are not serialized."""
+    try:
+        import fcntl
+        fd = os.open(parent, os.O_RDONLY)
+    except (ImportError, OSError):
+        yield
+        return
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)                       # closing releases the lock
+
+
 class staging_folder:
     """A hidden folder beside ``target`` that becomes ``target`` on success.
 
@@ -236,6 +256,10 @@ class staging_folder:
         return False
 
     def _commit(self) -> None:
+        with _commit_lock(self.target.parent):        # one commit at a time into a folder's parent
+            self._commit_locked()
+
+    def _commit_locked(self) -> None:
         entries = sorted(p.name for p in self.tmp.iterdir() if p.name != MARKER)
         marker = {"tool": "pse_variation", "version": __version__, "kind": self.kind,
                   "written": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "entries": entries,

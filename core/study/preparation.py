@@ -53,6 +53,16 @@ class PreparedStudy:
     measures: list = field(default_factory=list)
 
 
+def _monte_carlo_passes(config: StudyConfig) -> int:
+    """Passes over Q samples: the study's, a calibration's search and fresh check, a free state."""
+    passes = 1
+    if config.sampling.target_yield is not None:
+        passes += 2
+    if config.reference.mode == "restrained":
+        passes += 1
+    return passes
+
+
 def study_material(config: StudyConfig, deck_material=None) -> Material:
     """The shell material: the preset's ``[material]``, else the deck's, else 1 mm steel."""
     deck = deck_material or {}
@@ -148,12 +158,13 @@ def prepare_study(config: StudyConfig, vertices, faces, groups=None, progress=No
     e = config.envelope
     z = config.zones
     estimate = estimate_study(len(V), e.counts, z.mode, z.sample_points,
-                              correlated=config.sampling.correlation_length > 0)
+                              correlated=config.sampling.correlation_length > 0,
+                              samples=config.sampling.samples, passes=_monte_carlo_passes(config))
     over = estimate.over_limit()
     if over and not allow_large:
         raise ValueError(f"this study is too large to run by default ({', '.join(over)}): "
-                         f"{estimate.describe()}; use fewer control points or sample_points, "
-                         "or allow large studies (--allow-large)")
+                         f"{estimate.describe()}, {estimate.describe_monte_carlo()}; use fewer control points, "
+                         "sample_points or samples, or allow large studies (--allow-large)")
     t0 = time.perf_counter()
     report("envelope", 0.0)
     env = Envelope.around(V, counts=tuple(e.counts), basis=e.basis,

@@ -305,7 +305,10 @@ def _fit_scan(env, X, N, M, radii, W, faces, noise_mm, regularization, max_icp, 
     share_f = float(np.mean(on_f))
     Sc = rigid_c.apply(M)
     Yc = X + np.asarray(W @ cons)
-    cov = sf.coverage(Yc, faces, Sc, reach_mm=2.0 * max(spacing, edge))
+    # A scan point speaks for the surface within two of its spacings (or mesh edges), but no further
+    # than a twenty-fifth of the part's size: a sparse scan's points stand for less than its gaps.
+    size = float(np.linalg.norm(np.ptp(X, axis=0)))
+    cov = sf.coverage(Yc, faces, Sc, reach_mm=2.0 * max(edge, min(spacing, 0.02 * size)))
     # Per vertex (for the heat map): signed distance along the normal to the nearest scan point, 0 uncovered.
     _, nn = cKDTree(Sc).query(Yc)
     per_vertex = np.where(cov.covered, np.einsum("vc,vc->v", Sc[nn] - Yc, N), 0.0)
@@ -339,7 +342,12 @@ def _judge(fit, envelope, radii, noise_mm, capture_ratio, limit_mm, min_coverage
     rms_c, rms_f = fit.residual_rms_mm, fit.free_rms_mm
     close = rms_c <= max(capture_ratio * rms_f, rms_f + noise_mm)
     matched = getattr(fit, "_matched_share", 1.0)
-    if fit.mode == "scan" and fit.coverage < min_coverage:
+    moving = int(np.sum(np.asarray(radii) > 0))
+    if fit.mode == "scan" and fit.matched_points < moving:
+        fit.verdict = "insufficient coverage"
+        fit.reason = (f"the scan has {fit.matched_points} points on the part, fewer than the {moving} control "
+                      "points whose moves it should tell: too sparse to judge whether the zones capture it")
+    elif fit.mode == "scan" and fit.coverage < min_coverage:
         fit.verdict = "insufficient coverage"
         fit.reason = (f"the scan covers {100 * fit.coverage:.0f} % of the part's area; at least "
                       f"{100 * min_coverage:.0f} % is needed to judge whether the zones capture it")

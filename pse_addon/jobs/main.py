@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import errno
 import io
 import json
 import shutil
@@ -68,12 +69,26 @@ def main(argv) -> int:
         print(f"error: {exc.strerror or exc}: {exc.filename or ''}", file=sys.stderr)
         return EXIT_USAGE
     except OSError as exc:
+        if exc.errno == errno.ENOSPC:
+            print(_DISK_FULL.format(where=f" writing {exc.filename}" if exc.filename else ""), file=sys.stderr)
+            return EXIT_INTERNAL
         print(f"error: {exc.strerror or exc}{': ' + str(exc.filename) if exc.filename else ''}", file=sys.stderr)
+        return EXIT_INTERNAL
+    except RuntimeError as exc:
+        if "No space left on device" not in str(exc):   # Blender's operators report a full disk so
+            traceback.print_exc()
+            print("internal error: please report it with the traceback above", file=sys.stderr)
+            return EXIT_INTERNAL
+        print(_DISK_FULL.format(where=" (Blender: " + str(exc).strip() + ")"), file=sys.stderr)
         return EXIT_INTERNAL
     except Exception:
         traceback.print_exc()
         print("internal error: please report it with the traceback above", file=sys.stderr)
         return EXIT_INTERNAL
+
+
+_DISK_FULL = ("error: the disk is full{where}; nothing was written, and --out is as it was: free some space "
+              "and run again")
 
 
 def _run(args, t0) -> int:

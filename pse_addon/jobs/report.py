@@ -10,12 +10,17 @@ from pathlib import Path
 
 import numpy as np
 
-try:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-except ImportError:  # pragma: no cover - a Blender without matplotlib
-    plt = None
+
+def pyplot():
+    """``matplotlib.pyplot`` (Agg), imported at the first plot, so that a run refused before its report
+    leaves nothing behind (matplotlib writes its caches under the home folder); None without it."""
+    try:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:  # pragma: no cover - a Blender without matplotlib
+        return None
+    return plt
 
 
 STYLE = ("body{font-family:sans-serif;max-width:980px;margin:2em auto;color:#222}"
@@ -27,6 +32,7 @@ STYLE = ("body{font-family:sans-serif;max-width:980px;margin:2em auto;color:#222
 
 def contact_sheet(images, rho, path: Path, columns=4, exaggeration=1.0) -> Path | None:
     """A grid of variant renders labelled with their rho; None without matplotlib."""
+    plt = pyplot()
     if plt is None or not images:
         return None
     rows = -(-len(images) // columns)
@@ -50,7 +56,7 @@ def contact_sheet(images, rho, path: Path, columns=4, exaggeration=1.0) -> Path 
 def figure_png(fig) -> str:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=100, bbox_inches="tight")
-    plt.close(fig)
+    pyplot().close(fig)
     return base64.b64encode(buf.getvalue()).decode()
 
 
@@ -61,6 +67,7 @@ def _img_file(path) -> str | None:
 
 
 def _rho_histogram(rho) -> str | None:
+    plt = pyplot()
     if plt is None:
         return None
     fig, ax = plt.subplots(figsize=(6.4, 3.2))
@@ -74,6 +81,7 @@ def _rho_histogram(rho) -> str | None:
 
 def _measure_histogram(name, values, m) -> str | None:
     """Histogram of one measure with LSL, USL and the nominal drawn."""
+    plt = pyplot()
     if plt is None:
         return None
     fig, ax = plt.subplots(figsize=(6.4, 2.8))
@@ -203,6 +211,7 @@ def radii_table(counts, radii, frozen) -> str:
 
 def sweep_plot(rows, path: Path) -> Path | None:
     """Reference-fit residual and variation amplitude against the number of control points."""
+    plt = pyplot()
     if plt is None or not rows:
         return None
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 3.6))
@@ -317,6 +326,7 @@ def write_report(path: Path, summary: dict, bundle, images: dict, extras=None) -
         parts.append(_sweep_section(extras["sweep"], extras.get("sweep_plot")))
     if s.get("messages"):
         parts.append("<h2>Notes</h2><ul>" + "".join(f"<li>{html.escape(m)}</li>" for m in s["messages"]) + "</ul>")
+    plt = pyplot()
     if plt is None:
         parts.append("<p><em>matplotlib is not available: plots are left out.</em></p>")
     sw = s["software"]

@@ -9,11 +9,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .report import STYLE, figure_png, html_table, plt
+from .report import STYLE, figure_png, html_table, pyplot
 
 
 def mode_figure(vertices, deviation_mm, title) -> str | None:
     """A top view of the part coloured by a deviation field (mm), as a base64 PNG."""
+    plt = pyplot()
     if plt is None:
         return None
     V = np.asarray(vertices)
@@ -63,6 +64,7 @@ def write_learn_report(path: Path, model, mode_fields, parts: list, info: dict) 
                       [(html.escape(p["file"]), html.escape(p["verdict"]), f"{p['residual_rms_mm']:.4f}",
                         f"{100 * p['coverage']:.0f} %", f"{p.get('largest_mm', float('nan')):.4f}",
                         f"{p.get('rho', float('nan')):.3f}") for p in parts]))
+    plt = pyplot()
     if plt is None:
         out.append("<p><em>matplotlib is not available: the mode plots are left out.</em></p>")
     path.write_text(f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>PSE Variation: learned modes</title>"

@@ -247,8 +247,40 @@ def test_jobs_too_large_are_refused_with_their_estimate_before_any_work(work):
     out = cli("sweep", PRESET, "--max-count", "40", "--out", "sw", cwd=run, tmpdir=tmp)
     assert_clean_error(out, 2, "this sweep is too large to run by default")
     assert "64000 control points" in out.stderr and "--allow-large" in out.stderr
+    out = cli("run", PRESET, "--out", "big", "--samples", "1000000000", "--no-render", cwd=run, tmpdir=tmp)
+    assert_clean_error(out, 2, "too large to run by default (a Monte Carlo of more than 10 min)")
+    assert "1e+09 samples: about" in out.stderr and "--allow-large" in out.stderr
     assert time.perf_counter() - t0 < 120                           # refused at once, not after the work
     assert listing(run) == ["res"]
+
+
+def test_a_refused_run_writes_nothing_under_home(work, tmp_path):
+    """Neither Blender's thumbnail folders nor matplotlib's caches appear for a run that is refused."""
+    run, tmp = work
+    home = tmp_path / "home"
+    home.mkdir()
+    env = {k: v for k, v in os.environ.items() if k not in ("BLENDER_USER_RESOURCES", "XDG_CACHE_HOME",
+                                                             "MPLCONFIGDIR")}
+    out = subprocess.run([sys.executable, str(CLI), "run", str(PRESET), "--out", "x", "--samples", "0"], cwd=run,
+                         env=dict(env, HOME=str(home), TMPDIR=str(tmp)), capture_output=True, text=True, timeout=300)
+    assert_clean_error(out, 2, "sampling.samples must be >= 1")
+    assert sorted(str(p.relative_to(home)) for p in home.rglob("*")) == []
+
+
+@pytest.mark.skipif(os.geteuid() != 0 if hasattr(os, "geteuid") else True, reason="mounting a small tmpfs needs root")
+def test_a_full_disk_is_a_plain_message_and_leaves_nothing(work, tmp_path):
+    run, tmp = work
+    small = tmp_path / "small"
+    small.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=3M", "tmpfs", str(small)]).returncode != 0:
+        pytest.skip("this machine cannot mount a tmpfs")
+    try:
+        out = cli("run", PRESET, "--out", small / "res", *QUICK, cwd=run, tmpdir=tmp)
+        assert out.returncode == 1 and "the disk is full" in out.stderr and "--out is as it was" in out.stderr
+        assert "Traceback" not in out.stderr + out.stdout and "internal error" not in out.stderr
+        assert listing(small) == []                                   # no staging folder, no partial study
+    finally:
+        subprocess.run(["umount", str(small)])
 
 
 def test_a_gltf_part_is_read_in_metres_as_its_specification_says(work):

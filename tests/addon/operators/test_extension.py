@@ -197,8 +197,11 @@ def test_presets_apply_and_save(part, tmp_path):
     assert part.pse.mode == "statistical" and part.pse.use_target_yield
     assert part.pse.target_yield == pytest.approx(0.9973)
     bpy.ops.pse.preset_apply(filepath=str(shipped["local_flange"]))
-    assert int(ext("pse_addon.properties.config_store").frozen_mask(part).sum()) == 12
-    assert ext("pse_addon.properties.config_store").get(part, "zones", "frozen") == ["w=0", "w=1"]   # rows kept as given
+    store = ext("pse_addon.properties.config_store")
+    assert int(store.frozen_mask(part).sum()) == 18
+    assert store.get(part, "zones", "frozen") == ["w=0", "w=1", "w=2"]   # rows kept as given
+    assert store.get(part, "envelope", "knots") == [[], [], [0.25, 0.6]]
+    assert store.config_of(part).envelope.degree == [1, 2, 2]
     part.pse.limit = 0.7
     assert bpy.ops.pse.preset_save(name="my flange") == {"FINISHED"}
     mine = {name: path for name, path, user in presets.list_presets() if user}
@@ -207,7 +210,8 @@ def test_presets_apply_and_save(part, tmp_path):
     folders = [Path(p).resolve() for p in presets.search_paths()]
     assert folders[0] == presets.SHIPPED.resolve() and mine["my_flange"].parent.resolve() in folders
     cfg = core.StudyConfig.from_toml(mine["my_flange"])
-    assert cfg.tolerance.limit == 0.7 and cfg.zones.frozen == ["w=0", "w=1"]      # exact, rows as given
+    assert cfg.tolerance.limit == 0.7 and cfg.zones.frozen == ["w=0", "w=1", "w=2"]      # exact, rows as given
+    assert cfg.envelope.knots == [[], [], [0.25, 0.6]] and cfg.envelope.basis == "bspline"
     with pytest.raises(RuntimeError, match="exists"):
         bpy.ops.pse.preset_save(name="my flange")
     with pytest.raises(RuntimeError, match="unknown key"):

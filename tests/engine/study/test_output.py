@@ -135,6 +135,15 @@ def test_zone_solver_reports_its_rounds_and_the_budget_flags_large_studies():
     # sample_points bound the constraints, statistical mode needs W o W as well
     assert estimate_study(10**6, (4, 4, 4), constraints=5000).constraints == 5000
     assert estimate_study(10**5, (8, 8, 8), "statistical").bytes > estimate_study(10**5, (8, 8, 8)).bytes
+    # the Monte Carlo's time grows with Q x V x g and its passes, and a billion samples is refused
+    demo = estimate_study(26_352, (2, 3, 4), samples=10_000)
+    assert not demo.over_limit() and demo.mc_seconds < 10
+    assert estimate_study(26_352, (2, 3, 4), samples=10_000, passes=3).mc_seconds == pytest.approx(3 * demo.mc_seconds)
+    huge = estimate_study(26_352, (2, 3, 4), samples=10**9)
+    assert huge.over_limit() == ["a Monte Carlo of more than 10 min"] and "1e+09 samples" in huge.describe_monte_carlo()
+    with pytest.raises(ValueError, match=r"too large to run by default \(a Monte Carlo of more than 10 min\).*"
+                                         r"1e\+09 samples: about \d"):
+        run_study(StudyConfig.from_dict({"sampling": {"samples": 10**9}}), part.vertices, part.faces)
 
 
 def test_the_engine_command_line_keeps_the_same_rules(tmp_path):
@@ -226,3 +235,32 @@ def test_a_command_never_writes_over_its_own_input(result, tmp_path):
     assert {p.name: p.read_bytes() for p in study.iterdir()} == before
     out, files = export_variants(study, "stl", out=study / "stl")   # inside the study is fine
     assert out == study / "stl" and files and is_tool_folder(study)
+
+
+def _commit_after(target, start, name, rounds=25):
+    """One process's staged results, committed with --overwrite again and again once ``start`` is set."""
+    start.wait()
+    for _ in range(rounds):
+        with staging_folder(target, kind="study", overwrite=True) as tmp:
+            (tmp / "who.txt").write_text(name)
+            (tmp / "more").mkdir()
+            (tmp / "more" / "data.txt").write_text(name * 1000)
+
+
+def test_concurrent_overwrites_take_turns_and_leave_nothing_behind(tmp_path):
+    import multiprocessing
+
+    target = tmp_path / "res"
+    with staging_folder(target, kind="study") as tmp:
+        (tmp / "who.txt").write_text("first")
+    ctx = multiprocessing.get_context("fork")
+    start = ctx.Event()
+    procs = [ctx.Process(target=_commit_after, args=(target, start, f"p{i}")) for i in range(4)]
+    for p in procs:
+        p.start()
+    start.set()                                   # all four commit at once, 25 times each
+    for p in procs:
+        p.join(60)
+    assert [p.exitcode for p in procs] == [0, 0, 0, 0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["res"]          # no .pse_replaced.*, no staging
+    assert (target / "who.txt").read_text() in {"p0", "p1", "p2", "p3"} and is_tool_folder(target)

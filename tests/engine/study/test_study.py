@@ -48,6 +48,19 @@ def test_every_preset_runs(preset, part):
     np.testing.assert_array_equal(res.radii[res.zones.frozen], 0.0)
 
 
+def test_the_local_flange_preset_keeps_the_web_still(part):
+    """Its B-spline knots at the bend: the web, the bead and the bend do not move at all, the flange
+    varies (the web's largest deviation under 5 % of the flange's, here exactly 0)."""
+    res = run_study(small(ROOT / "presets/local_flange.toml", variants=50), part.vertices, part.faces, part.groups)
+    W = res.weights
+    d = np.stack([np.einsum("vc,vc->v", res.normals, np.asarray(W @ dP)) for dP in res.displacements])
+    flange = np.abs(d[:, part.groups["flange"]]).max()
+    assert flange > 0.1                                                  # the flange does vary
+    for still in ("web", "bead", "bend"):
+        assert np.abs(d[:, part.groups[still]]).max() < 0.05 * flange, still
+        assert np.abs(d[:, part.groups[still]]).max() < 1e-12, still    # not small: zero
+
+
 def test_bundle_round_trip_and_consistency(part, tmp_path):
     res = run_study(small(ROOT / "presets/hinge_plate_six_sigma.toml"), part.vertices, part.faces, part.groups)
     folder = res.save(tmp_path / "study")

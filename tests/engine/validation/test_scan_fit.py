@@ -109,6 +109,19 @@ def test_a_scan_of_one_side_judges_what_it_sees(case):
     assert f.verdict == "insufficient coverage" and not f.captured and "needed to judge" in f.reason
 
 
+def test_coverage_falls_as_a_scan_gets_sparser_and_a_too_sparse_one_says_so(case):
+    name, X, F, N, env, W, zones, inside, beyond = case
+    scan = scan_of(X, F, W, inside)
+    order = np.random.default_rng(5).permutation(len(scan))           # each sparser scan a subset of the last
+    shares = []
+    for keep in (len(scan), 200, 60, 3):
+        f = fit(case, scan[order[:keep]])
+        shares.append(f.coverage)
+    assert shares == sorted(shares, reverse=True) and shares[0] > 0.95 and shares[-1] < 0.3, (name, shares)
+    assert f.verdict == "insufficient coverage" and not f.captured
+    assert "3 points on the part" in f.reason and "too sparse to judge" in f.reason
+
+
 def test_noise_does_not_change_the_verdict(case):
     name, X, F, N, env, W, zones, inside, beyond = case
     f = fit(case, scan_of(X, F, W, inside, noise=0.02), noise_mm=0.02)
