@@ -62,8 +62,9 @@ def read_deck(path, with_ids: bool = False) -> tuple:
     remap[used] = np.arange(len(used))
     if len(used) < len(m.points):
         n = len(m.points) - len(used)
-        notes.append(f"left out {n} nodes that are no shell's corner (mid-side nodes, nodes of the elements "
-                     "left out, or of none)" if notes else f"left out {n} nodes no element uses")
+        nodes = "1 node" if n == 1 else f"{n} nodes"
+        notes.append(f"left out {nodes} that {'is' if n == 1 else 'are'} no shell's corner (mid-side nodes, "
+                     "nodes of the elements left out, or of none)" if notes else f"left out {nodes} no element uses")
     points = np.asarray(m.points, dtype=float)
     if points.shape[1] == 2:
         points = np.column_stack([points, np.zeros(len(points))])

@@ -102,18 +102,9 @@ def _run(args, t0) -> int:
         client = core.analysis.cluster.client_for(cfg.compute.scheduler)       # unreachable: exit 2 before any work
         say(f"  Monte Carlo on the Dask cluster at {cfg.compute.scheduler} "
             f"({len(client.scheduler_info()['workers'])} workers)")
-    bpy.ops.wm.read_homefile(use_empty=True)
-    scene = bpy.context.scene
     say(f"PSE Variation: preset '{cfg.name}'")
     progress = Progress(None, echo=not OUTPUT["quiet"], say=say)
-    progress.begin("part", show=False)           # the next line says what it read
-    part = _load_part(args, scene)
-    say(f"  part '{part.name}': {len(part.data.vertices)} vertices "
-        f"(1 unit = {units.mm_per_unit(scene):g} mm)")
-    for note in part.get(names.IMPORT_NOTES, []):
-        progress.note(str(note))
-    bpy.context.view_layer.objects.active = part
-    part.select_set(True)
+    scene, part = _open_part(args, progress)
     with core.study.folders.staging_folder(out, kind="study", overwrite=args.overwrite, inputs=inputs) as tmp:
         say(f"  study: Q = {cfg.sampling.samples}, K = {cfg.sampling.variants}, {cfg.zones.mode}")
         mates = _load_mates(cfg, args, scene)
@@ -147,14 +138,35 @@ def _run(args, t0) -> int:
         s = bundle.summary
         del result, bundle, extras
         core.runtime.memory.release_free_memory()
-        scene.frame_current = 1                  # the file opens on variant 1
         progress("saving", 0.0)
-        with contextlib.redirect_stdout(io.StringIO()) if not args.verbose else contextlib.nullcontext():
-            saving.save_copy_unevaluated(tmp / "study.blend")
-        for leftover in tmp.glob("*.blend1"):
-            leftover.unlink()
+        _save_blend(args, scene, tmp / "study.blend")
     _say_result(out, s, progress, t0)
     return EXIT_OK
+
+
+def _open_part(args, progress):
+    """An empty scene with the part read into it, active and selected; what its import left out is
+    noted. Returns (scene, part)."""
+    bpy.ops.wm.read_homefile(use_empty=True)
+    scene = bpy.context.scene
+    progress.begin("part", show=False)           # the next line says what it read
+    part = _load_part(args, scene)
+    say(f"  part '{part.name}': {len(part.data.vertices)} vertices "
+        f"(1 unit = {units.mm_per_unit(scene):g} mm)")
+    for note in part.get(names.IMPORT_NOTES, []):
+        progress.note(str(note))
+    bpy.context.view_layer.objects.active = part
+    part.select_set(True)
+    return scene, part
+
+
+def _save_blend(args, scene, path: Path) -> None:
+    """The study's .blend, opening on variant 1 (Blender's own save messages only with --verbose)."""
+    scene.frame_current = 1
+    with contextlib.redirect_stdout(io.StringIO()) if not args.verbose else contextlib.nullcontext():
+        saving.save_copy_unevaluated(path)
+    for leftover in path.parent.glob("*.blend1"):
+        leftover.unlink()
 
 
 def _report_extras(args, cfg, result, labels, tmp: Path, progress) -> dict:

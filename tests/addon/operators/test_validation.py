@@ -35,7 +35,7 @@ def test_cae_decks_import_with_the_right_nodes_and_faces(tmp_path, scene):
     cae = ext("pse_addon.jobs.cae")
     (tmp_path / "plate.inp").write_text(INP)
     V, faces, notes = cae.read_deck(tmp_path / "plate.inp")
-    assert len(V) == 6 and any("dropped 1 nodes" in n for n in notes)     # node 7 belongs to no shell
+    assert len(V) == 6 and any("left out 1 node no element uses" in n for n in notes)     # node 7 belongs to no shell
     assert sorted(f.shape[1] for f in faces) == [3, 4] and sum(len(f) for f in faces) == 3
     Vg, quads, tris = grid_sheet()
     (tmp_path / "sheet.bdf").write_text(bdf_deck(Vg, quads, tris))
