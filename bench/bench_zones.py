@@ -1,7 +1,9 @@
 """Influence radii for V = 100,000 constraints, g = 64, 512 and 1000, both modes, max_volume.
 
 Targets: under 2 s for g = 64 and under 20 s for g = 512
-on this 2-core machine, under 5 s for g = 1000. The floor is building W for the same points (measured
+on this 2-core machine, under 5 s for g = 1000. At g = 1000 a second sheet, a bent bracket with a
+bead (``core.geometry.parts.bent_bracket``, 100k vertices), along the axes and turned off them,
+must solve within 1.3x the plate's time in the same run (``over_plate``). The floor is building W for the same points (measured
 in the same run), reported beside the absolute figures. Each case also records
 the size estimate of ``core.runtime.budget`` (weights + zones, the figure a study is
 refused on above its limits) beside the measured weights + zones time.
@@ -17,6 +19,7 @@ import numpy as np
 from _common import best_time, write
 
 from core import Envelope, hinge_plate, solve_radii, vertex_normals
+from core.geometry.parts import bent_bracket
 from core.runtime.budget import estimate_study
 from core.zones import solvers as zone_solvers
 
@@ -54,8 +57,46 @@ def main():
                 "estimate_over_measured": estimate_study(len(pts), counts, mode).seconds / (total + t_w),
             })
             print(out["cases"][-1], flush=True)
+    out["sheets"] = other_sheets()
     write("zones", out)
 
 
-if __name__ == "__main__":
-    main()
+def turned(V, angles=(0.3, -0.5, 0.7)):
+    """``V`` (V, 3) turned about x, y and z in turn by ``angles`` (radians): off every axis."""
+    R = np.eye(3)
+    for axis, a in enumerate(angles):
+        i, j = [k for k in range(3) if k != axis]
+        r = np.eye(3)
+        r[i, i] = r[j, j] = np.cos(a)
+        r[i, j], r[j, i] = -np.sin(a), np.sin(a)
+        R = r @ R
+    return V @ R.T
+
+
+def other_sheets(repeat=2):
+    """The bent bracket at g = 1000, both modes, along the axes and turned, against the plate: each
+    the best of ``repeat`` solves, taken in turn (the machine's state, its free pages above all,
+    changes a single solve's time by up to 2x)."""
+    plate = hinge_plate(spacing=0.425)
+    bracket = bent_bracket()
+    sheets = {"plate": (plate.vertices, plate.faces), "bracket": (bracket.vertices, bracket.faces),
+              "bracket turned": (turned(bracket.vertices), bracket.faces)}
+    problems = {name: (V, vertex_normals(V, F), Envelope.around(V, counts=(10, 10, 10), padding=0.02))
+                for name, (V, F) in sheets.items()}
+    rows = []
+    for mode in ("worst_case", "statistical"):
+        best, result = {}, {}
+        for _ in range(repeat):
+            for name, (V, normals, env) in problems.items():
+                t0 = time.perf_counter()
+                result[name] = solve_radii(env, V, normals, 1.0, mode=mode, max_radius=10.0)
+                best[name] = min(best.get(name, np.inf), time.perf_counter() - t0)
+        for name in ("bracket", "bracket turned"):
+            res = result[name]
+            rows.append({"sheet": name, "vertices": len(problems[name][0]), "g": 1000, "mode": mode,
+                         "seconds": best[name], "plate_s": best["plate"], "over_plate": best[name] / best["plate"],
+                         "target_over_plate": 1.3, "target_s": 5.0, "rounds": res.rounds,
+                         "constraints_used": res.n_constraints, "ipm_iterations": res.iterations,
+                         "status": res.status})
+            print(rows[-1], flush=True)
+    return rows

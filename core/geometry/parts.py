@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import Delaunay
 
-__all__ = ["DemoPart", "hinge_plate"]
+__all__ = ["DemoPart", "hinge_plate", "bent_bracket"]
 
 
 @dataclass
@@ -151,6 +151,39 @@ def _bead_profile(s, t, length, y0, half_width):
     along = np.clip(np.minimum(s - start, end - s) / fade, 0.0, 1.0)
     along = along * along * (3.0 - 2.0 * along)
     return across * along
+
+
+def bent_bracket(vertices=100_000, base=80.0, flange=35.0, width=60.0, bend_radius=3.0, bead_height=2.0,
+                 bead_half_width=8.0) -> DemoPart:
+    """A bent bracket: an L of a ``base`` and a ``flange`` (mm) joined by a 90 degree bend, ``width`` wide,
+    with a bead along the base; about ``vertices`` vertices on a regular grid of its developed sheet
+    (a second shape for the benchmarks: another aspect, another bend, its normals off the plate's).
+
+    Groups ``base``, ``bend``, ``flange`` and ``bead``; faces counter-clockwise seen from +z on the base.
+    """
+    arc = 0.5 * np.pi * bend_radius
+    straight = base - bend_radius
+    total = straight + arc + flange - bend_radius
+    ny = max(2, int(round(np.sqrt(vertices * width / total))))
+    nx = max(2, int(round(vertices / ny)))
+    S, Y = np.meshgrid(np.linspace(0.0, total, nx), np.linspace(0.0, width, ny), indexing="ij")
+    X, Z = S.copy(), np.zeros_like(S)
+    bend = (S > straight) & (S <= straight + arc)
+    angle = (S[bend] - straight) / bend_radius
+    X[bend] = straight + bend_radius * np.sin(angle)
+    Z[bend] = bend_radius * (1.0 - np.cos(angle))
+    up = S > straight + arc
+    X[up], Z[up] = base, bend_radius + (S[up] - straight - arc)
+    bead = (S <= straight) & (np.abs(Y - 0.5 * width) < bead_half_width)
+    ramp = np.clip((straight - S[bead]) / 5.0, 0, 1) * np.clip(S[bead] / 5.0, 0, 1)
+    Z[bead] += bead_height * np.cos(0.5 * np.pi * (Y[bead] - 0.5 * width) / bead_half_width) ** 2 * ramp
+    idx = np.arange(nx * ny).reshape(nx, ny)
+    quads = np.stack([idx[:-1, :-1], idx[1:, :-1], idx[1:, 1:], idx[:-1, 1:]], axis=-1).reshape(-1, 4)
+    faces = np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]])
+    groups = {"base": (S <= straight).ravel() & ~bead.ravel(), "bend": bend.ravel(), "flange": up.ravel(),
+              "bead": bead.ravel() & (Z.ravel() > 1e-9)}
+    V = np.column_stack([X.ravel(), Y.ravel(), Z.ravel()]).astype(np.float32).astype(float)
+    return DemoPart("bent_bracket", V, faces.astype(np.int64), groups)
 
 
 def hinge_mate(gap=2.0, width=90.0, length=150.0, height=30.0, spacing=5.0) -> DemoPart:
