@@ -16,6 +16,7 @@ was. Nothing the tool did not write is ever deleted or renamed.
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import os
 import shutil
@@ -161,6 +162,8 @@ def check_output(folder, overwrite: bool = False, option: str = "--out", inputs=
         if not target.is_dir() or target.is_symlink():
             raise ValueError(f"{option} {folder} is an existing file, not a folder: give a new or empty folder")
         entries = list(target.iterdir())
+        if not entries and not os.access(target, os.W_OK | os.X_OK):
+            raise ValueError(f"cannot write {option} {folder}: it is an empty folder you may not write to")
         if entries:
             foreign = _foreign_entries(target)
             if foreign and foreign != ["(no marker)"]:
@@ -278,9 +281,11 @@ class staging_folder:
                 for p in sorted(self.tmp.iterdir(), key=lambda p: p.name == MARKER):
                     os.replace(p, target / p.name)
                     moved.append(target / p.name)
-            except BaseException:
+            except BaseException as exc:
                 for p in moved:
                     shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink(missing_ok=True)
+                if isinstance(exc, OSError) and exc.errno != errno.ENOSPC:    # named by --out, not staging
+                    raise ValueError(f"cannot write {self.option} {target}: {exc.strerror or exc}") from None
                 raise
             return
         # An earlier result of the tool (checked above): swap, then delete the old one.

@@ -283,6 +283,22 @@ def test_a_full_disk_is_a_plain_message_and_leaves_nothing(work, tmp_path):
         subprocess.run(["umount", str(small)])
 
 
+def test_an_empty_out_that_cannot_be_written_is_named_as_given(work):
+    """An empty --out the user may not write to: refused before any work, naming --out (not a
+    staging folder). Made unwritable with the immutable flag, which holds even for root."""
+    run, tmp = work
+    locked = run / "locked"
+    locked.mkdir()
+    if subprocess.run(["chattr", "+i", str(locked)], capture_output=True).returncode != 0:
+        pytest.skip("this file system has no immutable flag (chattr)")
+    try:
+        out = cli("run", PRESET, "--out", "locked", *QUICK, cwd=run, tmpdir=tmp)
+        assert_clean_error(out, 2, "cannot write --out locked: it is an empty folder you may not write to")
+        assert ".pse_staging" not in out.stderr and listing(run) == ["locked"] and listing(locked) == []
+    finally:
+        subprocess.run(["chattr", "-i", str(locked)])
+
+
 def test_a_gltf_part_is_read_in_metres_as_its_specification_says(work):
     """An 85 mm part in glTF (0.085 m in the file) is an 85 mm part, with no --unit."""
     run, tmp = work
