@@ -69,6 +69,11 @@ def test_the_timeline_plays_the_restrained_or_the_free_shapes(part, demo_geometr
     stored = ext("pse_addon.scene.store").load_results(part)
     np.testing.assert_allclose(stored["fixture_sensitivity"], S, atol=1e-6 * np.abs(S).max())
     monkeypatch.setenv("PSE_CCX", str(tmp_path / "no_ccx_here"))          # it must not need CalculiX now
+    geo = ext("pse_addon.scene.mesh").read_part(part, bpy.context.evaluated_depsgraph_get(), bpy.context.scene)
+    again = ext("pse_addon.runner").study_reference(cfg, env, W, geo, N, stored)   # what Edit Control Net uses
+    assert again.mode == "restrained"
+    np.testing.assert_allclose(again.deviations(W, N, V, res["displacements"]),
+                               ref.deviations(W, N, V, res["displacements"]), atol=1e-5)
     folder, files = ext("pse_addon.jobs.export").export_part(bpy.context, part, tmp_path, "csv", "1-2")
     for q in (1, 2):
         rows = np.loadtxt(folder / f"variant_{q:04d}.csv", delimiter=",", skiprows=1)
