@@ -25,6 +25,7 @@ import os
 import shutil
 import sys
 import tempfile
+import threading
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -99,8 +100,9 @@ def _bootstrap(root: Path | None):
 
 
 def _quiet_blender(root: Path) -> None:
-    """Send what Blender itself prints (its render log, "Saved:" lines, EGL noise) to a log in the
-    private temporary folder; our own lines keep the terminal (through copies of the descriptors)."""
+    """Send what Blender itself prints (its render log, "Saved:" lines, EGL noise) to ``blender.log``
+    in the private temporary folder (a study keeps a copy); our own lines keep the terminal (through
+    copies of the descriptors)."""
     sys.stdout.flush()
     sys.stderr.flush()
     out, err = os.dup(1), os.dup(2)
@@ -112,14 +114,55 @@ def _quiet_blender(root: Path) -> None:
     sys.stderr = os.fdopen(err, "w", buffering=1, encoding="utf-8", errors="replace")
 
 
+class _Tee:
+    """--verbose: what is printed (Blender's and ours) goes to the terminal as it comes, standard
+    output and error each to its own, and to ``blender.log`` in the private temporary folder,
+    through a pipe per stream that a thread empties."""
+
+    def __init__(self, root: Path):
+        sys.stdout.flush()
+        sys.stderr.flush()
+        self.terminal = os.dup(1), os.dup(2)
+        self.log = open(root / "blender.log", "ab")
+        self.lock = threading.Lock()
+        self.threads = []
+        for fd, terminal in ((1, self.terminal[0]), (2, self.terminal[1])):
+            read, write = os.pipe()
+            thread = threading.Thread(target=self._pump, args=(read, terminal), daemon=True)
+            thread.start()
+            self.threads.append(thread)
+            os.dup2(write, fd)
+            os.close(write)
+
+    def _pump(self, read, terminal) -> None:
+        while chunk := os.read(read, 65536):
+            os.write(terminal, chunk)
+            with self.lock:
+                self.log.write(chunk)
+                self.log.flush()
+        os.close(read)
+
+    def end(self) -> None:
+        """Put the terminal back; the pipes close and the threads write what is left."""
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os.dup2(self.terminal[0], 1)
+        os.dup2(self.terminal[1], 2)
+        for thread in self.threads:
+            thread.join(5.0)
+        self.log.close()
+
+
 def main(argv=None) -> int:
     argv = _argv() if argv is None else argv
-    root = None
+    root = tee = None
     try:
         with interrupts.handled():
             root = _private_temp()
             if root is not None and "--verbose" not in argv:
                 _quiet_blender(root)
+            elif root is not None:
+                tee = _Tee(root)
             try:
                 with interrupts.deferred():         # a signal while Blender starts waits until it has
                     package = _bootstrap(root)
@@ -129,12 +172,16 @@ def main(argv=None) -> int:
                 print(f"error: could not load the PSE Variation extension: {exc}", file=sys.stderr)
                 return 1
             job = importlib.import_module(f"{package}.pse_addon.jobs.main")
+            if root is not None:                    # a study folder keeps a copy of it
+                job.OUTPUT["blender_log"] = root / "blender.log"
             return job.main(argv)
     except KeyboardInterrupt:
         interrupts.ignore_further()
         print(f"\ninterrupted ({interrupts.name()}): nothing was written", file=sys.stderr, flush=True)
         return interrupts.exit_code()
     finally:
+        if tee is not None:
+            tee.end()
         if root is not None:
             shutil.rmtree(root, ignore_errors=True)
 

@@ -29,7 +29,7 @@ from ..scene import mesh as bridge_mesh
 from ..scene import saving
 from . import cae, importers, render, report, tools
 from .arguments import UsageError, parser
-from .output import EXIT_INTERNAL, EXIT_OK, EXIT_USAGE, OUTPUT, Bar, say, shown
+from .output import EXIT_INTERNAL, EXIT_OK, EXIT_USAGE, OUTPUT, Bar, keep_blender_log, say, shown
 
 
 def main(argv) -> int:
@@ -140,6 +140,7 @@ def _run(args, t0) -> int:
         core.runtime.memory.release_free_memory()
         progress("saving", 0.0)
         _save_blend(args, scene, tmp / "study.blend")
+        keep_blender_log(tmp)
     _say_result(out, s, progress, t0)
     return EXIT_OK
 
@@ -351,6 +352,7 @@ def _sweep(args, t0) -> int:
         (tmp / "sweep.json").write_text(json.dumps(rows, indent=2) + "\n", encoding="utf-8")
         plot = report.sweep_plot(rows, tmp / "sweep.png")
         report.write_sweep_report(tmp / "sweep.html", rows, plot)
+        keep_blender_log(tmp)
     for r in rows:
         say(f"  {r['label']:<18} g={r['g']:<4} radius mean {r['radius_mean_mm']:.3f} mm, variation RMS "
             f"{r['rms_variation_mm']:.4f} mm, reference fit RMS {r['reference_fit_rms_mm']:.4f} mm")

@@ -4,6 +4,7 @@ for scripts (warnings, errors and the result stay)."""
 from __future__ import annotations
 
 import os
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -11,8 +12,19 @@ from pathlib import Path
 EXIT_OK, EXIT_INTERNAL, EXIT_USAGE = 0, 1, 2
 
 
-#: Command-line output: "quiet" keeps warnings, errors and the result (set by main for this process).
-OUTPUT = {"quiet": False}
+#: Command-line output: "quiet" keeps warnings, errors and the result (set by main for this process);
+#: "blender_log", where Blender's own output goes in this process (set by cli.py), or None.
+OUTPUT = {"quiet": False, "blender_log": None}
+
+
+def keep_blender_log(folder: Path) -> None:
+    """A copy of Blender's own output so far (its render log, warnings, the save) as ``folder/blender.log``,
+    so that what went wrong can be read after the run."""
+    log = OUTPUT["blender_log"]
+    if log is not None and Path(log).is_file():
+        sys.stdout.flush()
+        sys.stderr.flush()
+        shutil.copyfile(log, Path(folder) / "blender.log")
 
 
 def say(text: str, result: bool = False) -> None:

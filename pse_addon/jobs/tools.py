@@ -13,7 +13,7 @@ import numpy as np
 from ... import core
 from ..scene import mesh
 from . import importers
-from .output import EXIT_OK, Bar, say, shown
+from .output import EXIT_OK, Bar, keep_blender_log, say, shown
 
 
 def read_points(spec, unit, scene):
@@ -61,6 +61,7 @@ def fit(args, t0) -> int:
         np.savez_compressed(tmp / "fit.npz", displacements=result.displacements, residual=result.residual,
                             free_displacements=result.free_displacements, deviation=shape["deviation"],
                             **({"free_deviation": shape["free_deviation"]} if "free_deviation" in shape else {}))
+        keep_blender_log(tmp)
     say(f"{result.verdict}: {result.reason}", result=True)
     say(f"  {_shape_line(shape)}")
     if result.mode == "scan":
@@ -254,6 +255,7 @@ def learn(args, t0) -> int:
         (tmp / "learn.json").write_text(json.dumps(info, indent=2) + "\n", encoding="utf-8")
         report_learn.write_learn_report(tmp / "learn.html", model, fields, rows,
                                         dict(info, vertices=bundle.vertices))
+        keep_blender_log(tmp)
     shares = ", ".join(f"{100 * e:.1f} %" for e in model.explained[:5])
     say(f"{len(fits)} parts: {len(model.explained)} modes ({shares}{' ...' if len(model.explained) > 5 else ''}); "
         f"{100 * share:.1f} % of the learned distribution leaves the zones", result=True)

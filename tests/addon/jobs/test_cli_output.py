@@ -27,6 +27,8 @@ def test_the_run_fits_one_screen_and_hides_blenders_log(tmp_path):
     text = out.stdout + out.stderr
     for noise in ("Saved:", "EGL", "Fra:", "Info: Saved", "Video append"):
         assert noise not in text, noise
+    kept = (tmp_path / "res" / "blender.log").read_text()           # ... but kept with the study
+    assert "Saved:" in kept and "frame_0001.png" in kept
     for phase in ("zones", "monte carlo", "turntable", "report", "part-level yield", "wrote res/"):
         assert phase in out.stdout, phase
     # each phase's own time, and they add up to the run's
@@ -42,6 +44,7 @@ def test_the_run_fits_one_screen_and_hides_blenders_log(tmp_path):
 def test_verbose_shows_blenders_log_and_quiet_keeps_the_result_and_warnings(tmp_path):
     loud = cli("--out", "loud", "--verbose", cwd=tmp_path)
     assert loud.returncode == 0 and "Saved:" in loud.stdout + loud.stderr
+    assert "Saved:" in (tmp_path / "loud" / "blender.log").read_text()    # printed live and kept
     # a part in metres read as mm: the warning stays even with --quiet
     sys.path.insert(0, str(ROOT / "tests" / "addon"))
     from addon_helpers import ext
