@@ -25,7 +25,7 @@ from ..analysis.monte_carlo import clopper_pearson, row_shares
 from ..geometry.mesh import triangulate
 from .datums import resolve_points
 
-__all__ = ["Measure", "resolve_measures", "ray_gap", "measure_statistics"]
+__all__ = ["Measure", "resolve_measures", "ray_gap", "measure_statistics", "out_of_spec_text"]
 
 
 @dataclass
@@ -145,6 +145,18 @@ def measure_statistics(values, lsl, usl, nominal) -> dict:
             "min": float(x.min()), "max": float(x.max()), "cp": float(cp), "cpk": float(cpk),
             "out_of_spec": out_of_spec / Q, "out_of_spec_ci95": [lo, hi], "ppm": 1e6 * out_of_spec / Q,
             "samples": Q}
+
+
+def out_of_spec_text(stats: dict) -> str:
+    """The share of a measure out of spec in words, with its 95 % interval (:func:`measure_statistics`).
+
+    None of Q out is not "0 ppm": it is an upper bound, below 1 - 0.025^(1/Q) (about 369 ppm at
+    Q = 10,000) at 95 %."""
+    lo, hi = stats["out_of_spec_ci95"]
+    q = stats.get("samples")
+    if stats["out_of_spec"] == 0:
+        return f"none of {q} out: below {1e6 * hi:.0f} ppm (95 %)" if q else f"below {1e6 * hi:.0f} ppm (95 %)"
+    return f"{stats['ppm']:.0f} ppm out (95 % CI {1e6 * lo:.0f}-{1e6 * hi:.0f})"
 
 
 def contributors(measure: Measure, cov_x, envelope, patterns=None, radii=None, top=5) -> dict:

@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ... import core
+
 
 def pyplot():
     """``matplotlib.pyplot`` (Agg), imported at the first plot, so that a run refused before its report
@@ -108,7 +110,8 @@ def _measures_section(summary, bundle) -> str:
         rows.append((html.escape(name), m["kind"], f"{m['nominal']:.3f}", f"{m['lsl']:g} / {m['usl']:g}",
                      f"{m['mean']:.4f}", f"{m['std']:.4f}", f"{m['min']:.3f} … {m['max']:.3f}",
                      f"{m['cp']:.2f}", f"{m['cpk']:.2f}",
-                     f"{100 * m['out_of_spec']:.3f} % ({100 * lo:.3f} – {100 * hi:.3f} %), {m['ppm']:.0f} ppm"))
+                     f"{100 * m['out_of_spec']:.3f} % ({100 * lo:.3f} – {100 * hi:.3f} %): "
+                     f"{html.escape(core.reference.measures.out_of_spec_text(m))}"))
     parts.append(html_table(["measure", "kind", "nominal", "LSL / USL", "mean", "std", "min … max", "Cp", "Cpk",
                          "out of spec (95 % CI)"], rows))
     names = [str(n) for n in bundle.arrays.get("measure_names", [])]

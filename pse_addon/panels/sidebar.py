@@ -9,6 +9,7 @@ import json
 
 import bpy
 
+from ... import core
 from .. import names
 from ..active import active_part
 from ..properties import config_store, presets
@@ -174,7 +175,7 @@ class PSE_PT_reference(_Panel, bpy.types.Panel):
         for name, m in ((summary or {}).get("measures") or {}).items():
             col = layout.column(align=True)
             col.label(text=f"{name}: mean {m['mean']:.3f}, std {m['std']:.3f} mm")
-            col.label(text=f"   Cpk {m['cpk']:.2f}, {m['ppm']:.0f} ppm out")
+            col.label(text=f"   Cpk {m['cpk']:.2f}, {core.reference.measures.out_of_spec_text(m)}")
 
 
 def _draw_located(layout, part, item):

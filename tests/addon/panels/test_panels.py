@@ -86,6 +86,9 @@ def test_panels_draw_in_every_state(part, scene):
     drawn = draw_all(ctx)
     labels = [t for kind, t in drawn["PSE_PT_reference"] if kind == "label"]
     assert any(t.startswith("gap_door_inner: mean") for t in labels)
+    shares = [t for t in labels if t.strip().startswith("Cpk")]
+    assert shares and not any(t.endswith(" 0 ppm out") for t in shares)          # an interval, never "0 ppm"
+    assert all(("ppm out (95 % CI" in t) or ("out: below" in t and "ppm (95 %)" in t) for t in shares), shares
     assert ("prop", "exaggeration") in drawn["PSE_PT_analysis"]
     # every heat-map choice
     for choice in ("RISK", "STD", "DEVIATION"):

@@ -10,7 +10,7 @@ from scipy import optimize, stats
 from core import Envelope, StudyConfig, hinge_plate, run_study, solve_radii, vertex_normals
 from core.geometry.parts import hinge_mate
 from core.reference.datums import best_fit, locators, resolve_points
-from core.reference.measures import ray_gap
+from core.reference.measures import out_of_spec_text, ray_gap
 
 ROOT = Path(__file__).resolve().parents[3]
 GAP = ROOT / "presets" / "hinge_plate_gap.toml"
@@ -224,9 +224,15 @@ def test_measure_statistics_are_the_textbook_ones():
         lo = 0.0 if k == 0 else stats.beta.ppf(0.025, k, 3000 - k + 1)
         hi = stats.beta.ppf(0.975, k + 1, 3000 - k)
         assert s["out_of_spec_ci95"] == pytest.approx([lo, hi])
+        text = out_of_spec_text(s)
+        if k == 0:     # an upper bound, never "0 ppm": 1 - 0.025^(1/Q), the beta quantile at k = 0
+            assert text == f"none of 3000 out: below {1e6 * (1 - 0.025 ** (1 / 3000)):.0f} ppm (95 %)"
+        else:
+            assert text == f"{1e6 * k / 3000:.0f} ppm out (95 % CI {1e6 * lo:.0f}-{1e6 * hi:.0f})"
         shares = [c["share"] for c in s["contributors"]["control_points"]]
         assert all(0 <= v <= 1 for v in shares) and shares == sorted(shares, reverse=True)
     assert res.measure_summary["bead_top"]["out_of_spec"] > 0
+    assert any(m["out_of_spec"] == 0 for m in res.measure_summary.values())       # both texts are met
 
 
 def test_the_gap_preset_runs_on_the_demo_part_with_its_built_in_mate():
