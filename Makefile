@@ -19,7 +19,7 @@ PY45   := $(VENV45)/bin/python
 STAMP45 := $(VENV45)/.installed
 PIP_FLAGS := --quiet --disable-pip-version-check
 
-.PHONY: test lint demo bench extension native venv clean ccx
+.PHONY: test lint demo docs bench extension native venv clean ccx
 
 venv: $(STAMP)
 
@@ -75,6 +75,9 @@ test: $(STAMP) $(STAMP42) $(STAMP45) native extension ccx lint
 
 demo: $(STAMP) native ccx
 	$(PY) pse_addon/cli.py run presets/hinge_plate_six_sigma.toml --out out/demo --overwrite
+
+docs: $(STAMP) native ccx
+	$(PY) tools/make_docs.py
 
 bench: $(STAMP) native
 	$(PY) bench/run_all.py

@@ -93,7 +93,8 @@ class OutlineLayout(RecordingLayout):
 
 def outline() -> str:
     scene = blender_env.fresh_scene()
-    part = make_part(scene, ext("core").hinge_plate(spacing=3.0), name="hinge_plate", samples=2000, variants=12)
+    demo = ext("core").hinge_plate()                   # the built-in demo part itself (26,352 vertices)
+    part = make_part(scene, demo, name="hinge_plate", samples=2000, variants=12)
     assert bpy.ops.pse.preset_apply(filepath=str(ROOT / "presets" / "hinge_plate_gap.toml")) == {"FINISHED"}
     part.pse.samples, part.pse.variants = 2000, 12
     assert bpy.ops.pse.region_add() == {"FINISHED"}
@@ -101,8 +102,9 @@ def outline() -> str:
     ui = ext("pse_addon.panels.sidebar")
     out = ["# The PSE sidebar, as drawn", "",
            "No Blender window can be had where this project is built (the `bpy` module draws no UI), so",
-           "this is the sidebar recorded from every panel's `draw()` on the demo part after *Generate",
-           "Variants* with the `hinge_plate_gap` preset and one region (`tools/sidebar_outline.py`; the same",
+           "this is the sidebar recorded from every panel's `draw()` on the built-in demo part",
+           f"({len(demo.vertices):,} vertices) after *Generate Variants* with the `hinge_plate_gap` preset",
+           "(Q = 2000, K = 12) and one region (`make docs` runs `tools/sidebar_outline.py`; the same",
            "recording checks every name against Blender's RNA in `tests/addon/panels/test_panels.py`). Panels are",
            "split (label left, field right); ▸ marks a sub-panel, ┌ a list.", "", "```"]
     for cls in ui.CLASSES:

@@ -251,6 +251,10 @@ def bspline(count: int, degree: int, knots=None) -> Basis1D:
     return Basis1D(count, degree, full)
 
 
+#: The largest share of non-zero weights per row for which a local basis's W is sparse by default.
+SPARSE_DENSITY = 0.25
+
+
 def tensor_weights(
     bases: tuple[Basis1D, Basis1D, Basis1D],
     uvw: np.ndarray,
@@ -269,8 +273,8 @@ def tensor_weights(
         Positive NURBS weights per control point (flat index J); ``None`` for
         the polynomial (non-rational) basis.
     sparse : bool, optional
-        Return a ``scipy.sparse.csr_array``. Default: sparse exactly when some
-        basis is local (B-spline with interior knots).
+        Return a ``scipy.sparse.csr_array``. Default: sparse when some basis is local
+        (B-spline with interior knots) and at most :data:`SPARSE_DENSITY` of each row is non-zero.
 
     Returns
     -------
@@ -297,7 +301,9 @@ def tensor_weights(
         vals = vals * control_weights[cols]
         vals /= vals.sum(axis=1, keepdims=True)
     if sparse is None:
-        sparse = local
+        # Sparse pays only where most weights are zero: at a share of non-zeros above
+        # SPARSE_DENSITY (a local basis of few control points) dense products are several times faster.
+        sparse = local and vals.shape[1] / g <= SPARSE_DENSITY
     if sparse:
         nnz = vals.shape[1]
         indptr = np.arange(0, n * nnz + 1, nnz, dtype=np.int64)

@@ -189,7 +189,8 @@ class Envelope:
             See :meth:`local_coords`.
         sparse : bool, optional
             Return a ``scipy.sparse.csr_array``. Default: sparse for a local
-            basis (B-spline / NURBS with interior knots), dense otherwise.
+            basis (B-spline / NURBS with interior knots) whose rows are mostly zero
+            (``core.envelope.basis.SPARSE_DENSITY``), dense otherwise.
 
         Returns
         -------

@@ -121,13 +121,18 @@ def test_local_basis_is_sparse_and_global_is_dense():
     W = Envelope.around(pts, counts=(7, 7, 7), basis="bspline", degree=2).weights(pts)
     assert sp.issparse(W)
     assert W.nnz <= len(pts) * 27
+    # a local basis of few control points (60 % of each row non-zero) is dense: sparse would be slower
+    few = Envelope.around(pts, counts=(2, 3, 5), basis="bspline", degree=(1, 2, 2), knots=[[], [], [0.25, 0.6]])
+    dense = few.weights(pts)
+    assert isinstance(dense, np.ndarray)
+    np.testing.assert_allclose(dense, few.weights(pts, sparse=True).toarray(), atol=1e-15)
 
 
 def test_nurbs_with_unit_weights_equals_bspline():
     pts = _cube_points()
     kw = dict(counts=(5, 4, 6), degree=(2, 3, 2), padding=0.01)
-    Wb = Envelope.around(pts, basis="bspline", **kw).weights(pts).toarray()
-    Wn = Envelope.around(pts, basis="nurbs", weights=np.ones(120), **kw).weights(pts).toarray()
+    Wb = Envelope.around(pts, basis="bspline", **kw).weights(pts, sparse=True).toarray()
+    Wn = Envelope.around(pts, basis="nurbs", weights=np.ones(120), **kw).weights(pts, sparse=True).toarray()
     np.testing.assert_allclose(Wn, Wb, atol=1e-14)
 
 
@@ -136,8 +141,8 @@ def test_nurbs_weight_pulls_influence():
     kw = dict(counts=(4, 4, 4), basis="nurbs", degree=2)
     w = np.ones(64)
     w[21] = 5.0
-    W1 = Envelope.around(pts, **kw).weights(pts).toarray()
-    W5 = Envelope.around(pts, weights=w, **kw).weights(pts).toarray()
+    W1 = Envelope.around(pts, **kw).weights(pts, sparse=True).toarray()
+    W5 = Envelope.around(pts, weights=w, **kw).weights(pts, sparse=True).toarray()
     touched = W1[:, 21] > 0
     assert np.all(W5[touched, 21] > W1[touched, 21])
     # Rational basis formula, written out.
