@@ -2,7 +2,8 @@
 ``docs/images/*.png`` (a turntable frame, the contact sheet, the envelope views, the risk map) from
 ``cli.py run presets/hinge_plate_six_sigma.toml`` on the built-in 26,352-vertex hinge plate, the
 README's alt texts of those pictures from the same run, and ``docs/sidebar.md`` from the panels
-drawn on the same part (``tools/sidebar_outline.py``).
+drawn on the same part (``tools/sidebar_outline.py``), and ``docs/cli.md`` from every subcommand's
+``--help`` (the command line's own words, so that no flag goes undocumented).
 
     .venv/bin/python tools/make_docs.py          (make docs)
 """
@@ -86,13 +87,33 @@ def rewrite_alt_texts(readme: Path, texts: dict) -> int:
     return count
 
 
+SUBCOMMANDS = ("run", "fit", "operations", "learn", "export", "sweep")
+
+
+def write_cli_reference(target: Path) -> None:
+    """``docs/cli.md``: the ``--help`` of every subcommand and of ``python -m core run``."""
+    out = ["# The command line, as it describes itself", "",
+           "Written by `make docs` from each subcommand's `--help` (`tools/make_docs.py`): the flags, their",
+           "defaults and their help, exactly as `pse_addon/cli.py` prints them. What the command line",
+           "promises (your files, exit codes, size limits) is in [reference.md](reference.md#the-command-line).", ""]
+    for sub in SUBCOMMANDS:
+        text = subprocess.run([sys.executable, str(ROOT / "pse_addon" / "cli.py"), sub, "--help"], check=True,
+                              capture_output=True, text=True).stdout
+        out += [f"## `{sub}`", "", "```", text.rstrip(), "```", ""]
+    text = subprocess.run([sys.executable, "-m", "core", "run", "--help"], cwd=ROOT, check=True,
+                          capture_output=True, text=True).stdout
+    out += ["## `python -m core run` (the engine alone, no Blender)", "", "```", text.rstrip(), "```", ""]
+    target.write_text("\n".join(out), encoding="utf-8")
+
+
 def main() -> int:
+    write_cli_reference(ROOT / "docs" / "cli.md")
     with tempfile.TemporaryDirectory(prefix="pse_docs_") as tmp:
         study = run_demo(Path(tmp))
         names = copy_images(study)
         changed = rewrite_alt_texts(ROOT / "README.md", alt_texts(study))
     subprocess.run([sys.executable, str(ROOT / "tools" / "sidebar_outline.py")], check=True)
-    print(f"wrote docs/images/: {', '.join(names)}; {changed} alt texts in README.md; docs/sidebar.md")
+    print(f"wrote docs/images/: {', '.join(names)}; {changed} alt texts in README.md; docs/sidebar.md, docs/cli.md")
     return 0
 
 

@@ -57,10 +57,11 @@ def _run(sub) -> None:
                           "'pip install distributed'; default: the preset's [compute] scheduler, else this machine)")
     run.add_argument("--allow-large", action="store_true",
                      help="run a study above the size limits (its time and memory estimate)")
-    run.add_argument("--samples", type=int, help="Q, variants analysed")
-    run.add_argument("--variants", type=int, help="K, variants kept on the timeline")
-    run.add_argument("--seed", type=int, help="random seed")
-    run.add_argument("--mode", choices=["worst_case", "statistical"], help="zone mode")
+    run.add_argument("--samples", type=int, help="Q, variants analysed (default: the preset's [sampling] samples, "
+                                                 "else 10000)")
+    run.add_argument("--variants", type=int, help="K, variants kept on the timeline (default: the preset's, else 50)")
+    run.add_argument("--seed", type=int, help="random seed (default: the preset's, else 0)")
+    run.add_argument("--mode", choices=["worst_case", "statistical"], help="zone mode (default: the preset's)")
     run.add_argument("--reference", choices=list(core.reference.datums.MODES),
                      help="how deviations are measured (default: the preset's [reference], else nominal)")
     run.add_argument("--ccx", help="CalculiX executable for the restrained analysis (default: PSE_CCX, then ccx on "
@@ -69,7 +70,8 @@ def _run(sub) -> None:
                      help="display scale F of the variation in the viewport, renders and study.blend: a number, or "
                           "'auto' (default: the largest deviation shows as about 2%% of the part's size)")
     run.add_argument("--no-render", action="store_true", help="skip the turntable and images")
-    run.add_argument("--engine", choices=["workbench", "cycles"], default="workbench", help="render engine")
+    run.add_argument("--engine", choices=["workbench", "cycles"], default="workbench",
+                     help="render engine (default workbench; cycles renders on the CPU, slower)")
     run.add_argument("--frames", type=int, default=36, help="turntable frames (default 36)")
     run.add_argument("--show-envelope", action="store_true",
                      help="the control nets and the zone spheres also in the turntable (always in envelope.png)")
@@ -87,7 +89,7 @@ def _fit(sub) -> None:
                      help="unit of the measured file (default mm; glTF: m)")
     fit.add_argument("--out", help="output folder (default STUDY/fit)")
     fit.add_argument("--overwrite", action="store_true", help="replace an earlier fit in --out")
-    fit.add_argument("--noise", type=float, default=0.01, help="measurement noise, mm (capture threshold)")
+    fit.add_argument("--noise", type=float, default=0.01, help="measurement noise, mm (capture threshold; default 0.01)")
     fit.add_argument("--register", action="store_true",
                      help="also find the scan's rigid placement (best fit first, then with the control moves)")
     fit.add_argument("--correspondence", choices=["auto", "vertices", "scan"], default="auto",
@@ -118,7 +120,7 @@ def _learn(sub) -> None:
     ln.add_argument("--unit", choices=sorted(importers.UNITS_MM),
                     help="unit of the measured files (default mm; glTF: m)")
     ln.add_argument("--register", action="store_true", help="register each scan (rigid placement) while fitting")
-    ln.add_argument("--noise", type=float, default=0.01, help="measurement noise, mm")
+    ln.add_argument("--noise", type=float, default=0.01, help="measurement noise, mm (default 0.01)")
     ln.add_argument("--out", help="output folder (default STUDY/learn)")
     ln.add_argument("--overwrite", action="store_true", help="replace an earlier learning in --out")
 
