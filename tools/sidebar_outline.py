@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tests" / "addon"))
+sys.path.insert(0, str(ROOT / "tests" / "addon" / "support"))
 
 import blender_env  # noqa: E402  (isolated user folder, then bpy)
 
