@@ -13,7 +13,10 @@ not define.
 from __future__ import annotations
 
 import re
+import warnings
 from pathlib import Path
+
+import numpy as np
 
 from .decks import FORMATS, nastran_float, read_text
 
@@ -39,9 +42,17 @@ class DeckCards:
     def __init__(self, name):
         self.name = name
         self.nodes = {}
-        self.shells = []
+        self.blocks = []          # shells read in bulk: (element IDs (n,), lines (n,), node references (n, k))
+        self.single = []          # shells read one by one: (ID, line, references)
         self.others = {}
         self.shell_types = {}
+
+    @property
+    def shells(self) -> list:
+        """Every shell card as (ID, line, node references), in file order within each way it was read."""
+        bulk = [(int(e), int(ln), [int(n) for n in r]) for ids, lines, refs in self.blocks
+                for e, ln, r in zip(ids, lines, refs)]
+        return bulk + self.single
 
     def other(self, kind) -> None:
         self.others[kind] = self.others.get(kind, 0) + 1
@@ -86,15 +97,65 @@ class DeckCards:
                              "nodes")
         nodes = [_integer(r, f"{self.name}: element {eid} on line {line}: the node {r.strip()!r} is not a number")
                  for r in refs[:count]]
-        self.shells.append((eid, line, nodes))
+        self.single.append((eid, line, nodes))
         self.shell_types[kind] = self.shell_types.get(kind, 0) + 1
 
+    def node_block(self, rows) -> bool:
+        """A block of Abaqus node cards ``rows`` ((line, text) each) read at once; False where some card
+        is not plainly four numbers (then each is read on its own, which names the first bad one)."""
+        table = _numbers(rows, 4)
+        if table is None or not np.array_equal(table[:, 0], np.round(table[:, 0])):
+            return False
+        ids = table[:, 0].astype(np.int64)
+        before = len(self.nodes)
+        self.nodes.update(zip(ids.tolist(), (line for line, _ in rows)))
+        if len(self.nodes) != before + len(rows):          # a node defined twice: named one by one
+            for node_id in ids.tolist():
+                self.nodes.pop(node_id, None)
+            return False
+        return True
+
+    def shell_block(self, kind, rows, count) -> bool:
+        """A block of Abaqus shell cards read at once, as :meth:`node_block`."""
+        table = _numbers(rows, count + 1)
+        if table is None or not np.array_equal(table, np.round(table)):
+            return False
+        table = table.astype(np.int64)
+        self.blocks.append((table[:, 0], np.array([line for line, _ in rows]), table[:, 1:]))
+        self.shell_types[kind] = self.shell_types.get(kind, 0) + len(rows)
+        return True
+
     def check_references(self):
-        for eid, line, nodes in self.shells:
+        known = np.fromiter(self.nodes, dtype=np.int64, count=len(self.nodes))
+        for ids, lines, refs in self.blocks:
+            missing = ~np.isin(refs, known)
+            if missing.any():
+                row, col = np.argwhere(missing)[0]
+                raise ValueError(f"{self.name}: element {ids[row]} on line {lines[row]} uses node {refs[row, col]}, "
+                                 "which the deck does not define")
+        for eid, line, nodes in self.single:
             for n in nodes:
                 if n not in self.nodes:
                     raise ValueError(f"{self.name}: element {eid} on line {line} uses node {n}, which the deck "
                                      "does not define")
+
+
+def _numbers(rows, width):
+    """The cards ``rows`` as a table (n, width) of numbers parsed in one pass, or None where they are
+    not all exactly ``width`` plain numbers (a blank, a word, a continued card, a comment)."""
+    text = ",".join(line for _, line in rows)
+    bare = text.replace(" ", "").replace("\t", "")
+    if ",," in bare or bare.startswith(",") or bare.endswith(","):     # numpy would read an empty field as -1
+        return None
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")                # numpy warns where it stops early
+        try:
+            values = np.fromstring(text, dtype=float, sep=",")
+        except (ValueError, DeprecationWarning):
+            return None
+    if values.size != width * len(rows) or text.count(",") != values.size - 1 or not np.isfinite(values).all():
+        return None
+    return values.reshape(len(rows), width)
 
 
 def _integer(text, message) -> int:
@@ -122,40 +183,62 @@ def check_deck(path) -> DeckCards:
 
 
 def _abaqus(lines, cards) -> None:
-    block, pending = None, None           # pending: a shell card continued on the next line (a trailing comma)
+    block, rows = None, []                # the data lines of the current *NODE or shell *ELEMENT block
     for i, raw in enumerate(lines, start=1):
         line = raw.strip()
         if not line or line.startswith("**"):
             continue
         if line.startswith("*"):
-            key = line.upper().replace(" ", "")
-            block = None
-            if key.startswith("*NODE") and not key.startswith(("*NODEOUTPUT", "*NODEPRINT", "*NODEFILE")):
-                block = ("node", 0)
-            elif key.startswith("*ELEMENT") and not key.startswith("*ELEMENTOUTPUT"):
-                kind = (_TYPE.search(line) or [None, ""])[1].upper()
-                block = ("shell", kind) if kind in ABAQUS_SHELLS else ("other", kind or "untyped")
+            _abaqus_block(block, rows, cards)
+            block, rows = _abaqus_keyword(line), []
             continue
         if block is None:
             continue
         if block[0] == "other":
-            if pending is None and not line.endswith(","):
+            if not line.endswith(","):
                 cards.other(block[1])
             continue
+        rows.append((i, line))
+    _abaqus_block(block, rows, cards)
+
+
+def _abaqus_keyword(line):
+    """What a keyword line opens: ("node", None), ("shell", type), ("other", type) or None."""
+    key = line.upper().replace(" ", "")
+    if key.startswith("*NODE") and not key.startswith(("*NODEOUTPUT", "*NODEPRINT", "*NODEFILE")):
+        return ("node", None)
+    if key.startswith("*ELEMENT") and not key.startswith("*ELEMENTOUTPUT"):
+        kind = (_TYPE.search(line) or [None, ""])[1].upper()
+        return ("shell", kind) if kind in ABAQUS_SHELLS else ("other", kind or "untyped")
+    return None
+
+
+def _abaqus_block(block, rows, cards) -> None:
+    """A block's cards, at once where they are plainly readable (a 500k-node deck in about a second),
+    else one by one, which names the first bad card."""
+    if block is None or block[0] == "other" or not rows:
+        return
+    if block[0] == "node":
+        if not cards.node_block(rows):
+            for i, line in rows:
+                fields = line.split(",")
+                cards.node(fields[0], i, fields[1:4])
+        return
+    kind, count = block[1], ABAQUS_SHELLS[block[1]]
+    if cards.shell_block(kind, rows, count):
+        return
+    pending = None                        # a shell card continued on the next line (a trailing comma)
+    for i, line in rows:
         fields = line.split(",")
-        if block[0] == "node":
-            cards.node(fields[0], i, fields[1:4])
-            continue
-        kind = block[1]
         if pending is not None:
             fields, first = pending[0] + fields, pending[1]
         else:
             first = i
-        if line.endswith(",") and len([f for f in fields[1:] if f.strip()]) < ABAQUS_SHELLS[kind]:
+        if line.endswith(",") and len([f for f in fields[1:] if f.strip()]) < count:
             pending = (fields[:-1], first)
             continue
         pending = None
-        cards.shell(kind, fields, first, ABAQUS_SHELLS[kind])
+        cards.shell(kind, fields, first, count)
 
 
 def _nastran(lines, cards) -> None:

@@ -69,3 +69,21 @@ def test_obj_faces_beyond_its_vertices_are_noted(tmp_path):
                                            "Blender's importer leaves them out"]
     path.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
     assert mesh_files.face_notes(path) == []
+
+
+def test_cards_read_in_bulk_equal_cards_read_one_by_one(tmp_path, monkeypatch):
+    n = 30
+    lines = ["*NODE"] + [f"{1000 + i * n + j}, {0.5 * i:.4f}, {0.5 * j:.4f}, {0.01 * i * j:.6f}"
+                         for i in range(n) for j in range(n)]
+    lines += ["*ELEMENT, TYPE=S4R, ELSET=P"] + [
+        f"{7 + i * n + j}, {1000 + i * n + j}, {1000 + (i + 1) * n + j}, {1000 + (i + 1) * n + j + 1}, "
+        f"{1000 + i * n + j + 1}" for i in range(n - 1) for j in range(n - 1)]
+    path = tmp_path / "grid.inp"
+    path.write_text("\n".join(lines) + "\n")
+    bulk = deck_checks.check_deck(path)
+    assert len(bulk.blocks) == 1 and not bulk.single                   # the fast path was taken
+    monkeypatch.setattr(deck_checks.DeckCards, "node_block", lambda self, rows: False)
+    monkeypatch.setattr(deck_checks.DeckCards, "shell_block", lambda self, kind, rows, count: False)
+    single = deck_checks.check_deck(path)
+    assert not single.blocks and single.nodes == bulk.nodes and single.shells == bulk.shells
+    assert single.shell_types == bulk.shell_types == {"S4R": (n - 1) ** 2}
