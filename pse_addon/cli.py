@@ -172,6 +172,7 @@ def main(argv=None) -> int:
                 print(f"error: could not load the PSE Variation extension: {exc}", file=sys.stderr)
                 return 1
             job = importlib.import_module(f"{package}.pse_addon.jobs.main")
+            interrupts.adopt(importlib.import_module(f"{package}.core.runtime.interrupts"))
             if root is not None:                    # a study folder keeps a copy of it
                 job.OUTPUT["blender_log"] = root / "blender.log"
             return job.main(argv)

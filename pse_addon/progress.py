@@ -12,6 +12,8 @@ import time
 
 import bpy
 
+from .. import core
+
 __all__ = ["Progress", "NOTE", "note_label"]
 
 #: The phase name under which the engine hands over a note as it arises.
@@ -39,6 +41,7 @@ class Progress:
             self.wm.progress_begin(0, 100)
 
     def __call__(self, phase, fraction, detail=None):
+        core.runtime.interrupts.check()                 # a signal whose stop Blender swallowed
         if phase == NOTE:
             self.note(detail)
             return

@@ -18,12 +18,21 @@ from __future__ import annotations
 import signal
 from contextlib import contextmanager
 
-__all__ = ["handled", "deferred", "exit_code", "received", "ignore_further", "SIGNALS"]
+__all__ = ["handled", "deferred", "check", "adopt", "exit_code", "received", "ignore_further", "SIGNALS"]
 
 #: The signals that stop a job (SIGHUP where the platform has it).
 SIGNALS = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, n))
 
 _received: list[int] = []
+_stopping: list[bool] = []
+
+
+def check() -> None:
+    """Raise KeyboardInterrupt again where a signal was received but its KeyboardInterrupt was
+    swallowed (raised inside a Blender handler, which reports and goes on). Called where our own code
+    runs often (each line a job prints), so such a signal still stops the job soon after."""
+    if _received and not _stopping:
+        raise KeyboardInterrupt
 
 
 def _handler(signum, frame):
@@ -31,6 +40,14 @@ def _handler(signum, frame):
         return                      # already stopping: let the clean-up finish
     _received.append(signum)
     raise KeyboardInterrupt
+
+
+def adopt(other) -> None:
+    """Share this module's record of signals with ``other``, another instance of this module (a
+    launcher loads one by path before the package exists; the package imports its own), so that
+    :func:`check` in either sees a signal the other's handler received."""
+    other._received = _received
+    other._stopping = _stopping
 
 
 def install() -> None:
@@ -41,6 +58,7 @@ def install() -> None:
 
 def ignore_further() -> None:
     """Ignore the signals from now on (while cleaning up before exit)."""
+    _stopping.append(True)
     for sig in SIGNALS:
         signal.signal(sig, signal.SIG_IGN)
 

@@ -102,6 +102,8 @@ def _run(args, t0) -> int:
         client = core.analysis.cluster.client_for(cfg.compute.scheduler)       # unreachable: exit 2 before any work
         say(f"  Monte Carlo on the Dask cluster at {cfg.compute.scheduler} "
             f"({len(client.scheduler_info()['workers'])} workers)")
+    with core.runtime.interrupts.deferred():     # Blender's own handlers run while it reads its home file
+        bpy.ops.wm.read_homefile(use_empty=True)
     say(f"PSE Variation: preset '{cfg.name}'")
     progress = Progress(None, echo=not OUTPUT["quiet"], say=say)
     scene, part = _open_part(args, progress)
@@ -146,9 +148,8 @@ def _run(args, t0) -> int:
 
 
 def _open_part(args, progress):
-    """An empty scene with the part read into it, active and selected; what its import left out is
-    noted. Returns (scene, part)."""
-    bpy.ops.wm.read_homefile(use_empty=True)
+    """The part read into the (empty) scene, active and selected; what its import left out is noted.
+    Returns (scene, part)."""
     scene = bpy.context.scene
     progress.begin("part", show=False)           # the next line says what it read
     part = _load_part(args, scene)

@@ -9,6 +9,8 @@ import sys
 import time
 from pathlib import Path
 
+from ... import core
+
 EXIT_OK, EXIT_INTERNAL, EXIT_USAGE = 0, 1, 2
 
 
@@ -28,7 +30,9 @@ def keep_blender_log(folder: Path) -> None:
 
 
 def say(text: str, result: bool = False) -> None:
-    """One line of the command line's output (dropped with --quiet unless it is a result or a warning)."""
+    """One line of the command line's output (dropped with --quiet unless it is a result or a warning).
+    A signal whose stop Blender swallowed is raised again here."""
+    core.runtime.interrupts.check()
     if OUTPUT["quiet"] and not result and not text.startswith(("warning", "note")):
         return
     print(text, flush=True)

@@ -31,7 +31,7 @@ def test_end_to_end_without_render_and_consistent_outputs(stl_run, small_part):
     tmp, out = stl_run
     assert out.returncode == 0, out.stdout + out.stderr
     res = tmp / "res"
-    assert sorted(p.name for p in res.iterdir()) == [".pse_variation.json", "radii.csv", "report.html",
+    assert sorted(p.name for p in res.iterdir()) == [".pse_variation.json", "blender.log", "radii.csv", "report.html",
                                                       "study.blend", "study.npz", "summary.json"]
     b = core.load_study(res)
     # STL stores triangles: Blender merges their corners (in its own order); same points, own coordinates

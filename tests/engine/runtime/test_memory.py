@@ -42,3 +42,4 @@ def test_release_is_harmless_where_there_is_nothing_to_release():
     first = memory.release_free_memory()
     assert memory.release_free_memory() == first
     assert x.sum() == 45.0
+
