@@ -38,7 +38,7 @@ from .analysis import cluster as distributed
 from .geometry import deck_checks, decks
 from .geometry import mesh_files as meshfiles
 from .reference import measures
-from .runtime import budget, memory, threads
+from .runtime import budget, interrupts, memory, threads
 from .sampling import learned as learning
 from .sampling import operations
 from .study import export
@@ -46,4 +46,4 @@ from .study import folders as output
 from .validation import fitting, sweep
 from .validation.fitting import FitResult, fit_measured
 
-__all__ += ["budget", "deck_checks", "decks", "distributed", "export", "fitting", "learning", "memory", "threads", "measures", "meshfiles", "operations", "output", "reference", "sweep", "fit_measured", "FitResult"]
+__all__ += ["budget", "deck_checks", "decks", "interrupts", "distributed", "export", "fitting", "learning", "memory", "threads", "measures", "meshfiles", "operations", "output", "reference", "sweep", "fit_measured", "FitResult"]
