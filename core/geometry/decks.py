@@ -9,6 +9,7 @@ encoding and line endings.
 
 from __future__ import annotations
 
+import hashlib
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -197,25 +198,45 @@ def replace_nodes(text: str, fmt: str, coordinates: dict) -> str:
     return "".join(out)
 
 
-def check_coordinates(path, nodes, xyz) -> None:
+def check_coordinates(path, ids, lines, xyz) -> None:
     """Refuse node cards with NaN, infinite or float32-overflowing coordinates, naming the first by
-    its ID and line in the deck (1-based)."""
+    its ID and line in the deck. ``ids`` (N,), ``lines`` (N,) 0-based, ``xyz`` (N, 3)."""
     for bad, problem in unreadable_rows(xyz):
         if len(bad) and bad.any():
             i, n = int(np.argmax(bad)), int(bad.sum())
-            node = nodes[i]
             raise ValueError(f"{Path(path).name}: {n} {'nodes have' if n > 1 else 'node has'} {problem}; the first "
-                             f"is node {node.node_id} on line {node.lines[0] + 1} "
+                             f"is node {ids[i]} on line {lines[i] + 1} "
                              f"({', '.join(f'{c:g}' for c in xyz[i])})")
+
+
+#: The last deck's node table, by its contents' digest: the import, the study and its exports ask for
+#: the same deck, and scanning a car-body deck takes seconds (hashing it, milliseconds).
+_TABLES = {}
+
+
+def _table(path):
+    """(IDs (N,) int64, coordinates (N, 3) float64, first lines (N,) 0-based) of the deck's node cards."""
+    path = Path(path)
+    data = path.read_bytes()
+    fmt = FORMATS[path.suffix.lower()]
+    key = (fmt, hashlib.blake2b(data, digest_size=16).digest())
+    text = data.decode("latin-1")
+    if key not in _TABLES:
+        nodes = scan_nodes(text, fmt)
+        _TABLES.clear()
+        _TABLES[key] = (np.array([n.node_id for n in nodes], dtype=np.int64),
+                        np.array([n.xyz for n in nodes], dtype=float).reshape(-1, 3),
+                        np.array([n.lines[0] for n in nodes], dtype=np.int64))
+        for array in _TABLES[key]:
+            array.setflags(write=False)          # shared by every caller
+    return _TABLES[key]
 
 
 def node_table(path):
     """The deck's node IDs (N,) int64 and coordinates (N, 3) float64, deck units, as its cards
-    write them (the file's own numbers, not a float32 image of them)."""
-    path = Path(path)
-    nodes = scan_nodes(read_text(path), FORMATS[path.suffix.lower()])
-    return (np.array([n.node_id for n in nodes], dtype=np.int64),
-            np.array([n.xyz for n in nodes], dtype=float).reshape(-1, 3))
+    write them (the file's own numbers, not a float32 image of them). Read-only arrays."""
+    ids, xyz, _ = _table(path)
+    return ids, xyz
 
 
 def node_ids(path, points) -> np.ndarray:
@@ -228,12 +249,11 @@ def node_ids(path, points) -> np.ndarray:
         The deck's node cards do not match the points (count or coordinates).
     """
     path = Path(path)
-    nodes = scan_nodes(read_text(path), FORMATS[path.suffix.lower()])
-    xyz = np.array([n.xyz for n in nodes], dtype=float).reshape(-1, 3)
-    check_coordinates(path, nodes, xyz)
+    ids, xyz, lines = _table(path)
+    check_coordinates(path, ids, lines, xyz)
     P = np.asarray(points, dtype=float)
     size = max(float(np.ptp(P, axis=0).max()) if len(P) else 1.0, 1.0)
     if len(xyz) != len(P) or not np.allclose(xyz, P[:, :3], rtol=0.0, atol=1e-9 * size):
         raise ValueError(f"{path.name}: its node cards do not match the nodes read ({len(xyz)} cards, "
                          f"{len(P)} nodes)")
-    return np.array([n.node_id for n in nodes], dtype=np.int64)
+    return ids.copy()

@@ -15,6 +15,7 @@ PLY of doubles), matched through their float32 image.
 from __future__ import annotations
 
 import base64
+import hashlib
 import json
 import re
 import struct
@@ -113,11 +114,29 @@ def face_notes(path) -> list:
             f"first on line {first}): Blender's importer leaves {'them' if bad > 1 else 'it'} out"]
 
 
+#: The last file's coordinates, by its contents' digest: checking a file before Blender imports it
+#: and matching its vertices after ask for the same file, and parsing a large OBJ takes seconds
+#: (hashing it, milliseconds).
+_READ = {}
+
+
 def read_coordinates(path) -> np.ndarray | None:
-    """Vertex coordinates (N, 3) as the file stores them (STL: triangle corners), or None for other formats."""
+    """Vertex coordinates (N, 3) as the file stores them (STL: triangle corners), or None for other
+    formats. A read-only array (the last file read is kept)."""
     path = Path(path)
-    ext = path.suffix.lower()
     data = path.read_bytes()
+    key = (path.suffix.lower(), hashlib.blake2b(data, digest_size=16).digest())
+    if key not in _READ:
+        xyz = _parse(path, data)
+        if xyz is not None:
+            xyz.setflags(write=False)
+        _READ.clear()
+        _READ[key] = xyz
+    return _READ[key]
+
+
+def _parse(path: Path, data: bytes) -> np.ndarray | None:
+    ext = path.suffix.lower()
     if ext == ".stl":
         return _stl(data)
     if ext == ".obj":

@@ -12,8 +12,21 @@ from bpy_extras.io_utils import ImportHelper
 
 from .study import PSEOperator, mesh_poll
 
+#: The units a deck or a scan may be written in.
+UNIT_ITEMS = [("mm", "Millimetres", ""), ("m", "Metres", ""), ("in", "Inches", "")]
 
-class PSE_OT_import_cae(PSEOperator, ImportHelper, bpy.types.Operator):
+
+class _DroppedOrBrowsed(ImportHelper):
+    """A file import that runs at once when the file was dropped on the viewport (its path is set),
+    else opens the file browser."""
+
+    def invoke(self, context, event):
+        if self.filepath:
+            return self.execute(context)
+        return ImportHelper.invoke(self, context, event)
+
+
+class PSE_OT_import_cae(PSEOperator, _DroppedOrBrowsed, bpy.types.Operator):
     """Import a shell mesh from an Abaqus (.inp) or Nastran (.bdf, .nas) deck"""
 
     bl_idname = "pse.import_cae"
@@ -22,13 +35,7 @@ class PSE_OT_import_cae(PSEOperator, ImportHelper, bpy.types.Operator):
 
     filepath: StringProperty(subtype="FILE_PATH", options={"SKIP_SAVE"})
     filter_glob: StringProperty(default="*.inp;*.bdf;*.nas", options={"HIDDEN"})
-    unit: EnumProperty(name="Deck unit", default="mm",
-                       items=[("mm", "Millimetres", ""), ("m", "Metres", ""), ("in", "Inches", "")])
-
-    def invoke(self, context, event):
-        if self.filepath:                       # dropped on the viewport: no file browser
-            return self.execute(context)
-        return ImportHelper.invoke(self, context, event)
+    unit: EnumProperty(name="Deck unit", default="mm", items=UNIT_ITEMS)
 
     def run(self, context, progress):
         from ..jobs import cae, importers
@@ -46,7 +53,7 @@ class PSE_OT_import_cae(PSEOperator, ImportHelper, bpy.types.Operator):
         return {"FINISHED"}
 
 
-class PSE_OT_import_scan(PSEOperator, ImportHelper, bpy.types.Operator):
+class PSE_OT_import_scan(PSEOperator, _DroppedOrBrowsed, bpy.types.Operator):
     """Import a measured scan (points: .xyz, .csv, .txt, .npy) as a point-cloud mesh, to fit with Fit Measured Part"""
 
     bl_idname = "pse.import_scan"
@@ -55,13 +62,7 @@ class PSE_OT_import_scan(PSEOperator, ImportHelper, bpy.types.Operator):
 
     filepath: StringProperty(subtype="FILE_PATH", options={"SKIP_SAVE"})
     filter_glob: StringProperty(default="*.xyz;*.csv;*.txt;*.npy", options={"HIDDEN"})
-    unit: EnumProperty(name="Scan unit", default="mm",
-                       items=[("mm", "Millimetres", ""), ("m", "Metres", ""), ("in", "Inches", "")])
-
-    def invoke(self, context, event):
-        if self.filepath:
-            return self.execute(context)
-        return ImportHelper.invoke(self, context, event)
+    unit: EnumProperty(name="Scan unit", default="mm", items=UNIT_ITEMS)
 
     def run(self, context, progress):
         from ..jobs import importers

@@ -7,7 +7,6 @@ Python loop runs over vertices.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 
 import bpy
 import numpy as np
@@ -100,10 +99,6 @@ def own_coordinates(obj, co32) -> np.ndarray:
     return co32.reshape(-1, 3).astype(float) if source is None else source
 
 
-#: The last mesh file read for its coordinates: (path, mtime, size) -> (N, 3) float64.
-_FILE_CACHE = {}
-
-
 def file_coordinates(obj, co32) -> np.ndarray | None:
     """A part imported from an STL, OBJ or PLY file: its vertices' coordinates as the file writes them
     (float64), where every vertex is still where the file put it; else None."""
@@ -111,12 +106,7 @@ def file_coordinates(obj, co32) -> np.ndarray | None:
     if not isinstance(path, str):
         return None
     try:
-        stat = Path(path).stat()
-        key = (path, stat.st_mtime_ns, stat.st_size)
-        if key not in _FILE_CACHE:
-            _FILE_CACHE.clear()                  # one file at a time: a 1M-vertex OBJ is 24 MB here
-            _FILE_CACHE[key] = core.geometry.mesh_files.read_coordinates(path)
-        xyz = _FILE_CACHE[key]
+        xyz = core.geometry.mesh_files.read_coordinates(path)    # the check before import read it already
     except (OSError, ValueError, UnicodeDecodeError):
         return None
     return None if xyz is None else core.geometry.mesh_files.own_coordinates(co32.reshape(-1, 3), xyz)
