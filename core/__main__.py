@@ -154,13 +154,13 @@ def _run_assembly(args, cfg) -> int:
         return 2
     def work():
         config = cfg.with_overrides(samples=args.samples, variants=args.variants, seed=args.seed)
-        check_output(args.out, args.overwrite, inputs=(args.preset,))
+        check_output(args.out, args.overwrite, inputs=(args.preset, *config.input_files()))
         print(f"PSE Variation: assembly '{config.name}' of {len(config.parts)} parts "
               f"({', '.join(p.name for p in config.parts)}), Q = {config.sampling.samples}, "
               f"K = {config.sampling.variants}")
         with _progress() as progress:
             result = run_assembly(config, progress=progress, allow_large=args.allow_large)
-        return result, result.save(args.out, overwrite=args.overwrite)
+        return result, result.save(args.out, overwrite=args.overwrite, inputs=(args.preset, *config.input_files()))
 
     done, code = _guarded(work)
     if done is None:

@@ -30,17 +30,20 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 REPO = "pse_cli"
+#: A run's private temporary folder: ``pse_cli_<owner token>_<random>``.
+TEMP_PREFIX = "pse_cli_"
 
 
-def _load_interrupts():
-    """core/runtime/interrupts.py by path (it imports nothing of the package): signals work before bpy loads."""
-    spec = importlib.util.spec_from_file_location("_pse_interrupts", ROOT / "core" / "runtime" / "interrupts.py")
+def _load_runtime(name: str):
+    """core/runtime/<name>.py by path (it imports nothing of the package): it works before bpy loads."""
+    spec = importlib.util.spec_from_file_location(f"_pse_{name}", ROOT / "core" / "runtime" / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
 
 
-interrupts = _load_interrupts()
+interrupts = _load_runtime("interrupts")
+owners = _load_runtime("owners")
 
 
 def _argv():
@@ -55,7 +58,8 @@ def _private_temp() -> Path | None:
     before Blender starts so that its session folder goes there too."""
     if "bpy" in sys.modules:
         return None                              # inside a Blender binary: it owns its temp folder
-    root = Path(tempfile.mkdtemp(prefix="pse_cli_"))
+    _remove_stale_temps(Path(tempfile.gettempdir()))
+    root = Path(tempfile.mkdtemp(prefix=f"{TEMP_PREFIX}{owners.token()}_"))
     for var in ("TMPDIR", "TEMP", "TMP"):
         os.environ[var] = str(root)
     tempfile.tempdir = str(root)
@@ -63,6 +67,23 @@ def _private_temp() -> Path | None:
     user.mkdir()
     os.environ["BLENDER_USER_RESOURCES"] = str(user)
     return root
+
+
+def _remove_stale_temps(folder: Path) -> None:
+    """Remove the private folders of earlier runs that were killed before they could (their owner
+    token names a process of this machine that no longer exists), and say so."""
+    try:
+        entries = list(folder.glob(f"{TEMP_PREFIX}*_*"))
+    except OSError:
+        return
+    for p in entries:
+        owner = p.name[len(TEMP_PREFIX):].rsplit("_", 1)[0]
+        if not p.is_dir() or p.is_symlink() or not owners.is_gone(owner):
+            continue
+        shutil.rmtree(p, ignore_errors=True)
+        if not p.exists():
+            print(f"note: removed {p}: the temporary folder of an earlier run that was stopped before it "
+                  f"could clean up (process {owners.parse(owner)[1]}, which no longer exists)", file=sys.stderr)
 
 
 def _bootstrap(root: Path | None):

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import copy
 import csv
+import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,7 +22,7 @@ from ..study import checks
 from ..study.config import StudyConfig
 
 __all__ = ["AssemblyConfig", "PartSpec", "ProcessSpec", "is_assembly", "load_preset", "PART_KEYS",
-           "PROCESS_KEYS"]
+           "PROCESS_KEYS", "check_part_name", "default_name"]
 
 PART_KEYS = ("name", "mesh", "unit", "spacing", "envelope", "tolerance", "zones", "reference", "material")
 PROCESS_KEYS = ("locators", "clamps", "joints", "joints_file", "max_snap")
@@ -30,6 +31,11 @@ _POINT_KEYS = ("name", "part", "point", "group", "direction")
 _MEASURE_KEYS = checks.MEASURE_KEYS + ("part",)
 #: Millimetres per unit of a part's mesh file.
 UNITS = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "in": 25.4}
+#: A part's name names its folder (``parts/<name>/``), its object and its export folder: a short
+#: identifier that no file system reads as a path.
+PART_NAME = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9_.-]{0,63}")
+PART_NAME_RULE = ("letters, digits, '_', '-' and '.' (not first), at most 64 characters, unique "
+                  "without regard to case")
 
 
 @dataclass
@@ -46,6 +52,13 @@ class PartSpec:
     def builtin(self) -> bool:
         return self.mesh.startswith("builtin:")
 
+    def mesh_path(self, source) -> Path | None:
+        """The part's mesh file or deck (relative to the preset ``source``), None for a built-in or a
+        Blender object (``object:<name>``)."""
+        if self.builtin or self.mesh.startswith("object:"):
+            return None
+        return checks.beside_preset(source, self.mesh)
+
 
 @dataclass
 class ProcessSpec:
@@ -55,6 +68,7 @@ class ProcessSpec:
     clamps: list = field(default_factory=list)
     joints: list = field(default_factory=list)     # [{parts = [a, b], point = [x, y, z], name}]
     max_snap: object = None                        # mm; None: max(3 thicknesses, local element size)
+    joints_file: object = field(default=None, compare=False)   # the CSV the joints came from, a Path
 
 
 @dataclass
@@ -73,6 +87,11 @@ class AssemblyConfig:
     @property
     def sampling(self):
         return self.shared.sampling
+
+    def input_files(self) -> list:
+        """Every file the study reads: each part's mesh or deck and the joints file, as paths."""
+        files = [p.mesh_path(self.source) for p in self.parts]
+        return [f for f in files + [self.process.joints_file] if f is not None]
 
     def part(self, name: str) -> PartSpec:
         for p in self.parts:
@@ -113,7 +132,7 @@ def load_preset(path):
     """A preset file as a :class:`StudyConfig` (one part) or an :class:`AssemblyConfig` (``[[parts]]``)."""
     path = Path(path)
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        data = tomllib.loads(checks.read_preset_text(path))
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
         data = None                   # the single-part reader says what is wrong with the file
     if not is_assembly(data):
@@ -140,9 +159,13 @@ def from_dict(data: dict, folder=None) -> AssemblyConfig:
     cfg = AssemblyConfig(name=_text(data, "name", "assembly"), description=_text(data, "description", ""),
                          shared=shared, parts=[_part(i, p, data) for i, p in enumerate(parts)])
     names = [p.name for p in cfg.parts]
-    twice = {n for n in names if names.count(n) > 1}
-    if twice:
-        raise ValueError(f"parts: the name '{sorted(twice)[0]}' is used twice")
+    folded = [n.casefold() for n in names]
+    for i, n in enumerate(folded):
+        if n in folded[:i]:
+            first = names[folded.index(n)]
+            same = "is used twice" if first == names[i] else f"and '{first}' differ only in case"
+            raise ValueError(f"parts: the name '{names[i]}' {same}; a part's name is its folder's: "
+                             f"{PART_NAME_RULE}")
     cfg.process = _process(data.get("assembly"), names, folder)
     cfg.measures = _measures(data.get("measures", []), names)
     return cfg
@@ -166,6 +189,7 @@ def _part(i: int, table, data) -> PartSpec:
         if not isinstance(table.get(key), str) or not table[key]:
             raise ValueError(f"{where} needs a '{key}' (a string)")
     name = table["name"]
+    check_part_name(name, where)
     unit = table.get("unit", "mm")
     if unit not in UNITS:
         raise ValueError(f"part '{name}': unit must be one of {', '.join(UNITS)}, got {unit!r}")
@@ -187,6 +211,34 @@ def _part(i: int, table, data) -> PartSpec:
     except ValueError as exc:
         raise ValueError(f"part '{name}': {exc}") from None
     return PartSpec(name, table["mesh"], unit, spacing, config)
+
+
+def check_part_name(name, where: str = "part") -> None:
+    """Refuse a part name that is not a short identifier (it is used as a folder's name)."""
+    if not isinstance(name, str) or not PART_NAME.fullmatch(name):
+        shown = repr(name) if len(str(name)) <= 80 else f"{str(name)[:60]!r}... ({len(name)} characters)"
+        raise ValueError(f"{where}: the name {shown} cannot name a part: it names the part's folder, so it may "
+                         f"hold {PART_NAME_RULE}")
+
+
+def default_name(kind: str, i: int) -> str:
+    """The name of the ``i``-th (0-based) locator, clamp or joint given without one: L1, C1, J1."""
+    return f"{kind[0].upper()}{i + 1}"
+
+
+def _check_names(spec: ProcessSpec) -> None:
+    """Two fixture DOFs, or two joints, with one name (given or by default) cannot be told apart in
+    the results."""
+    seen = {}
+    for kind, items in (("locator", spec.locators), ("clamp", spec.clamps), ("joint", spec.joints)):
+        for i, item in enumerate(items):
+            name = item.get("name") or default_name(kind, i)
+            group = "joint" if kind == "joint" else "fixture"
+            if (group, name) in seen:
+                other = seen[(group, name)]
+                what = f"two {kind}s" if other == kind else f"a {other} and a {kind}"
+                raise ValueError(f"assembly: {what} are named {name}; give each its own name")
+            seen[(group, name)] = kind
 
 
 def _process(table, names, folder) -> ProcessSpec:
@@ -215,12 +267,14 @@ def _process(table, names, folder) -> ProcessSpec:
     if not isinstance(joints, list):
         raise ValueError("assembly.joints must be a list of tables")
     if "joints_file" in table:
-        joints += _joints_file(table["joints_file"], folder)
+        spec.joints_file, rows = _joints_file(table["joints_file"], folder)
+        joints += rows
     for i, j in enumerate(joints):
         _check_joint(i, j, names)
     if len(names) > 1 and not joints:
         raise ValueError("assembly.joints: the parts are not joined (give joints or a joints_file)")
     spec.joints = joints
+    _check_names(spec)
     return spec
 
 
@@ -248,13 +302,13 @@ def _check_joint(i: int, j, names) -> None:
         checks.number(x, f"{where}.point")
 
 
-def _joints_file(name, folder) -> list:
-    """Joints from a CSV of ``x, y, z, a, b`` rows (a header line is allowed)."""
+def _joints_file(name, folder) -> tuple:
+    """Joints from a CSV of ``x, y, z, a, b`` rows (a header line is allowed): (path, joints)."""
     if not isinstance(name, str) or not name:
         raise ValueError("assembly.joints_file must name a CSV file of x, y, z, a, b rows")
     path = Path(name) if Path(name).is_absolute() or folder is None else Path(folder) / name
     try:
-        rows = list(csv.reader(path.read_text(encoding="utf-8").splitlines()))
+        rows = list(csv.reader(path.read_text(encoding="utf-8-sig").splitlines()))
     except FileNotFoundError:
         raise ValueError(f"assembly.joints_file: {path} not found") from None
     except (OSError, UnicodeDecodeError) as exc:
@@ -273,7 +327,7 @@ def _joints_file(name, folder) -> list:
         if len(row) != 5:
             raise ValueError(f"{path.name}, line {line}: need x, y, z, a, b (5 columns), got {len(row)}")
         out.append({"name": f"{path.stem}{len(out) + 1}", "parts": row[3:5], "point": point})
-    return out
+    return path, out
 
 
 def _measures(items, names) -> list:

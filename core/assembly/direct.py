@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..reference.calculix import find_ccx, read_frd, run_job
+from ..reference.calculix import find_ccx, read_results, run_job
 from .decks import AssemblyMesh, deck_lines
 
 __all__ = ["direct_sequence", "read_node_forces", "dof_reactions"]
@@ -38,7 +38,7 @@ def direct_sequence(parts: dict, process, free, ccx=None) -> dict:
         held += ["*NODE FILE, OUTPUT=2D", "U", "*NODE PRINT, NSET=FIXED_VERTICES", "RF", "*END STEP"]
         (folder / "held.inp").write_text("\n".join(held) + "\n", encoding="utf-8")
         run_job(ccx, folder, "held")
-        correction = read_frd(folder / "held.frd", V)[0]
+        correction = read_results(folder, "held", V, 1)[0]
         rf = dof_reactions(mesh, read_node_forces(folder / "held.dat", vertices))
         released = deck_lines(mesh, True, "direct step (iii): the joined assembly released")
         released += ["*BOUNDARY"] + [f"{mesh.handle(i)}, 1, 1, 0" for i, d in enumerate(mesh.dofs)
@@ -52,7 +52,7 @@ def direct_sequence(parts: dict, process, free, ccx=None) -> dict:
         released += ["*NODE FILE, OUTPUT=2D", "U", "*END STEP"]
         (folder / "released.inp").write_text("\n".join(released) + "\n", encoding="utf-8")
         run_job(ccx, folder, "released")
-        springback = read_frd(folder / "released.frd", V)[0]
+        springback = read_results(folder, "released", V, 1)[0]
     return {"assembled": U + correction + springback, "correction": correction, "springback": springback,
             "reactions": rf}
 

@@ -14,6 +14,7 @@ import numpy as np
 from ..geometry import decks
 from ..study.export import DECK_FORMATS, MESH_WRITERS, check_deck_format, deck_of, parse_variants, write_csv
 from ..study.folders import check_output, staging_folder
+from .result import part_folder
 
 __all__ = ["is_assembly_study", "export_assembly", "FORMATS"]
 
@@ -41,14 +42,14 @@ def export_assembly(study_dir, fmt: str, variants=None, out=None, overwrite: boo
     check_output(out, overwrite, inputs=(study_dir,))
     summary = json.loads((study_dir / "summary.json").read_text(encoding="utf-8"))
     names = [p["name"] for p in summary["parts"]]
-    bundles = {n: np.load(study_dir / "parts" / n / "study.npz") for n in names}
+    bundles = {n: np.load(part_folder(study_dir, n) / "study.npz") for n in names}
     chosen = parse_variants(variants, int(len(bundles[names[0]]["assembled"])))
-    sources = {n: _deck_spec(study_dir / "parts" / n, fmt) for n in names} if fmt in DECK_FORMATS else {}
+    sources = {n: _deck_spec(part_folder(study_dir, n), fmt) for n in names} if fmt in DECK_FORMATS else {}
     total, done, written = len(names) * (len(chosen) + 1), 0, []
     with staging_folder(out, kind="export", overwrite=overwrite, inputs=(study_dir,)) as tmp:
         for name in names:
             b = bundles[name]
-            folder = Path(tmp) / name
+            folder = Path(tmp) / name                 # a checked name (part_folder above): one folder inside
             folder.mkdir()
             X0, faces, normals = b["vertices"], b["faces"], b["normals"]
             for q in [0] + list(chosen):

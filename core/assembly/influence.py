@@ -23,13 +23,13 @@ from __future__ import annotations
 
 import tempfile
 import time
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from ..reference.calculix import CalculixError, find_ccx, read_frd, run_job
+from ..reference.calculix import CalculixError, find_ccx
+from ..reference.ccx_runs import read_results, run_jobs
 from ..reference.datums import rigid_rows
 from .decks import AssemblyMesh, deck_lines
 
@@ -141,7 +141,8 @@ def _green_deck(mesh, joined: bool, held, loads, heading: str, lines=None) -> li
 
 
 def _run_decks(ccx, decks: dict, counts: dict, n_nodes: int, keep, progress):
-    """Run the decks side by side (one thread each), read their Green functions (n, V, 3)."""
+    """Run the decks side by side (one solver thread each, the processes waited on from this
+    thread, so a signal stops them at once), read their Green functions (n, V, 3)."""
     fields = {name: np.zeros((0, n_nodes, 3)) for name in decks}
     todo = [name for name, lines in decks.items() if lines]
     with tempfile.TemporaryDirectory(prefix="pse_assembly_") as tmp:
@@ -151,16 +152,10 @@ def _run_decks(ccx, decks: dict, counts: dict, n_nodes: int, keep, progress):
         t0 = time.perf_counter()
         if progress is not None:
             progress(f"ccx: {sum(counts.values())} Green functions in {len(todo)} runs side by side")
-        threads = 1 if len(todo) > 1 else None
-        with ThreadPoolExecutor(max(1, len(todo))) as pool:
-            list(pool.map(lambda name: run_job(ccx, folder, name, None, threads), todo))
+        run_jobs(ccx, folder, todo, None, 1 if len(todo) > 1 else None)
         seconds = time.perf_counter() - t0
         for name in todo:
-            U = read_frd(folder / f"{name}.frd", n_nodes)
-            if U.shape[0] != counts[name] or not np.all(np.isfinite(U)):
-                raise CalculixError(f"CalculiX returned {U.shape[0]} of {counts[name]} Green functions ({name}), "
-                                    "or nodes without results")
-            fields[name] = U
+            fields[name] = read_results(folder, name, n_nodes, counts[name])
         if keep is not None:
             _keep(folder, Path(keep), todo)
     return fields, seconds

@@ -15,10 +15,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..reference.calculix import assign_node_dofs, check_pieces, describe_piece, free_rigid_motion, mesh_pieces
+from ..reference.calculix import (
+    assign_node_dofs,
+    check_pieces,
+    describe_piece,
+    free_rigid_motion,
+    mesh_pieces,
+    null_motion,
+)
 from ..reference.datums import describe_motion, resolve_points, rigid_rows
+from .config import default_name
 
-__all__ = ["Process", "resolve_process", "local_element_size"]
+__all__ = ["Process", "resolve_process", "local_element_size", "local_element_sizes"]
 
 
 @dataclass
@@ -56,18 +64,26 @@ class Process:
         return out
 
 
+def local_element_sizes(vertices, faces) -> np.ndarray:
+    """(V,) the longest edge of the faces around each vertex, mm (0 for a vertex of no face)."""
+    X = np.asarray(vertices, dtype=float)
+    F = np.asarray(faces)
+    if F.ndim != 2 or F.dtype == object:                   # faces of different sizes: padded with -1
+        F = np.full((len(faces), max(len(f) for f in faces)), -1, dtype=np.int64)
+        for i, f in enumerate(faces):
+            F[i, :len(f)] = f
+    # Each face's corners in order, a padding corner repeating the one before it (or the first).
+    G = np.where(F >= 0, F, np.roll(F, 1, axis=1))
+    G = np.where(G >= 0, G, G[:, :1])
+    longest = np.max(np.linalg.norm(X[G] - X[np.roll(G, 1, axis=1)], axis=2), axis=1)
+    out = np.zeros(len(X))
+    np.maximum.at(out, G.ravel(), np.repeat(longest, G.shape[1]))
+    return out
+
+
 def local_element_size(vertices, faces, vertex: int) -> float:
     """The longest edge of the faces around ``vertex``, mm (0 for a vertex of no face)."""
-    F = np.asarray(faces)
-    rows = np.flatnonzero((F == vertex).any(axis=1))
-    if not len(rows):
-        return 0.0
-    X = np.asarray(vertices, dtype=float)
-    longest = 0.0
-    for f in F[rows]:
-        f = f[f >= 0]
-        longest = max(longest, float(np.max(np.linalg.norm(X[f] - X[np.roll(f, 1)], axis=1))))
-    return longest
+    return float(local_element_sizes(vertices, faces)[vertex])
 
 
 def resolve_process(spec, parts: dict) -> Process:
@@ -86,12 +102,13 @@ def resolve_process(spec, parts: dict) -> Process:
     """
     process = Process({name: [] for name in parts})
     pieces = {name: mesh_pieces(part.vertices, part.faces) for name, part in parts.items()}
+    sizes = {name: local_element_sizes(part.vertices, part.faces) for name, part in parts.items()}
     for kind, items in (("locator", spec.locators), ("clamp", spec.clamps)):
         for i, item in enumerate(items):
             part = parts[item["part"]]
             loc = resolve_points([item], part.vertices, part.normals, part.groups, what=kind)[0]
-            name = item.get("name") or f"{kind[0].upper()}{i + 1}"
-            limit = _max_snap(spec, part, loc["vertex"])
+            name = item.get("name") or default_name(kind, i)
+            limit = _max_snap(spec, part, sizes[item["part"]][loc["vertex"]])
             _check_snap(kind, name, item["part"], loc["snap_mm"], limit)
             process.fixture[item["part"]].append({
                 "name": name, "kind": kind, "part": item["part"], "vertex": loc["vertex"],
@@ -108,16 +125,15 @@ def resolve_process(spec, parts: dict) -> Process:
                              "free; add or re-orient its locators or clamps")
         check_pieces(dofs, parts[name].vertices, parts[name].faces, what=f"part '{name}'",
                      held_by="its locators and clamps in step (i)", label=pieces[name])
-    for i, j in enumerate(spec.joints):
-        process.joints.append(_joint(spec, i, j, parts))
+    process.joints = _joints(spec, parts, sizes)
     _check_assembly_held(process, parts, pieces)
     return process
 
 
-def _max_snap(spec, part, vertex: int) -> float:
+def _max_snap(spec, part, element_size: float) -> float:
     if spec.max_snap is not None:
         return float(spec.max_snap)
-    return max(3.0 * float(part.material.thickness), local_element_size(part.vertices, part.faces, vertex))
+    return max(3.0 * float(part.material.thickness), float(element_size))
 
 
 def _check_snap(kind, name, part, snap, limit) -> None:
@@ -126,22 +142,59 @@ def _check_snap(kind, name, part, snap, limit) -> None:
                          f"max_snap = {limit:.2f} mm; move the point onto the part, or raise assembly.max_snap")
 
 
-def _joint(spec, i, j, parts) -> dict:
-    name = j.get("name") or f"J{i + 1}"
-    p = np.asarray(j["point"], dtype=float)
-    vertices, snaps, limits = [], [], []
-    for part_name in j["parts"]:
-        part = parts[part_name]
-        X = np.asarray(part.vertices, dtype=float)
-        v = int(np.argmin(np.sum((X - p) ** 2, axis=1)))
-        snap = float(np.linalg.norm(X[v] - p))
-        limit = _max_snap(spec, part, v)
-        _check_snap("joint", name, part_name, snap, limit)
-        vertices.append(v)
-        snaps.append(snap)
-        limits.append(limit)
-    return {"name": name, "parts": list(j["parts"]), "vertices": vertices, "point": p, "snap_mm": snaps,
-            "max_snap_mm": limits}
+def _joints(spec, parts: dict, sizes: dict) -> list:
+    """Each joint's nearest vertex on each of its two parts (a k-d tree per part: O(J log V)), its
+    snaps checked; two joints that tie the same two nodes are refused naming both."""
+    from scipy.spatial import cKDTree
+
+    if not spec.joints:
+        return []
+    names = [j.get("name") or default_name("joint", i) for i, j in enumerate(spec.joints)]
+    points = np.array([j["point"] for j in spec.joints], dtype=float).reshape(-1, 3)
+    pairs = [tuple(j["parts"]) for j in spec.joints]
+    vertices = np.zeros((len(points), 2), dtype=np.int64)
+    snaps = np.zeros((len(points), 2))
+    limits = np.zeros((len(points), 2))
+    for part_name, part in parts.items():
+        for side in (0, 1):
+            rows = np.array([i for i, pair in enumerate(pairs) if pair[side] == part_name], dtype=np.int64)
+            if not len(rows):
+                continue
+            X = np.asarray(part.vertices, dtype=float)
+            v = _nearest(cKDTree(X), X, points[rows])
+            vertices[rows, side] = v
+            snaps[rows, side] = np.linalg.norm(X[v] - points[rows], axis=1)    # as the check of a DOF measures it
+            limits[rows, side] = [_max_snap(spec, part, sizes[part_name][k]) for k in v]
+    for i in np.flatnonzero((snaps > limits).any(axis=1)):
+        side = int(np.argmax(snaps[i] > limits[i]))
+        _check_snap("joint", names[i], pairs[i][side], snaps[i, side], limits[i, side])
+    _check_distinct_joints(names, pairs, vertices)
+    return [{"name": names[i], "parts": list(pairs[i]), "vertices": [int(v) for v in vertices[i]],
+             "point": points[i].copy(), "snap_mm": [float(x) for x in snaps[i]],
+             "max_snap_mm": [float(x) for x in limits[i]]} for i in range(len(points))]
+
+
+def _nearest(tree, X, points, candidates: int = 8) -> np.ndarray:
+    """The nearest vertex of each point, the lowest index among equally near ones (as a scan of
+    every vertex finds it), from the tree's few nearest candidates."""
+    k = min(candidates, len(X))
+    _, near = tree.query(points, k=k)
+    near = np.sort(np.asarray(near).reshape(len(points), k), axis=1)
+    d2 = np.sum((X[near] - points[:, None, :]) ** 2, axis=2)
+    return near[np.arange(len(points)), np.argmin(d2, axis=1)]
+
+
+def _check_distinct_joints(names, pairs, vertices) -> None:
+    """Two joints on the same two nodes would tie them twice (a redundant, singular constraint)."""
+    keys = {}
+    for i, (pair, (va, vb)) in enumerate(zip(pairs, vertices)):
+        key = frozenset(((pair[0], int(va)), (pair[1], int(vb))))
+        if key in keys:
+            k = keys[key]
+            raise ValueError(f"joints '{names[k]}' and '{names[i]}' tie the same two nodes (vertex {int(va)} of "
+                             f"'{pair[0]}' and {int(vb)} of '{pair[1]}'): a joint is given twice, or two welds are "
+                             "closer than the mesh; remove one")
+        keys[key] = i
 
 
 def _check_assembly_held(process: Process, parts: dict, label: dict) -> None:
@@ -157,21 +210,21 @@ def _check_assembly_held(process: Process, parts: dict, label: dict) -> None:
         return index[(name, max(0, int(label[name][vertex])))]
 
     n = len(bodies)
-    rows = []
-    for name in parts:
-        for f in (f for f in process.dofs(name) if f["kind"] == "locator"):
-            r = np.zeros(6 * n)
-            k = body(name, f["vertex"])
-            r[6 * k:6 * k + 6] = rigid_rows(f["point"][None], f["direction"][None])[0]
-            rows.append(r)
-    for j in process.joints:
-        a, b = (body(p, v) for p, v in zip(j["parts"], j["vertices"]))
-        for axis in np.eye(3):
-            r = np.zeros(6 * n)
-            r[6 * a:6 * a + 6] += rigid_rows(j["point"][None], axis[None])[0]
-            r[6 * b:6 * b + 6] -= rigid_rows(j["point"][None], axis[None])[0]
-            rows.append(r)
-    free = _free_motion(np.array(rows).reshape(-1, 6 * n), parts)
+    locators = [(name, f) for name in parts for f in process.dofs(name) if f["kind"] == "locator"]
+    H = np.zeros((len(locators) + 3 * len(process.joints), 6 * n))
+    for row, (name, f) in enumerate(locators):
+        k = body(name, f["vertex"])
+        H[row, 6 * k:6 * k + 6] = rigid_rows(f["point"][None], f["direction"][None])[0]
+    if process.joints:
+        a = np.array([body(j["parts"][0], j["vertices"][0]) for j in process.joints])
+        b = np.array([body(j["parts"][1], j["vertices"][1]) for j in process.joints])
+        P = np.array([j["point"] for j in process.joints])
+        rows = len(locators) + np.arange(3 * len(P))
+        ties = rigid_rows(np.repeat(P, 3, axis=0), np.tile(np.eye(3), (len(P), 1)))     # (3J, 6)
+        cols = np.arange(6)
+        np.add.at(H, (rows[:, None], 6 * np.repeat(a, 3)[:, None] + cols), ties)
+        np.add.at(H, (rows[:, None], 6 * np.repeat(b, 3)[:, None] + cols), -ties)
+    free = _free_motion(H, parts)
     if free is None:
         return
     size = [np.linalg.norm(free[6 * i:6 * i + 3]) + np.linalg.norm(free[6 * i + 3:6 * i + 6]) for i in range(n)]
@@ -190,6 +243,5 @@ def _free_motion(H, parts) -> np.ndarray | None:
     scale = max(1.0, max(float(np.abs(np.asarray(p.vertices)).max()) for p in parts.values()))
     n = H.shape[1] // 6
     units = np.tile(np.r_[np.ones(3), np.full(3, scale)], n)
-    _, s, vt = np.linalg.svd(H / units, full_matrices=True)
-    rank = int(np.sum(s > 1e-9 * s.max())) if len(s) else 0
-    return None if rank >= 6 * n else vt[-1] / units
+    rank, motion = null_motion(H / units)
+    return None if rank >= 6 * n else motion / units

@@ -19,6 +19,7 @@ from ..study.bundle import StudyBundle
 from ..study.export import SOURCE_DECK
 from ..study.folders import staging_folder
 from ..study.result import jsonable, value_stats, versions
+from .config import check_part_name
 from .study import NOT_MODELLED, yield_of
 
 __all__ = ["AssemblyResult"]
@@ -129,21 +130,40 @@ class AssemblyResult:
         return StudyBundle(arrays, self.summary())
 
     def write_files(self, folder) -> None:
-        """Write the assembly's bundle and each part's into an existing folder (not atomic)."""
+        """Write the assembly's bundle and each part's into an existing folder (not atomic). Each
+        part's folder is ``parts/<name>``, checked to lie inside ``folder`` before it is written."""
         folder = Path(folder)
+        subs = [part_folder(folder, name) for name in self.names]           # every one, before any write
         top = self.bundle()
         np.savez_compressed(folder / "study.npz", **top.arrays)
         (folder / "summary.json").write_text(json.dumps(top.summary, indent=2) + "\n", encoding="utf-8")
-        for p, name in enumerate(self.names):
-            sub = folder / "parts" / name
+        for p, (name, sub) in enumerate(zip(self.names, subs)):
             sub.mkdir(parents=True, exist_ok=True)
             self.part_bundle(p).write_files(sub)
             source = self.sources.get(name)
             if source is not None:
                 shutil.copyfile(source["path"], sub / SOURCE_DECK.format(source["source"]["suffix"]))
 
-    def save(self, folder, overwrite: bool = False) -> Path:
-        """Write the bundles into ``folder`` atomically, as a study (:class:`core.study.folders.staging_folder`)."""
-        with staging_folder(folder, kind="study", overwrite=overwrite) as tmp:
+    def save(self, folder, overwrite: bool = False, inputs=()) -> Path:
+        """Write the bundles into ``folder`` atomically, as a study (:class:`core.study.folders.staging_folder`),
+        never over ``inputs`` (the preset and the files it names)."""
+        with staging_folder(folder, kind="study", overwrite=overwrite, inputs=inputs) as tmp:
             self.write_files(tmp)
         return Path(folder)
+
+
+def part_folder(study, name: str) -> Path:
+    """``study/parts/<name>``: the name checked (:func:`core.assembly.config.check_part_name`) and the
+    folder verified to lie inside ``study/parts``.
+
+    Raises
+    ------
+    ValueError
+        A name that is not a part's, or one that would lead elsewhere.
+    """
+    check_part_name(name, "the assembly's parts")
+    parts = (Path(study) / "parts").resolve()
+    sub = (parts / name).resolve()
+    if sub.parent != parts:
+        raise ValueError(f"part '{name}': its folder {sub} would not lie inside {parts}")
+    return Path(study) / "parts" / name

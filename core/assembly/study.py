@@ -10,7 +10,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..analysis.monte_carlo import clopper_pearson, riskiest_vertices
-from ..geometry.parts import builtin_part
+from ..geometry.parts import builtin_part, builtin_vertex_estimate
+from ..runtime.budget import estimate_assembly
 from ..reference.measures import measure_statistics
 from ..sampling.sampler import Sampler
 from ..study.preparation import prepare_study, solve_study_zones, study_material
@@ -19,7 +20,7 @@ from .influence import assembled_map
 from .measures import measure_pareto, part_shares, resolve_assembly_measures
 from .process import resolve_process
 
-__all__ = ["PartModel", "run_assembly", "load_parts", "NOT_MODELLED"]
+__all__ = ["PartModel", "run_assembly", "load_parts", "check_size", "NOT_MODELLED"]
 
 #: What the assembled state leaves out, said wherever it is shown.
 NOT_MODELLED = ("contact between the parts is not modelled (it is not linear): parts may pass through each "
@@ -62,6 +63,24 @@ def load_parts(cfg, loader=None) -> list:
     return out
 
 
+def check_size(cfg, vertex_counts=None, allow_large: bool = False):
+    """Refuse (``ValueError``, with the estimate) an assembly above the documented limits unless
+    ``allow_large``; returns the estimate. ``vertex_counts``: each part's vertices; without them, a
+    built-in part's are estimated from its spacing (before it is meshed) and a file part is left out."""
+    if vertex_counts is None:
+        vertex_counts = [builtin_vertex_estimate(p.mesh, p.spacing) if p.builtin else 0 for p in cfg.parts]
+    pr = cfg.process
+    estimate = estimate_assembly([(p.name, int(n), p.config.envelope.counts) for p, n in zip(cfg.parts, vertex_counts)],
+                                 len(pr.locators) + len(pr.clamps), len(pr.clamps), len(pr.joints),
+                                 cfg.sampling.samples, cfg.parts[0].config.zones.mode)
+    over = estimate.over_limit()
+    if over and not allow_large:
+        raise ValueError(f"this assembly is too large to run by default ({'; '.join(over)}): {estimate.describe()}; "
+                         "use a coarser mesh, fewer fixture DOFs, joints or samples, or allow large studies "
+                         "(--allow-large)")
+    return estimate
+
+
 def _check_shared(cfg) -> None:
     modes = {(p.config.zones.mode, float(p.config.zones.eta)) for p in cfg.parts}
     if len(modes) > 1:
@@ -93,6 +112,8 @@ def run_assembly(cfg, progress=None, loader=None, ccx=None, keep=None, allow_lar
         The CalculiX executable.
     keep : path, optional
         A folder for the decks and ccx's messages.
+    allow_large : bool
+        Run above the size limits (:func:`check_size`).
     free : bool
         Also analyse the parts free, beside the assembly, on the same samples.
     """
@@ -101,7 +122,9 @@ def run_assembly(cfg, progress=None, loader=None, ccx=None, keep=None, allow_lar
     report = progress or (lambda phase, fraction, detail=None: None)
     timings, t_all = {}, time.perf_counter()
     _check_shared(cfg)
+    check_size(cfg, allow_large=allow_large)                  # built-in parts before they are meshed
     models = load_parts(cfg, loader)
+    check_size(cfg, [len(m.vertices) for m in models], allow_large)
     messages = []
     for spec, model in zip(cfg.parts, models):
         _prepare_part(spec, model, report, timings, allow_large)

@@ -45,6 +45,7 @@ class DeckCards:
         self.blocks = []          # shells read in bulk: (element IDs (n,), lines (n,), node references (n, k))
         self.single = []          # shells read one by one: (ID, line, references)
         self.others = {}
+        self.other_lines = {}     # element type left out -> the line of its first *ELEMENT keyword
         self.shell_types = {}
 
     @property
@@ -56,6 +57,17 @@ class DeckCards:
 
     def other(self, kind) -> None:
         self.others[kind] = self.others.get(kind, 0) + 1
+
+    def unreadable(self, reader_message: str) -> str:
+        """The shell reader's failure in this tool's words: the element block it stopped at (by
+        type and line) where it names one, else its own message."""
+        for kind, line in sorted(self.other_lines.items(), key=lambda kv: kv[1]):
+            if re.search(rf"\b{re.escape(kind)}\b", reader_message):
+                return (f"{self.name}: line {line}: *ELEMENT, TYPE={kind} is an element type the deck reader "
+                        f"cannot read ({self.others.get(kind, 0)} elements); the study reads the shells "
+                        f"({', '.join(sorted(ABAQUS_SHELLS))}): move the {kind} elements into a file of their own "
+                        "(an *INCLUDE the study does not need) or out of the deck")
+        return f"{self.name}: the deck reader stopped: {reader_message}"
 
     def notes(self) -> list:
         """What a study of the deck's shells leaves out, in words."""
@@ -191,6 +203,8 @@ def _abaqus(lines, cards) -> None:
         if line.startswith("*"):
             _abaqus_block(block, rows, cards)
             block, rows = _abaqus_keyword(line), []
+            if block is not None and block[0] == "other":
+                cards.other_lines.setdefault(block[1], i)
             continue
         if block is None:
             continue

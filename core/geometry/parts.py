@@ -9,12 +9,14 @@ coordinates are float32-exact, so a Blender mesh holds exactly the same part.
 
 from __future__ import annotations
 
+import inspect
 from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial import Delaunay
 
-__all__ = ["DemoPart", "hinge_plate", "bent_bracket", "flanged_panel", "BUILTIN_PARTS", "builtin_part"]
+__all__ = ["DemoPart", "hinge_plate", "bent_bracket", "flanged_panel", "BUILTIN_PARTS", "builtin_part",
+           "builtin_vertex_estimate"]
 
 
 @dataclass
@@ -212,14 +214,7 @@ def flanged_panel(length=200.0, width=130.0, flange=20.0, bend_radius=4.0, x0=-2
     """
     if spacing <= 0 or not np.isfinite(spacing):
         raise ValueError(f"spacing must be > 0 mm, got {spacing!r}")
-    arc = 0.5 * np.pi * bend_radius
-    straight = flange - bend_radius
-    web = width - 2 * bend_radius
-    # The developed cross-section t: flange, bend, web, bend, flange; s along x.
-    edges = np.cumsum([0.0, straight, arc, web, arc, straight])
-    t = np.unique(np.concatenate([np.linspace(a, b, max(2, int(np.ceil((b - a) / spacing))) + 1)
-                                  for a, b in zip(edges[:-1], edges[1:])]))
-    s = np.linspace(0.0, length, int(np.ceil(length / spacing)) + 1)
+    s, t, edges = _panel_lines(length, width, flange, bend_radius, spacing)
     S, T = np.meshgrid(s, t, indexing="ij")
     Y, Z = np.zeros_like(T), np.zeros_like(T)
     for side, (lo, hi, centre, sign) in enumerate(((edges[1], edges[2], bend_radius, -1.0),
@@ -240,11 +235,55 @@ def flanged_panel(length=200.0, width=130.0, flange=20.0, bend_radius=4.0, x0=-2
     return DemoPart("flanged_panel", V, quads.astype(np.int64), groups)
 
 
+def _panel_lines(length, width, flange, bend_radius, spacing):
+    """The flanged panel's grid lines: s (along x) and t (the developed cross-section: flange, bend,
+    web, bend, flange), and the ends of those five segments along t, mm."""
+    arc = 0.5 * np.pi * bend_radius
+    straight = flange - bend_radius
+    web = width - 2 * bend_radius
+    edges = np.cumsum([0.0, straight, arc, web, arc, straight])
+    t = np.unique(np.concatenate([np.linspace(a, b, max(2, int(np.ceil((b - a) / spacing))) + 1)
+                                  for a, b in zip(edges[:-1], edges[1:])]))
+    s = np.linspace(0.0, length, int(np.ceil(length / spacing)) + 1)
+    return s, t, edges
+
+
+def _panel_vertex_count(spacing=None) -> int:
+    """The vertices of :func:`flanged_panel` (its default shape) at ``spacing`` mm, from its grid lines."""
+    d = {k: p.default for k, p in inspect.signature(flanged_panel).parameters.items()}
+    s, t, _ = _panel_lines(d["length"], d["width"], d["flange"], d["bend_radius"],
+                           float(d["spacing"] if spacing is None else spacing))
+    return len(s) * len(t)
+
+
 #: Mating surfaces measures can name without a file.
 BUILTIN_MATES = {"builtin:hinge_mate": hinge_mate}
 
 #: Parts an assembly's ``[[parts]]`` can name as ``mesh = "builtin:<name>"``; each takes ``spacing`` (mm).
 BUILTIN_PARTS = {"hinge_plate": hinge_plate, "flanged_panel": flanged_panel}
+
+
+#: The spacing (mm) at which :func:`builtin_vertex_estimate` meshes a built-in part to count it.
+_COUNTING_SPACING = {"hinge_plate": 4.0}
+#: Built-in parts whose vertices are counted exactly without meshing (a grid: its lines suffice).
+_EXACT_COUNT = {"flanged_panel": _panel_vertex_count}
+
+
+def builtin_vertex_estimate(mesh: str, spacing=None) -> int:
+    """About how many vertices :func:`builtin_part` makes at ``spacing`` mm, without making them: the
+    count at a coarse spacing, scaled by the area per vertex (``spacing^-2``). Within a few per cent
+    for spacings below the counting one; exact at and above it (the part is then simply made)."""
+    name = mesh.removeprefix("builtin:")
+    if name not in BUILTIN_PARTS:
+        builtin_part(mesh)                      # the one message for an unknown name
+    if spacing is not None and not float(spacing) > 0:
+        raise ValueError(f"spacing must be > 0 mm, got {spacing!r}")
+    if name in _EXACT_COUNT:
+        return _EXACT_COUNT[name](spacing)
+    coarse = _COUNTING_SPACING[name]
+    if spacing is None or float(spacing) >= coarse:
+        return len(builtin_part(mesh, spacing).vertices)
+    return int(round(len(builtin_part(mesh, coarse).vertices) * (coarse / float(spacing)) ** 2))
 
 
 def builtin_part(mesh: str, spacing=None) -> DemoPart:

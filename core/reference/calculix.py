@@ -24,26 +24,22 @@ from __future__ import annotations
 
 import os
 import shutil
-import subprocess
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from .ccx_runs import CalculixError, read_frd, read_results, run_job
 from .datums import describe_motion, resolve_points, rigid_rows
 
-__all__ = ["CalculixError", "find_ccx", "resolve_fixture", "influence_coefficients", "direct_response",
+__all__ = ["CalculixError", "find_ccx", "null_motion", "resolve_fixture", "influence_coefficients", "direct_response",
            "write_deck", "read_frd", "Material", "KINDS", "CCX_HINT", "run_job", "shell_elements"]
 
 KINDS = ("locator", "clamp")
 CCX_HINT = ("install CalculiX: 'apt-get install calculix-ccx' on Debian / Ubuntu (make test and make demo do "
             "it where they can); on Windows and macOS it comes with FreeCAD. Then point to it with --ccx PATH, the "
             "PSE_CCX environment variable, or the add-on preference")
-
-
-class CalculixError(ValueError):
-    """ccx is missing, failed, or the model is singular (the message says which)."""
 
 
 @dataclass
@@ -177,16 +173,27 @@ def check_pieces(fixture, X, faces, what: str = "the part", held_by: str = "the 
                                 "add fixture points on it, or study the pieces separately")
 
 
+def null_motion(H) -> tuple:
+    """``(rank, v)`` of the rows ``H`` (m, n): their numerical rank (singular values above 1e-9 of the
+    largest) and the right singular vector of the smallest singular value, a motion they leave free
+    when rank < n. Costs O(m n^2): a tall H is reduced to its n x n triangle (QR) before the SVD."""
+    H = np.asarray(H, dtype=float)
+    if H.shape[0] > H.shape[1]:
+        H = np.linalg.qr(H, mode="r")
+    _, s, vt = np.linalg.svd(H, full_matrices=True)
+    rank = int(np.sum(s > 1e-9 * s.max())) if len(s) and s.max() > 0 else 0
+    return rank, vt[-1]
+
+
 def free_rigid_motion(points, directions) -> str | None:
     """A rigid motion the DOFs ``m_i . u(p_i)`` do not fix, in words, or None."""
     P = np.asarray(points, dtype=float)
     scale = max(1.0, float(np.abs(P).max()))
     Hs = rigid_rows(P, directions) / np.r_[np.ones(3), np.full(3, scale)]
-    _, s, vt = np.linalg.svd(Hs, full_matrices=True)
-    rank = int(np.sum(s > 1e-9 * s.max())) if len(s) else 0
+    rank, motion = null_motion(Hs)
     if rank >= 6:
         return None
-    return describe_motion(vt[-1] / np.r_[np.ones(3), np.full(3, scale)])
+    return describe_motion(motion / np.r_[np.ones(3), np.full(3, scale)])
 
 
 def _elements(faces):
@@ -262,60 +269,9 @@ def _constraint_lines(X, fixture, cases) -> list:
     return lines
 
 
-def read_frd(path, n_nodes: int) -> np.ndarray:
-    """Displacements of every step from a CalculiX ``.frd`` (fixed columns), shape (steps, n_nodes, 3)."""
-    steps = []
-    current = None
-    with open(path, encoding="ascii", errors="replace") as fh:
-        for line in fh:
-            if line.startswith(" -4  DISP"):
-                current = np.full((n_nodes, 3), np.nan)
-            elif current is not None and line.startswith(" -1"):
-                node = int(line[3:13]) - 1
-                if 0 <= node < n_nodes:
-                    current[node] = [float(line[13 + 12 * k: 25 + 12 * k]) for k in range(3)]
-            elif current is not None and line.startswith(" -3"):
-                steps.append(current)
-                current = None
-    return np.array(steps).reshape(len(steps), n_nodes, 3)
-
-
-def _run(ccx, folder: Path, job: str, progress=None, threads=None) -> str:
-    """Run ccx in ``folder`` with ``threads`` (default: OMP_NUM_THREADS, else every core); returns its
-    output. Raises CalculixError with ccx's own message."""
-    from ..runtime.threads import solver_threads
-    proc = subprocess.Popen([ccx, "-i", job], cwd=folder, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True, env={**os.environ, "OMP_NUM_THREADS": solver_threads(threads)})
-    lines = []
-    try:
-        for line in proc.stdout:
-            lines.append(line)
-            if progress is not None and line.strip().startswith("STEP"):
-                progress(f"ccx {' '.join(line.split()).lower()}")
-        proc.wait()
-    except BaseException:
-        proc.kill()
-        proc.wait()
-        raise
-    out = "".join(lines)
-    (folder / f"{job}.log").write_text(out, encoding="utf-8")
-    errors = [ln.strip() for ln in out.splitlines() if "*ERROR" in ln]
-    if proc.returncode != 0 or errors:
-        tail = out.strip().splitlines()
-        text = " ".join(errors[:3]) or (tail[-1] if tail else "no output")
-        if any(k in out.lower() for k in ("singular", "zero pivot", "not positive definite")):
-            raise CalculixError(f"CalculiX: the model is singular (the fixture does not hold the part): {text}")
-        raise CalculixError(f"CalculiX failed (exit code {proc.returncode}): {text}")
-    return out
-
-
 def shell_elements(faces) -> dict:
     """The shells of a mesh by CalculiX type: ``{"S4": (n, 4), "S3": (m, 3)}``, 0-based vertex indices."""
     return _elements(faces)[0]
-
-
-#: Run ccx on ``folder/job.inp`` (see :func:`_run`).
-run_job = _run
 
 
 def influence_coefficients(vertices, faces, material: Material, fixture, ccx=None, keep=None, progress=None,
@@ -333,17 +289,15 @@ def influence_coefficients(vertices, faces, material: Material, fixture, ccx=Non
         folder = Path(tmp)
         write_deck(folder / "fixture.inp", X, faces, material, fixture, np.eye(N))
         t0 = time.perf_counter()
-        _run(ccx, folder, "fixture", progress, threads)
+        run_job(ccx, folder, "fixture", progress, threads)
         seconds = time.perf_counter() - t0
-        U = read_frd(folder / "fixture.frd", len(X))
+        U = read_results(folder, "fixture", len(X), N)
         if keep is not None:
             keep = Path(keep)
             keep.mkdir(parents=True, exist_ok=True)
             for name in ("fixture.inp", "fixture.log", "fixture.dat", "fixture.sta", "fixture.cvg"):
                 if (folder / name).exists():
                     shutil.copy2(folder / name, keep / name)
-    if U.shape[0] != N or not np.all(np.isfinite(U)):
-        raise CalculixError(f"CalculiX returned {U.shape[0]} of {N} load cases, or nodes without results")
     return U, {"ccx": ccx, "seconds": seconds, "load_cases": N, "nodes": len(X)}
 
 
@@ -355,5 +309,5 @@ def direct_response(vertices, faces, material: Material, fixture, values, ccx=No
     with tempfile.TemporaryDirectory(prefix="pse_ccx_") as tmp:
         folder = Path(tmp)
         write_deck(folder / "direct.inp", vertices, faces, material, fixture, np.asarray(values)[None])
-        _run(ccx, folder, "direct")
-        return read_frd(folder / "direct.frd", len(vertices))[0]
+        run_job(ccx, folder, "direct")
+        return read_results(folder, "direct", len(vertices), 1)[0]

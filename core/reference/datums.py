@@ -335,6 +335,18 @@ def _vec(v, digits=3) -> str:
     return "[" + ", ".join(f"{x:.{digits}g}" for x in v) + "]"
 
 
+def unit_vector(d, what: str) -> np.ndarray:
+    """``d`` (3,) scaled to unit length without overflow or underflow (by its largest component
+    first: ``[0, 1e200, 1e200]`` is ``[0, 0.707, 0.707]``, not ``[0, 0, 0]``)."""
+    d = np.asarray(d, dtype=float)
+    big = float(np.max(np.abs(d))) if d.size else 0.0
+    if not (big > 0 and np.isfinite(big)):
+        raise ValueError(f"{what}: the direction has zero length" if big == 0 else f"{what}: the direction is not finite")
+    if not 1e-150 < big < 1e150:             # its squares would overflow or underflow: scale it first
+        d = d / big
+    return d / np.linalg.norm(d)
+
+
 def resolve_points(specs, vertices, normals, groups, what="locator") -> list:
     """Points and directions of locators or measures, mm.
 
@@ -370,10 +382,7 @@ def resolve_points(specs, vertices, normals, groups, what="locator") -> list:
         d = spec.get("direction", "normal")
         if isinstance(d, str):
             d = n if d == "normal" else np.asarray(_AXES[d])
-        d = np.asarray(d, dtype=float)
-        length = np.linalg.norm(d)
-        if not length > 0:
-            raise ValueError(f"{what} '{label}': the direction has zero length")
-        out.append({"name": spec.get("name"), "point": p, "direction": d / length, "vertex": vertex,
+        d = unit_vector(d, f"{what} '{label}'")
+        out.append({"name": spec.get("name"), "point": p, "direction": d, "vertex": vertex,
                     "snap_mm": float(np.linalg.norm(X[vertex] - p)), "source": source})
     return out

@@ -25,7 +25,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 __all__ = ["Estimate", "estimate_study", "estimate_envelopes", "check_bytes", "MAX_SECONDS", "MAX_BYTES",
-           "MAX_CONTROL_POINTS", "variant_chunks"]
+           "MAX_CONTROL_POINTS", "variant_chunks", "AssemblyEstimate", "estimate_assembly", "MAX_JOINTS",
+           "MAX_FIXTURE_DOFS"]
 
 #: Refuse above these (seconds of the zone phase, bytes of peak memory, control points).
 MAX_SECONDS = 600.0
@@ -114,6 +115,80 @@ def estimate_study(n_vertices: int, counts, mode: str = "worst_case", constraint
         seconds *= CORRELATED
     mc = T_MC * float(samples) * V * g * max(1, int(passes))
     return Estimate(float(seconds), int(dense + working + newton), g, m, int(samples), mc)
+
+
+#: Refuse an assembly station above these (a body-in-white of about 5,000 spot welds is built in
+#: stations of a few hundred each; each fixture DOF is a Green function over every node).
+MAX_JOINTS = 20_000
+MAX_FIXTURE_DOFS = 2_000
+T_CCX_NODE = 5.0e-4      # s per node of an assembly's two CalculiX factorisations (SPOOLES, shells)
+T_GREEN = 3.0e-6         # s per node and Green function (back substitution, results written and read)
+T_JOINT = 2.0e-5         # s per joint (snapping, its checks, three equations in the decks)
+CCX_BYTES_PER_NODE = 64 * 1024   # CalculiX's memory per node (shells expanded to solids, the factor)
+
+
+@dataclass
+class AssemblyEstimate:
+    """Estimated cost of an assembly study before any of its work: each part's zones (one
+    :class:`Estimate` each), CalculiX's two runs and their Green functions, the joints, the Monte
+    Carlo. ``nodes`` counts every part's vertices."""
+
+    parts: list
+    nodes: int
+    green_functions: int
+    fixture_dofs: int
+    joints: int
+    seconds: float
+    bytes: int
+    mc_seconds: float
+
+    def describe(self) -> str:
+        size = f"{self.bytes / 1024**3:.1f} GB" if self.bytes >= 0.1 * 1024**3 else f"{self.bytes / 1024**2:.0f} MB"
+        return (f"{self.nodes} nodes, {self.fixture_dofs} fixture DOFs, {self.joints} joints and "
+                f"{self.green_functions} Green functions: about {_duration(self.seconds)} and {size}, "
+                f"and a Monte Carlo of about {_duration(self.mc_seconds)}")
+
+    def over_limit(self) -> list[str]:
+        out = []
+        for p, e in self.parts:
+            out += [f"part '{p}': {why}" for why in e.over_limit() if "Monte Carlo" not in why]
+        if self.joints > MAX_JOINTS:
+            out.append(f"more than {MAX_JOINTS} joints")
+        if self.fixture_dofs > MAX_FIXTURE_DOFS:
+            out.append(f"more than {MAX_FIXTURE_DOFS} fixture DOFs")
+        if self.seconds > MAX_SECONDS:
+            out.append(f"more than {_duration(MAX_SECONDS)}")
+        if self.bytes > MAX_BYTES:
+            out.append(f"more than {MAX_BYTES / 1024**3:.0f} GB")
+        if self.mc_seconds > MAX_SECONDS:
+            out.append(f"a Monte Carlo of more than {_duration(MAX_SECONDS)}")
+        return out
+
+
+def estimate_assembly(parts, fixture_dofs: int, clamps: int, joints: int, samples: int,
+                      mode: str = "worst_case") -> AssemblyEstimate:
+    """Estimate an assembly study's cost.
+
+    Parameters
+    ----------
+    parts : list of (name, n_vertices, counts)
+        Each part's name, vertex count and control points per axis.
+    fixture_dofs, clamps, joints : int
+        Locator and clamp rows in all, the clamps among them, and the joints.
+    samples : int
+        Q of the Monte Carlo.
+    """
+    zones = [(name, estimate_study(V, counts, mode)) for name, V, counts in parts]
+    n = int(sum(V for _, V, _ in parts))
+    g = sum(e.g for _, e in zones)
+    # Green functions: every DOF beyond a part's determinate six apart, up to three per clamp joined.
+    greens = max(0, int(fixture_dofs) - 6 * len(parts)) + 3 * int(clamps)
+    fields = 8 * 3 * n * (greens + 2 * int(fixture_dofs) + int(clamps))        # Green functions, S, T, G
+    seconds = sum(e.seconds for _, e in zones) + T_CCX_NODE * n + T_GREEN * n * greens + T_JOINT * int(joints)
+    nbytes = sum(e.bytes for _, e in zones) + CCX_BYTES_PER_NODE * n + 2 * fields + 2048 * int(joints)
+    mc = T_MC * float(samples) * sum(V * (e.g + fixture_dofs / 3.0) for (_, V, _), (_, e) in zip(parts, zones)) * 2
+    return AssemblyEstimate(zones, n, greens, int(fixture_dofs), int(joints), float(seconds), int(nbytes),
+                            float(mc) if g else 0.0)
 
 
 def estimate_envelopes(n_vertices: int, envelopes, mode: str = "worst_case") -> Estimate:

@@ -5,6 +5,8 @@ it was given under, so that a user's setting is never taken as another.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from ..analysis.cluster import SchedulerError, check_address
 from ..envelope.basis import BASES
 from ..envelope.volume import check_weights, make_bases
@@ -236,6 +238,20 @@ def located(spec, where, keys) -> None:
     elif not (isinstance(d, list) and len(d) == 3 and all(is_number(x) for x in d)) \
             or not all(x == x and abs(x) != float("inf") for x in d) or not any(x != 0 for x in d):
         raise ValueError(f"{where}.direction must be 'normal', 'x', 'y', 'z' or a non-zero [dx, dy, dz]")
+
+
+def read_preset_text(path) -> str:
+    """A preset's text (UTF-8; a byte-order mark, as some Windows editors write, is read past)."""
+    return Path(path).read_text(encoding="utf-8-sig")
+
+
+def beside_preset(source, name) -> Path:
+    """A file a preset names: absolute as given, else relative to the preset's folder (the current
+    folder for a preset that came from no file)."""
+    path = Path(name)
+    if path.is_absolute():
+        return path
+    return (Path(source).parent if source else Path.cwd()) / path
 
 
 def is_number(x) -> bool:

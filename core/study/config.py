@@ -137,13 +137,18 @@ class StudyConfig:
     #: The preset file this came from (mating-surface files are relative to it); not a setting.
     source: object = field(default=None, compare=False, repr=False)
 
+    def input_files(self) -> list:
+        """The files this study reads besides its part (mating surfaces given by file), as paths."""
+        return [checks.beside_preset(self.source, m["mate"]) for m in self.measures
+                if isinstance(m.get("mate"), str) and not m["mate"].startswith(("builtin:", "part:"))]
+
     # ---------------------------------------------------------------- load
     @classmethod
     def from_toml(cls, path, **overrides) -> "StudyConfig":
         """Read a preset, then apply ``overrides`` (see :meth:`with_overrides`)."""
         path = Path(path)
         try:
-            text = path.read_text(encoding="utf-8")
+            text = checks.read_preset_text(path)
         except FileNotFoundError:
             raise ValueError(f"preset not found: {path}") from None
         except IsADirectoryError:

@@ -11,6 +11,11 @@ Results are written into a hidden staging folder beside the target and moved
 into place only when complete (:class:`staging_folder`); on any exception,
 Ctrl-C or a signal the staging folder is removed and the target is left as it
 was. Nothing the tool did not write is ever deleted or renamed.
+
+A run killed hard (out of memory, ``kill -9``) cannot remove its staging folder.
+Each staging folder's name carries its process's owner token
+(:mod:`core.runtime.owners`), so the next run into the same parent folder removes
+those whose process no longer exists, and says so.
 """
 
 from __future__ import annotations
@@ -20,18 +25,22 @@ import errno
 import json
 import os
 import shutil
+import sys
 import tempfile
 import time
 from pathlib import Path
 
+from ..runtime import owners
 from ..version import __version__
 
-__all__ = ["MARKER", "check_output", "staging_folder", "is_tool_folder", "written_files"]
+__all__ = ["MARKER", "check_output", "staging_folder", "is_tool_folder", "written_files", "remove_stale"]
 
 #: Marker file the tool writes into every folder it fills.
 MARKER = ".pse_variation.json"
 _STAGING_PREFIX = ".pse_staging."
 _OLD_PREFIX = ".pse_replaced."
+#: Characters of the target's name kept in a staging folder's name (the rest is the owner token).
+_NAME_KEPT = 80
 
 
 def _read_marker(folder: Path) -> dict | None:
@@ -188,6 +197,7 @@ def check_output(folder, overwrite: bool = False, option: str = "--out", inputs=
 
 
 def _check_not_an_input(target: Path, folder, option: str, inputs) -> None:
+    """The output may not be an input, hold one, or lie inside an input folder (a study it reads)."""
     for item in inputs:
         if item is None:
             continue
@@ -196,6 +206,9 @@ def _check_not_an_input(target: Path, folder, option: str, inputs) -> None:
             what = "is" if source == target else "holds"
             raise ValueError(f"{option} {folder} {what} the input {item}: a command never writes over "
                              "what it reads; give another folder for the results")
+        if source.is_dir() and source in target.parents:
+            raise ValueError(f"{option} {folder} lies inside the input {item}: a command never writes into "
+                             "what it reads; give a folder outside it for the results")
 
 
 @contextlib.contextmanager
@@ -230,19 +243,23 @@ class staging_folder:
     """
 
     def __init__(self, target, kind: str = "study", overwrite: bool = False, option: str = "--out",
-                 inputs=()):
+                 inputs=(), notify=None):
         self.target = Path(target).expanduser().resolve()
         self.kind, self.overwrite, self.option = kind, bool(overwrite), option
         self.inputs = tuple(inputs)
+        self.notify = notify if notify is not None else _note
+        #: Folders left by runs that were killed, removed on entry.
+        self.removed: list[Path] = []
 
     def __enter__(self) -> Path:
         # Under the commit lock: another run's swap between reading the marker and listing the
         # folder would otherwise show its new files as the user's.
         with _commit_lock(self.target.parent):
             check_output(self.target, self.overwrite, self.option, self.inputs)
+            self.removed = remove_stale(self.target.parent, self.notify)
         try:
             self.target.parent.mkdir(parents=True, exist_ok=True)
-            self.tmp = Path(tempfile.mkdtemp(prefix=f"{_STAGING_PREFIX}{self.target.name}.",
+            self.tmp = Path(tempfile.mkdtemp(prefix=_owned_prefix(_STAGING_PREFIX, self.target.name),
                                              dir=self.target.parent))
         except OSError as exc:
             raise ValueError(f"cannot write {self.option} {self.target}: "
@@ -292,7 +309,7 @@ class staging_folder:
                 raise
             return
         # An earlier result of the tool (checked above): swap, then delete the old one.
-        old = Path(tempfile.mkdtemp(prefix=f"{_OLD_PREFIX}{target.name}.", dir=target.parent))
+        old = Path(tempfile.mkdtemp(prefix=_owned_prefix(_OLD_PREFIX, target.name), dir=target.parent))
         os.rmdir(old)
         os.replace(target, old)
         try:
@@ -301,3 +318,38 @@ class staging_folder:
             os.replace(old, target)
             raise
         shutil.rmtree(old, ignore_errors=True)
+
+
+def _owned_prefix(prefix: str, name: str) -> str:
+    """``.pse_staging.<name>.<owner token>.``: the folder says whose it is (the random part follows)."""
+    return f"{prefix}{name[:_NAME_KEPT]}.{owners.token()}."
+
+
+def _note(text: str) -> None:
+    print(f"note: {text}", file=sys.stderr, flush=True)
+
+
+def remove_stale(parent, notify=None) -> list:
+    """Remove the staging and swapped-out folders in ``parent`` whose run was killed (its process no
+    longer exists on this machine), telling ``notify(text)`` of each; returns their paths. Folders of
+    runs still under way, of other machines, and anything not named as this tool names them, are
+    kept. Call it under the commit lock (a live run's swap is then never half-way)."""
+    parent = Path(parent)
+    removed = []
+    try:
+        entries = list(parent.iterdir())
+    except OSError:
+        return removed
+    for p in entries:
+        if not p.name.startswith((_STAGING_PREFIX, _OLD_PREFIX)) or not p.is_dir() or p.is_symlink():
+            continue
+        parts = p.name.rsplit(".", 2)
+        if len(parts) != 3 or not owners.is_gone(parts[1]):
+            continue
+        shutil.rmtree(p, ignore_errors=True)
+        if not p.exists():
+            removed.append(p)
+            pid = owners.parse(parts[1])[1]
+            (notify or _note)(f"removed {p.name} in {parent}: a folder left by an earlier run that was stopped "
+                              f"before it could clean up (process {pid}, which no longer exists)")
+    return removed

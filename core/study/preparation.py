@@ -9,7 +9,6 @@ from __future__ import annotations
 import time
 import warnings
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
@@ -28,6 +27,7 @@ from ..runtime.budget import Estimate, estimate_study
 from ..sampling.sampler import correlation_matrix
 from ..zones.radii import PSEWarning, solve_radii
 from ..zones.tolerance import Limits, Tolerance
+from . import checks
 from .config import StudyConfig
 
 __all__ = ["PreparedStudy", "prepare_study", "solve_study_zones", "resolve_limits", "make_reference",
@@ -205,8 +205,7 @@ def solve_study_zones(config: StudyConfig, prep: PreparedStudy, correlation: boo
 
 def beside_preset(config: StudyConfig, name):
     """A file a preset names, relative to the preset's folder (the working folder without one)."""
-    path = Path(name)
-    return path if path.is_absolute() else (Path(config.source).parent if config.source else Path.cwd()) / path
+    return checks.beside_preset(config.source, name)
 
 
 def resolve_limits(config: StudyConfig, n: int, groups: dict) -> Limits:

@@ -33,7 +33,9 @@ def run_assembly_job(args, cfg, t0, save_blend, say_time) -> int:
             raise ValueError(f"--{flag} is a part's setting: an assembly preset gives each part's mesh and "
                              "settings in its [[parts]] table")
     cfg = cfg.with_overrides(samples=args.samples, variants=args.variants, seed=args.seed)
-    out = core.study.folders.check_output(args.out, args.overwrite, inputs=(args.preset,))
+    inputs = (args.preset, *cfg.input_files())
+    out = core.study.folders.check_output(args.out, args.overwrite, inputs=inputs)
+    core.assembly.study.check_size(cfg, allow_large=args.allow_large)     # built-in parts, before Blender starts
     with core.runtime.interrupts.deferred():
         bpy.ops.wm.read_homefile(use_empty=True)
     scene = bpy.context.scene
@@ -41,12 +43,12 @@ def run_assembly_job(args, cfg, t0, save_blend, say_time) -> int:
     scene.unit_settings.system = "METRIC"
     say(f"PSE Variation: assembly '{cfg.name}' of {len(cfg.parts)} parts ({', '.join(p.name for p in cfg.parts)})")
     progress = Progress(None, echo=not OUTPUT["quiet"], say=say)
-    with core.study.folders.staging_folder(out, kind="study", overwrite=args.overwrite, inputs=(args.preset,)) as tmp:
+    with core.study.folders.staging_folder(out, kind="study", overwrite=args.overwrite, inputs=inputs) as tmp:
         objects, decks = {}, {}
         say(f"  study: Q = {cfg.sampling.samples}, K = {cfg.sampling.variants}")
         with core.runtime.threads.limited(args.threads or None):
             result = core.assembly.run_assembly(cfg, progress=progress, loader=_file_loader(cfg, scene, objects, decks),
-                                                ccx=args.ccx, keep=tmp / "ccx")
+                                                ccx=args.ccx, keep=tmp / "ccx", allow_large=args.allow_large)
         for m in result.messages:
             progress.note(m)
         progress("scene", 0.0)
@@ -81,8 +83,7 @@ def _file_loader(cfg, scene, objects: dict, decks: dict):
     arrays in mm (the object is kept, in mm, as the part's object); a deck's node IDs and source
     go into ``decks``."""
     def load(spec):
-        base = Path(cfg.source).parent if cfg.source else Path.cwd()
-        path = Path(spec.mesh) if Path(spec.mesh).is_absolute() else base / spec.mesh
+        path = spec.mesh_path(cfg.source)
         obj, _ = importers.import_part(str(path), scene)
         saved = scene.unit_settings.scale_length
         scene.unit_settings.scale_length = core.assembly.config.UNITS[spec.unit] / 1000.0

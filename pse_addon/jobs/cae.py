@@ -44,10 +44,11 @@ def read_deck(path, with_ids: bool = False) -> tuple:
     except ImportError:  # pragma: no cover - meshio is a bundled dependency
         raise ValueError("reading CAE decks needs the meshio package") from None
     cards = core.geometry.deck_checks.check_deck(path)     # a bad card named by its ID and line, not by meshio
+    reader = {"abaqus": meshio.abaqus.read, "nastran": meshio.nastran.read}[fmt]   # raises, never exits
     try:
-        m = meshio.read(str(path), file_format=fmt)
+        m = reader(str(path))
     except Exception as exc:  # meshio raises many kinds of errors on bad decks
-        raise ValueError(f"could not read {path.name} as {fmt}: {exc}") from None
+        raise ValueError(cards.unreadable(str(exc))) from None
     notes = cards.notes()                           # elements left out, mid-side nodes, by the deck's own types
     blocks = {3: [], 4: []}
     for cell in m.cells:

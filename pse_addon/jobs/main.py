@@ -101,7 +101,7 @@ def _run(args, t0) -> int:
                                      seed=args.seed, mode=args.mode, **{"reference.mode": args.reference,
                                                                         "compute.scheduler": args.scheduler})
     exaggerate = _exaggeration_arg(args.exaggerate)
-    inputs = (args.preset, args.mesh)
+    inputs = (args.preset, args.mesh, *cfg.input_files())      # the preset, the part, its mating surfaces
     out = core.study.folders.check_output(args.out, args.overwrite, inputs=inputs)   # refuse before any work
     if cfg.compute.scheduler:
         client = core.analysis.cluster.client_for(cfg.compute.scheduler)       # unreachable: exit 2 before any work
@@ -334,7 +334,7 @@ def _sweep_rows(cfg, vertices, normals, limits, max_count=6, samples=300, datum=
 
 def _sweep(args, t0) -> int:
     cfg = core.StudyConfig.from_toml(args.preset)
-    inputs = (args.preset, args.mesh)
+    inputs = (args.preset, args.mesh, *cfg.input_files())      # the preset, the part, its mating surfaces
     out = core.study.folders.check_output(args.out, args.overwrite, inputs=inputs)   # refuse before any work
     bpy.ops.wm.read_homefile(use_empty=True)
     scene = bpy.context.scene

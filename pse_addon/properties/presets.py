@@ -39,7 +39,7 @@ def list_presets() -> list[tuple[str, Path, bool]]:
 
 def _is_assembly(path: Path) -> bool:
     try:
-        return core.assembly.is_assembly(tomllib.loads(path.read_text(encoding="utf-8")))
+        return core.assembly.is_assembly(tomllib.loads(core.study.checks.read_preset_text(path)))
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
         return False
 
