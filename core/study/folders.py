@@ -197,7 +197,9 @@ def check_output(folder, overwrite: bool = False, option: str = "--out", inputs=
 
 
 def _check_not_an_input(target: Path, folder, option: str, inputs) -> None:
-    """The output may not be an input, hold one, or lie inside an input folder (a study it reads)."""
+    """The output may not be an input, hold one, or be part of an input folder (a study it reads):
+    inside a study only a folder of its own directly in it (``STUDY/fit``), never one the study
+    holds (``STUDY/ccx``) nor one deeper down."""
     for item in inputs:
         if item is None:
             continue
@@ -207,8 +209,11 @@ def _check_not_an_input(target: Path, folder, option: str, inputs) -> None:
             raise ValueError(f"{option} {folder} {what} the input {item}: a command never writes over "
                              "what it reads; give another folder for the results")
         if source.is_dir() and source in target.parents:
-            raise ValueError(f"{option} {folder} lies inside the input {item}: a command never writes into "
-                             "what it reads; give a folder outside it for the results")
+            marker = _read_marker(source) or {}
+            if target.parent != source or target.name in marker.get("entries", ()):
+                raise ValueError(f"{option} {folder} lies inside the input {item}, in a part of it: a command "
+                                 "never writes into what it reads; give a folder outside it (or a new one "
+                                 "directly in it) for the results")
 
 
 @contextlib.contextmanager

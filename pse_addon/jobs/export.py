@@ -4,6 +4,7 @@ deck, the deck and its node IDs)."""
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 from ... import core
@@ -11,6 +12,12 @@ from .. import names, runner, units
 from ..properties import config_store
 from ..scene import mesh, store
 from . import importers
+
+
+def _file_name(name: str) -> str:
+    """An object's name as one file name: characters a path could read as folders ('/', '\\', '..'
+    at the start) become '_', so the export folder lies in the folder the user chose."""
+    return re.sub(r"[^A-Za-z0-9_.-]", "_", name).lstrip(".") or "part"
 
 
 def deck_spec(part, scene, fmt: str, n_vertices: int):
@@ -52,7 +59,7 @@ def export_part(context, part, folder, fmt: str, variants=None, overwrite: bool 
     deck = deck_spec(part, context.scene, fmt, len(V)) if fmt in core.study.export.DECK_FORMATS else None
     reference = runner.study_reference(config_store.config_of(part), env, W, geo, N, res) \
         if fmt == "csv" else None
-    out = Path(folder) / f"{part.name}_{fmt}"
+    out = Path(folder) / f"{_file_name(part.name)}_{fmt}"
     with core.study.folders.staging_folder(out, kind="export", overwrite=overwrite) as tmp:
         files = core.study.export.write_variant_files(tmp, fmt, V, geo.faces, N, W, res["displacements"], chosen,
                                                 reference, deck, progress)

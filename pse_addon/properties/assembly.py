@@ -113,6 +113,9 @@ def to_preset(scene) -> dict:
             raise ValueError(f"assembly part {i + 1} has no object: pick its mesh object, or remove the row")
         if row.object.name in seen:
             raise ValueError(f"'{row.object.name}' is in the assembly twice")
+        if not core.assembly.config.PART_NAME.fullmatch(row.object.name):
+            raise ValueError(f"'{row.object.name}': a part's object name names its results' folder, so it may hold "
+                             f"{core.assembly.config.PART_NAME_RULE}: rename the object (F2)")
         seen.add(row.object.name)
         cfg = config_store.config_of(row.object).to_dict()
         parts.append({"name": row.object.name, "mesh": f"object:{row.object.name}",

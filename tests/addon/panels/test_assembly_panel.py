@@ -127,3 +127,13 @@ def test_measures_are_listed_edited_added_and_removed_in_the_panel_and_measured_
     assert [m["name"] for m in settings.measures_of(scene)] == ["web_gap", "panel_z"]
     assert [m.label for m in a.measures] == ["web_gap", "panel_z"] and a.measure_index == 1
     assert core.assembly.config.from_dict(settings.to_preset(scene)).measures == settings.measures_of(scene)
+
+
+def test_a_part_object_whose_name_cannot_name_a_folder_is_refused_asking_for_a_rename(scene):
+    cfg, objs = parts_in_scene(scene)
+    settings.fill(scene, cfg, objs)
+    objs["plate"].name = "../hinge plate"
+    with pytest.raises(RuntimeError, match=r"'\.\./hinge plate': a part's object name names its results' folder"):
+        bpy.ops.pse.assembly_run()
+    assert "rename the object" in str(pytest.raises(ValueError, settings.to_preset, scene).value)
+    assert objs["plate"].data.shape_keys is None                   # nothing was written to it

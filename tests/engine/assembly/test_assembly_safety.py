@@ -113,12 +113,14 @@ def test_export_into_a_folder_inside_the_study_it_reads_is_refused(study):
     before = tree(study)
     (study / "parts" / "empty").mkdir()                        # an empty folder inside the study
     try:
-        for target in (study / "parts" / "empty", study / "parts" / "new", study / "new"):
+        for target in (study / "parts" / "empty", study / "parts" / "new", study / "parts"):
             with pytest.raises(ValueError, match="lies inside the input"):
                 export_assembly(study, "stl", out=target)
     finally:
         (study / "parts" / "empty").rmdir()
     assert tree(study) == before
+    out, files = export_assembly(study, "stl", out=study / "stl")      # a folder of its own in it: as `fit` does
+    assert "plate/nominal.stl" in files and (study / "stl" / "plate" / "nominal.stl").is_file()
 
 
 # ---------------------------------------------------------------- 3. sizes
