@@ -11,8 +11,8 @@ import numpy as np
 
 from ..analysis.monte_carlo import clopper_pearson, riskiest_vertices
 from ..geometry.parts import builtin_part, builtin_vertex_estimate
-from ..runtime.budget import estimate_assembly
 from ..reference.measures import measure_statistics
+from ..runtime.budget import estimate_assembly
 from ..sampling.sampler import Sampler
 from ..study.preparation import prepare_study, solve_study_zones, study_material
 from .analysis import assembly_monte_carlo, build_operator

@@ -19,7 +19,7 @@ from core.assembly.result import part_folder
 from core.reference.calculix import null_motion
 from core.reference.datums import resolve_points
 from core.runtime import owners
-from core.study.folders import check_output, staging_folder
+from core.study.folders import staging_folder
 
 ROOT = Path(__file__).resolve().parents[3]
 PRESET = ROOT / "presets" / "hinge_on_panel.toml"
