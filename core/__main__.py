@@ -18,6 +18,7 @@ import sys
 import time
 
 from . import StudyConfig, hinge_plate, run_study
+from .reference.ccx_failures import failure_folder
 from .runtime import interrupts
 from .study.folders import check_output
 
@@ -99,7 +100,7 @@ def _run(args) -> int:
               f"({len(part.vertices)} vertices), Q = {cfg.sampling.samples}, K = {cfg.sampling.variants}")
         with _progress() as progress:
             result = run_study(cfg, part.vertices, part.faces, part.groups, progress=progress,
-                               allow_large=args.allow_large)
+                               allow_large=args.allow_large, compliant={"failed": lambda: failure_folder(args.out)})
         return result, result.save(args.out, overwrite=args.overwrite)
 
     done, code = _guarded(work)
@@ -159,7 +160,8 @@ def _run_assembly(args, cfg) -> int:
               f"({', '.join(p.name for p in config.parts)}), Q = {config.sampling.samples}, "
               f"K = {config.sampling.variants}")
         with _progress() as progress:
-            result = run_assembly(config, progress=progress, allow_large=args.allow_large)
+            result = run_assembly(config, progress=progress, allow_large=args.allow_large,
+                                  failed=lambda: failure_folder(args.out))
         return result, result.save(args.out, overwrite=args.overwrite, inputs=(args.preset, *config.input_files()))
 
     done, code = _guarded(work)

@@ -11,7 +11,9 @@ user error leaves the scene as it was.
 from __future__ import annotations
 
 import sys
+import tempfile
 from dataclasses import dataclass
+from pathlib import Path
 
 import bpy
 import numpy as np
@@ -85,6 +87,12 @@ class StudyInputs:
     threads: int | None = None      # the engine's BLAS threads (None: as configured)
 
 
+def failed_runs_folder() -> Path:
+    """Where the panel keeps a failed CalculiX run's decks and messages: a new folder in the system's
+    temporary folder (its path is in the operator's report)."""
+    return Path(tempfile.mkdtemp(prefix="pse_ccx_failed_"))
+
+
 def study_inputs(context, part, cfg, allow_large=False, mates=None, compliant=None, threads=None) -> StudyInputs:
     """Read the part, its mating objects and the CalculiX preference (touches bpy: main thread)."""
     geo = mesh.read_part(part, context.evaluated_depsgraph_get(), context.scene)
@@ -92,7 +100,7 @@ def study_inputs(context, part, cfg, allow_large=False, mates=None, compliant=No
     mates = scene_mates(part, cfg, geo.mm_per_unit) if mates is None else mates
     threads = preferences_threads() if threads is None else (threads or None)
     if compliant is None and cfg.reference.mode == "restrained":
-        compliant = {"ccx": preferences_ccx()}
+        compliant = {"ccx": preferences_ccx(), "failed": failed_runs_folder}
     if compliant is not None:
         compliant = dict(compliant, threads=compliant.get("threads") or threads)
     return StudyInputs(geo, cfg, mates, compliant, allow_large, threads)

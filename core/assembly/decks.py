@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..geometry.deck_numbers import calculix_number as num
 from ..reference.calculix import shell_elements
 
 __all__ = ["AssemblyMesh", "deck_lines"]
@@ -98,7 +99,7 @@ def deck_lines(mesh: AssemblyMesh, joined: bool, heading: str) -> list:
     lines = ["*HEADING", f"PSE Variation: {heading}", "*NODE"]
     for p, offset in zip(mesh.parts, mesh.offsets):
         X = np.asarray(p.vertices, dtype=float)
-        lines += [f"{offset + i + 1}, {x:.9g}, {y:.9g}, {z:.9g}" for i, (x, y, z) in enumerate(X)]
+        lines += [f"{offset + i + 1}, {num(x)}, {num(y)}, {num(z)}" for i, (x, y, z) in enumerate(X)]
     eid = 1
     for k, (p, offset) in enumerate(zip(mesh.parts, mesh.offsets)):
         for kind, E in shell_elements(p.faces).items():
@@ -110,8 +111,8 @@ def deck_lines(mesh: AssemblyMesh, joined: bool, heading: str) -> list:
                 eid += 1
     for k, p in enumerate(mesh.parts):
         m = p.material
-        lines += [f"*MATERIAL, NAME=MAT{k + 1}", "*ELASTIC", f"{m.E:.9g}, {m.nu:.9g}",
-                  f"*SHELL SECTION, ELSET=PART{k + 1}, MATERIAL=MAT{k + 1}", f"{m.thickness:.9g}"]
+        lines += [f"*MATERIAL, NAME=MAT{k + 1}", "*ELASTIC", f"{num(m.E)}, {num(m.nu)}",
+                  f"*SHELL SECTION, ELSET=PART{k + 1}, MATERIAL=MAT{k + 1}", num(m.thickness)]
     handled = mesh.handled(joined)
     lines += _handles(mesh, handled)
     if joined:
@@ -131,13 +132,13 @@ def _handles(mesh: AssemblyMesh, handled) -> list:
     lines = ["*NODE, NSET=PSE_HANDLES"]
     for i in handled:
         x, y, z = mesh.dofs[i]["point"]
-        lines.append(f"{mesh.handle(i)}, {x:.9g}, {y:.9g}, {z:.9g}")
+        lines.append(f"{mesh.handle(i)}, {num(x)}, {num(y)}, {num(z)}")
     lines.append("*EQUATION")
     for i in handled:
         d = mesh.dofs[i]
         node, m = mesh.node(d), d["direction"]
         axes = [d["dof"]] + [a for a in range(3) if a != d["dof"]]
-        terms = [f"{node}, {a + 1}, {float(m[a])!r}" for a in axes if m[a] != 0.0]
+        terms = [f"{node}, {a + 1}, {num(m[a])}" for a in axes if m[a] != 0.0]
         lines += [str(len(terms) + 1), ", ".join(terms + [f"{mesh.handle(i)}, 1, -1"])]
     return lines
 

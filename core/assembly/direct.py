@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..geometry.deck_numbers import calculix_number as num
 from ..reference.calculix import find_ccx, read_results, run_job
 from .decks import AssemblyMesh, deck_lines
 
@@ -31,7 +32,7 @@ def direct_sequence(parts: dict, process, free, ccx=None) -> dict:
     with tempfile.TemporaryDirectory(prefix="pse_direct_") as tmp:
         folder = Path(tmp)
         held = deck_lines(mesh, False, "direct step (i): every part held at nominal")
-        held += ["*STEP", "*STATIC", "*BOUNDARY"] + [f"{mesh.handle(i)}, 1, 1, {-v:.12g}" for i, v in enumerate(e)]
+        held += ["*STEP", "*STATIC", "*BOUNDARY"] + [f"{mesh.handle(i)}, 1, 1, {num(-v)}" for i, v in enumerate(e)]
         vertices = sorted({mesh.node(d) for d in mesh.dofs})
         held[held.index("*BOUNDARY"):held.index("*BOUNDARY")] = ["*NSET, NSET=FIXED_VERTICES"] + [
             ", ".join(str(n) for n in vertices[k:k + 12]) for k in range(0, len(vertices), 12)]
@@ -48,7 +49,7 @@ def direct_sequence(parts: dict, process, free, ccx=None) -> dict:
             if d["kind"] == "clamp":
                 for key, share in mesh.force_terms(i):
                     loads[key] = loads.get(key, 0.0) - rf[i] * share
-        released += ["*STEP", "*STATIC", "*CLOAD"] + [f"{n}, {a}, {v:.12g}" for (n, a), v in loads.items()]
+        released += ["*STEP", "*STATIC", "*CLOAD"] + [f"{n}, {a}, {num(v)}" for (n, a), v in loads.items()]
         released += ["*NODE FILE, OUTPUT=2D", "U", "*END STEP"]
         (folder / "released.inp").write_text("\n".join(released) + "\n", encoding="utf-8")
         run_job(ccx, folder, "released")

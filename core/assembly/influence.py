@@ -28,7 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..reference.calculix import CalculixError, find_ccx
+from ..reference.calculix import CalculixError, element_faces, find_ccx, shell_elements
+from ..reference.ccx_failures import keep_failure
 from ..reference.ccx_runs import read_results, run_jobs
 from ..reference.datums import rigid_rows
 from .decks import AssemblyMesh, deck_lines
@@ -80,11 +81,12 @@ def determinate_subset(dofs) -> list:
     raise CalculixError("the fixture DOFs of a part do not hold it (rank of their rigid rows < 6)")
 
 
-def assembled_map(parts: dict, process, ccx=None, keep=None, progress=None) -> AssembledMap:
-    """Build the assembled map of ``parts`` (name -> vertices, faces, material) and their
-    resolved ``process`` (:func:`core.assembly.process.resolve_process`).
+def assembled_map(parts: dict, process, ccx=None, keep=None, progress=None, failed=None) -> AssembledMap:
+    """Build the assembled map of ``parts`` (name -> vertices, faces, material, and optionally the
+    user's ``node_ids``) and their resolved ``process`` (:func:`core.assembly.process.resolve_process`).
 
-    ``keep``: a folder for the decks, ccx's messages and results; ``progress(text)``."""
+    ``keep``: a folder for the decks, ccx's messages and results; ``progress(text)``; ``failed``:
+    where a failed run's decks and messages are kept (:func:`core.reference.ccx_failures.keep_failure`)."""
     ccx = find_ccx(ccx)
     mesh = AssemblyMesh.of(parts, process)
     subsets = _subsets(mesh)
@@ -96,7 +98,7 @@ def assembled_map(parts: dict, process, ccx=None, keep=None, progress=None) -> A
     loads, combine = _clamp_loads(mesh, clamps)
     joined = _green_deck(mesh, True, mesh.handled(True), loads, "", joined_lines)
     fields, seconds = _run_decks(ccx, {"apart": apart, "joined": joined}, {"apart": len(B), "joined": len(loads)},
-                                 mesh.n_vertices, keep, progress)
+                                 mesh, keep, progress, failed)
     S, R = _step_one(mesh, subsets, B, fields["apart"])
     G = np.einsum("cl,lvx->cvx", combine, fields["joined"])
     T = -S
@@ -140,9 +142,15 @@ def _green_deck(mesh, joined: bool, held, loads, heading: str, lines=None) -> li
     return lines + ["*NODE FILE, OUTPUT=2D", "U", "*END STEP"]
 
 
-def _run_decks(ccx, decks: dict, counts: dict, n_nodes: int, keep, progress):
+#: What each of the assembly's runs is, for the README of a failed run's folder.
+RUNS = {"apart": "every part apart, each held on six of its fixture DOFs: a Green function per other DOF (step i)",
+        "joined": "the joined assembly on its locators: a Green function per clamp force (step iii)"}
+
+
+def _run_decks(ccx, decks: dict, counts: dict, mesh, keep, progress, failed):
     """Run the decks side by side (one solver thread each, the processes waited on from this
     thread, so a signal stops them at once), read their Green functions (n, V, 3)."""
+    n_nodes = mesh.n_vertices
     fields = {name: np.zeros((0, n_nodes, 3)) for name in decks}
     todo = [name for name, lines in decks.items() if lines]
     with tempfile.TemporaryDirectory(prefix="pse_assembly_") as tmp:
@@ -152,13 +160,40 @@ def _run_decks(ccx, decks: dict, counts: dict, n_nodes: int, keep, progress):
         t0 = time.perf_counter()
         if progress is not None:
             progress(f"ccx: {sum(counts.values())} Green functions in {len(todo)} runs side by side")
-        run_jobs(ccx, folder, todo, None, 1 if len(todo) > 1 else None)
+        try:
+            run_jobs(ccx, folder, todo, None, 1 if len(todo) > 1 else None)
+            for name in todo:
+                fields[name] = read_results(folder, name, n_nodes, counts[name])
+        except CalculixError as exc:
+            raise keep_failure(exc, folder, todo, failed, RUNS, mesh_locator(mesh)) from None
         seconds = time.perf_counter() - t0
-        for name in todo:
-            fields[name] = read_results(folder, name, n_nodes, counts[name])
         if keep is not None:
             _keep(folder, Path(keep), todo)
     return fields, seconds
+
+
+def mesh_locator(mesh: AssemblyMesh):
+    """``locate(kind, number)`` for the assembly's models: nodes part after part (the user's node ID
+    where the part knows it), then the handles of the fixture DOFs; elements part after part, in
+    the order :func:`core.assembly.decks.deck_lines` writes them."""
+    first = np.cumsum([0] + [len(p.vertices) for p in mesh.parts])
+    orders = [element_faces(p.faces, list(shell_elements(p.faces))) for p in mesh.parts]
+    starts = np.cumsum([0] + [len(o) for o in orders])
+
+    def locate(kind, number):
+        if kind == "node" and 1 <= number <= first[-1]:
+            k = int(np.searchsorted(first, number - 1, side="right") - 1)
+            v = number - 1 - int(first[k])
+            ids = getattr(mesh.parts[k], "node_ids", None)
+            return f"vertex {v} of part '{mesh.names[k]}'" + ("" if ids is None else f" (its node {int(ids[v])})")
+        if kind == "node" and 0 <= number - first[-1] - 1 < len(mesh.dofs):
+            d = mesh.dofs[number - first[-1] - 1]
+            return f"the handle of {d['kind']} '{d['name']}' on part '{d['part']}'"
+        if kind == "element" and 1 <= number <= starts[-1]:
+            k = int(np.searchsorted(starts, number - 1, side="right") - 1)
+            return f"face {int(orders[k][number - 1 - starts[k]])} of part '{mesh.names[k]}'"
+        return None
+    return locate
 
 
 def _keep(folder: Path, keep: Path, jobs) -> None:

@@ -39,6 +39,8 @@ class PartModel:
     prep: object = None
     zones: object = None
     messages: list = field(default_factory=list)
+    #: The user's node ID of each vertex, for a part read from a deck (messages name them).
+    node_ids: object = None
 
     @property
     def normals(self):
@@ -47,19 +49,20 @@ class PartModel:
 
 def load_parts(cfg, loader=None) -> list:
     """Each part's mesh: a built-in one here, a file through ``loader(spec) -> (vertices (mm),
-    faces, groups, deck_material or None)`` (the Blender command line reads mesh files)."""
+    faces, groups, deck_material or None[, node_ids or None])`` (the Blender command line reads mesh
+    files and decks)."""
     out = []
     for spec in cfg.parts:
         if spec.builtin:
             part = builtin_part(spec.mesh, spec.spacing)
-            vertices, faces, groups, deck = part.vertices, part.faces, part.groups, None
+            vertices, faces, groups, deck, ids = part.vertices, part.faces, part.groups, None, []
         elif loader is None:
             raise ValueError(f"part '{spec.name}': its mesh '{spec.mesh}' is a file; run the assembly with the "
                              "Blender command line (pse_addon/cli.py run), which reads mesh files and decks")
         else:
-            vertices, faces, groups, deck = loader(spec)
+            vertices, faces, groups, deck, *ids = loader(spec)
         out.append(PartModel(spec.name, np.asarray(vertices, dtype=float), np.asarray(faces), groups or {},
-                             study_material(spec.config, deck)))
+                             study_material(spec.config, deck), node_ids=ids[0] if ids else None))
     return out
 
 
@@ -99,7 +102,7 @@ def _check_shared(cfg) -> None:
         raise ValueError("compute.scheduler is not available for an assembly: it runs in this process")
 
 
-def run_assembly(cfg, progress=None, loader=None, ccx=None, keep=None, allow_large=False, free=True):
+def run_assembly(cfg, progress=None, loader=None, ccx=None, keep=None, allow_large=False, free=True, failed=None):
     """Run an assembly study.
 
     Parameters
@@ -114,6 +117,8 @@ def run_assembly(cfg, progress=None, loader=None, ccx=None, keep=None, allow_lar
         A folder for the decks and ccx's messages.
     allow_large : bool
         Run above the size limits (:func:`check_size`).
+    failed : callable () -> path, or path, optional
+        Where a failed CalculiX run's decks and messages are kept (outside any output folder).
     free : bool
         Also analyse the parts free, beside the assembly, on the same samples.
     """
@@ -133,7 +138,8 @@ def run_assembly(cfg, progress=None, loader=None, ccx=None, keep=None, allow_lar
     process = resolve_process(cfg.process, parts)
     report("calculix", 0.0)
     t0 = time.perf_counter()
-    amap = assembled_map(parts, process, ccx=ccx, keep=keep, progress=lambda text: report("calculix", 0.0, text))
+    amap = assembled_map(parts, process, ccx=ccx, keep=keep, progress=lambda text: report("calculix", 0.0, text),
+                         failed=failed)
     timings["calculix"] = time.perf_counter() - t0
     op = build_operator(models, amap)
     measures = resolve_assembly_measures(cfg.measures, models, op)

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .deck_numbers import CALCULIX_WIDTH, read_cut
 from .decks import FORMATS, nastran_float, read_text
 
 __all__ = ["check_deck", "DeckCards", "ABAQUS_SHELLS", "NASTRAN_SHELLS"]
@@ -46,6 +47,7 @@ class DeckCards:
         self.single = []          # shells read one by one: (ID, line, references)
         self.others = {}
         self.other_lines = {}     # element type left out -> the line of its first *ELEMENT keyword
+        self.long_numbers = []    # node cards with a number CalculiX would cut: (line, text of the card)
         self.shell_types = {}
 
     @property
@@ -57,6 +59,23 @@ class DeckCards:
 
     def other(self, kind) -> None:
         self.others[kind] = self.others.get(kind, 0) + 1
+
+    def _long_number_notes(self) -> list:
+        if not self.long_numbers:
+            return []
+        line, text = self.long_numbers[0]
+        fields = [f.strip() for f in text.split(",")]
+        long = next(f for f in fields[1:] if len(f) > CALCULIX_WIDTH)
+        try:
+            cut = f"{read_cut(long):.17g}"
+        except ValueError:
+            cut = f"'{long[:CALCULIX_WIDTH]}', which is no number"
+        n = len(self.long_numbers)
+        return [f"warning: {n} node card{'s' if n > 1 else ''} of {self.name} hold{'s' if n == 1 else ''} numbers "
+                f"longer than {CALCULIX_WIDTH} characters, the first node {fields[0]} on line {line} ({long}): they "
+                f"are read here at full precision, but CalculiX reads at most {CALCULIX_WIDTH} characters of a "
+                f"number and would take this one as {cut}; the decks this tool writes hold every number in "
+                f"{CALCULIX_WIDTH} characters, and the nominal export keeps your lines as they are"]
 
     def unreadable(self, reader_message: str) -> str:
         """The shell reader's failure in this tool's words: the element block it stopped at (by
@@ -70,8 +89,9 @@ class DeckCards:
         return f"{self.name}: the deck reader stopped: {reader_message}"
 
     def notes(self) -> list:
-        """What a study of the deck's shells leaves out, in words."""
-        out = []
+        """What a study of the deck's shells leaves out, and its numbers CalculiX would read otherwise,
+        in words."""
+        out = self._long_number_notes()
         if self.others:
             out.append("left out elements that are not shells: "
                        + ", ".join(f"{n} {kind}" for kind, n in sorted(self.others.items()))
@@ -233,6 +253,7 @@ def _abaqus_block(block, rows, cards) -> None:
     if block is None or block[0] == "other" or not rows:
         return
     if block[0] == "node":
+        _find_long_numbers(rows, cards)
         if not cards.node_block(rows):
             for i, line in rows:
                 fields = line.split(",")
@@ -253,6 +274,18 @@ def _abaqus_block(block, rows, cards) -> None:
             continue
         pending = None
         cards.shell(kind, fields, first, count)
+
+
+#: A field of more than CalculiX's 20 characters of number (blanks and commas aside).
+_LONG_FIELD = re.compile(rf"[^,\s]{{{CALCULIX_WIDTH + 1},}}")
+
+
+def _find_long_numbers(rows, cards) -> None:
+    """Record the node cards of ``rows`` whose numbers CalculiX would cut (one regular-expression
+    search over the block; the cards themselves only where one is found)."""
+    if not _LONG_FIELD.search("\n".join(line for _, line in rows)):
+        return
+    cards.long_numbers += [(i, line) for i, line in rows if _LONG_FIELD.search(line.split(",", 1)[-1])]
 
 
 def _nastran(lines, cards) -> None:

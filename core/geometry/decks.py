@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .deck_numbers import calculix_number, nastran_number
 from .mesh_files import unreadable_rows
 
 FORMATS = {".inp": "abaqus", ".bdf": "nastran", ".nas": "nastran"}
@@ -132,17 +133,9 @@ def _scan_nastran(lines) -> list:
 
 
 def _number(v: float, width: int | None = None) -> str:
-    """A coordinate as the shortest text that reads back to the same float64 (``repr``); where that
-    does not fit ``width``, the most significant digits that do (at least 1e-6 mm at car-body
-    sizes)."""
-    text = repr(float(v))
-    if width is None or len(text) <= width:
-        return text
-    for digits in range(15, 4, -1):
-        text = f"{v:.{digits}g}"
-        if len(text) <= width:
-            return text
-    raise ValueError(f"coordinate {v!r} does not fit a {width}-character field")
+    """A Nastran coordinate: the shortest text that reads back exactly, where it fits ``width``,
+    else the most significant digits that do (at least 1e-6 mm at car-body sizes)."""
+    return nastran_number(v, width)
 
 
 def _same_point(card, xyz) -> bool:
@@ -173,7 +166,7 @@ def replace_nodes(text: str, fmt: str, coordinates: dict) -> str:
         x, y, z = (float(c) for c in xyz)
         if node.style == "abaqus":
             first = line.rstrip("\r\n").split(",")[0]
-            out[i] = f"{first}, {_number(x)}, {_number(y)}, {_number(z)}{end}"
+            out[i] = f"{first}, {calculix_number(x)}, {calculix_number(y)}, {calculix_number(z)}{end}"
         elif node.style == "free":
             body, comment = (line.rstrip("\r\n").split("$", 1) + [None])[:2]
             fields = body.split(",")

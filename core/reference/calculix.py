@@ -30,10 +30,12 @@ from pathlib import Path
 
 import numpy as np
 
+from ..geometry.deck_numbers import calculix_number as num
+from .ccx_failures import keep_failure
 from .ccx_runs import CalculixError, read_frd, read_results, run_job
 from .datums import describe_motion, resolve_points, rigid_rows
 
-__all__ = ["CalculixError", "find_ccx", "null_motion", "resolve_fixture", "influence_coefficients", "direct_response",
+__all__ = ["CalculixError", "element_faces", "find_ccx", "null_motion", "resolve_fixture", "influence_coefficients", "direct_response",
            "write_deck", "read_frd", "Material", "KINDS", "CCX_HINT", "run_job", "shell_elements"]
 
 KINDS = ("locator", "clamp")
@@ -197,22 +199,31 @@ def free_rigid_motion(points, directions) -> str | None:
 
 
 def _elements(faces):
+    """The shells by CalculiX type, and for each type the faces they are (indices into ``faces``)."""
     F = np.asarray(faces)
     if F.ndim == 2 and F.shape[1] == 3:
-        return {"S3": F}, None
+        return {"S3": F}, {"S3": np.arange(len(F))}
     if F.ndim == 2 and F.shape[1] == 4:
         tri = (F[:, 3] < 0) | (F[:, 3] == F[:, 2])
-        return {"S4": F[~tri], "S3": F[tri][:, :3]}, None
-    out = {"S3": [], "S4": []}
-    for f in faces:
+        return {"S4": F[~tri], "S3": F[tri][:, :3]}, {"S4": np.flatnonzero(~tri), "S3": np.flatnonzero(tri)}
+    out, index = {"S3": [], "S4": []}, {"S3": [], "S4": []}
+    for i, f in enumerate(faces):
         f = [int(v) for v in f if v >= 0]
-        if len(f) == 3:
-            out["S3"].append(f)
-        elif len(f) == 4:
-            out["S4"].append(f)
-        else:
+        if len(f) not in (3, 4):
             raise ValueError(f"a face with {len(f)} corners: CalculiX shells need triangles or quadrilaterals")
-    return {k: np.array(v, dtype=np.int64).reshape(-1, 3 if k == "S3" else 4) for k, v in out.items()}, None
+        kind = "S3" if len(f) == 3 else "S4"
+        out[kind].append(f)
+        index[kind].append(i)
+    return ({k: np.array(v, dtype=np.int64).reshape(-1, 3 if k == "S3" else 4) for k, v in out.items()},
+            {k: np.array(v, dtype=np.int64) for k, v in index.items()})
+
+
+def element_faces(faces, kinds=None) -> np.ndarray:
+    """The face of each element, in the order a deck numbers them: the types ``kinds`` in turn
+    (default: as :func:`shell_elements` lists them)."""
+    elements, index = _elements(faces)
+    kinds = list(elements) if kinds is None else kinds
+    return np.concatenate([index[k] for k in kinds if k in index and len(index[k])] or [np.zeros(0, np.int64)])
 
 
 def write_deck(path, vertices, faces, material: Material, fixture, cases) -> Path:
@@ -221,7 +232,7 @@ def write_deck(path, vertices, faces, material: Material, fixture, cases) -> Pat
     X = np.asarray(vertices, dtype=float)
     elements, _ = _elements(faces)
     lines = ["*HEADING", "PSE Variation: fixture influence coefficients (linear static, shells)", "*NODE"]
-    lines += [f"{i + 1}, {x:.9g}, {y:.9g}, {z:.9g}" for i, (x, y, z) in enumerate(X)]
+    lines += [f"{i + 1}, {num(x)}, {num(y)}, {num(z)}" for i, (x, y, z) in enumerate(X)]
     eid = 1
     for kind in ("S4", "S3"):
         E = elements.get(kind)
@@ -231,8 +242,8 @@ def write_deck(path, vertices, faces, material: Material, fixture, cases) -> Pat
         for e in E:
             lines.append(f"{eid}, " + ", ".join(str(int(n) + 1) for n in e))
             eid += 1
-    lines += ["*MATERIAL, NAME=PSE_MATERIAL", "*ELASTIC", f"{material.E:.9g}, {material.nu:.9g}",
-              "*SHELL SECTION, ELSET=PART, MATERIAL=PSE_MATERIAL", f"{material.thickness:.9g}"]
+    lines += ["*MATERIAL, NAME=PSE_MATERIAL", "*ELASTIC", f"{num(material.E)}, {num(material.nu)}",
+              "*SHELL SECTION, ELSET=PART, MATERIAL=PSE_MATERIAL", num(material.thickness)]
     lines += _constraint_lines(X, fixture, np.atleast_2d(cases))
     path = Path(path)
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
@@ -250,21 +261,21 @@ def _constraint_lines(X, fixture, cases) -> list:
         lines.append("*NODE, NSET=PSE_FIXTURE_EXTRA")
         for c, node in extra.items():                        # at its vertex: where the DOF is
             x, y, z = X[fixture[c]["vertex"]]
-            lines.append(f"{node}, {x:.9g}, {y:.9g}, {z:.9g}")
+            lines.append(f"{node}, {num(x)}, {num(y)}, {num(z)}")
         lines.append("*EQUATION")
         for c, node in extra.items():
             f = fixture[c]
             axes = [f["dof"]] + [a for a in range(3) if a != f["dof"]]
-            terms = [f"{f['vertex'] + 1}, {a + 1}, {float(f['direction'][a])!r}" for a in axes if f["direction"][a] != 0.0]
+            terms = [f"{f['vertex'] + 1}, {a + 1}, {num(f['direction'][a])}" for a in axes if f["direction"][a] != 0.0]
             lines += [str(len(terms) + 1), ", ".join(terms + [f"{node}, 1, -1"])]
     for values in cases:
         lines += ["*STEP", "*STATIC", "*BOUNDARY, OP=NEW"]
         for c, (f, v) in enumerate(zip(fixture, values)):
             if c in extra:
-                lines += [f"{extra[c]}, 1, 1, {v:.12g}", f"{extra[c]}, 2, 3, 0"]
+                lines += [f"{extra[c]}, 1, 1, {num(v)}", f"{extra[c]}, 2, 3, 0"]
             else:
                 dof = f["dof"] + 1
-                lines.append(f"{f['vertex'] + 1}, {dof}, {dof}, {np.sign(f['direction'][f['dof']]) * v:.12g}")
+                lines.append(f"{f['vertex'] + 1}, {dof}, {dof}, {num(np.sign(f['direction'][f['dof']]) * v)}")
         lines += ["*NODE FILE, OUTPUT=2D", "U", "*END STEP"]
     return lines
 
@@ -275,12 +286,14 @@ def shell_elements(faces) -> dict:
 
 
 def influence_coefficients(vertices, faces, material: Material, fixture, ccx=None, keep=None, progress=None,
-                           threads=None):
+                           threads=None, failed=None, node_ids=None):
     """``S`` (N, V, 3): the part's displacement for a unit move of each fixture DOF, the others held.
 
     One ccx run with N load cases. ``keep``: a folder that receives the deck, ccx's
     messages and its results (``ccx/`` of a study); ``threads``: ccx's threads (default: the
-    environment's OMP_NUM_THREADS, else every core). Returns (S, info)."""
+    environment's OMP_NUM_THREADS, else every core); ``failed``: where a failed run's deck and
+    messages are kept (:func:`core.reference.ccx_failures.keep_failure`); ``node_ids`` (V,): the
+    user's node IDs, which a failure's message names. Returns (S, info)."""
     ccx = find_ccx(ccx)
     X = np.asarray(vertices, dtype=float)
     N = len(fixture)
@@ -289,9 +302,14 @@ def influence_coefficients(vertices, faces, material: Material, fixture, ccx=Non
         folder = Path(tmp)
         write_deck(folder / "fixture.inp", X, faces, material, fixture, np.eye(N))
         t0 = time.perf_counter()
-        run_job(ccx, folder, "fixture", progress, threads)
+        try:
+            run_job(ccx, folder, "fixture", progress, threads)
+            U = read_results(folder, "fixture", len(X), N)
+        except CalculixError as exc:
+            about = {"fixture": f"the part's response to a unit move of each of its {N} fixture DOFs, one step each"}
+            raise keep_failure(exc, folder, ["fixture"], failed, about,
+                               part_locator(len(X), faces, fixture, node_ids)) from None
         seconds = time.perf_counter() - t0
-        U = read_results(folder, "fixture", len(X), N)
         if keep is not None:
             keep = Path(keep)
             keep.mkdir(parents=True, exist_ok=True)
@@ -299,6 +317,25 @@ def influence_coefficients(vertices, faces, material: Material, fixture, ccx=Non
                 if (folder / name).exists():
                     shutil.copy2(folder / name, keep / name)
     return U, {"ccx": ccx, "seconds": seconds, "load_cases": N, "nodes": len(X)}
+
+
+def part_locator(n_vertices: int, faces, fixture, node_ids=None):
+    """``locate(kind, number)`` for :func:`write_deck`'s numbering: node i + 1 is vertex i (the
+    user's node ID where known), later nodes the extra nodes of the fixture DOFs off the axes, and
+    elements are numbered quads first."""
+    order = element_faces(faces, ("S4", "S3"))
+    extra = [f["name"] for f in fixture if not f.get("aligned", True)]
+
+    def locate(kind, number):
+        if kind == "node" and 1 <= number <= n_vertices:
+            own = "" if node_ids is None else f" (your node {int(node_ids[number - 1])})"
+            return f"vertex {number - 1} of the part{own}"
+        if kind == "node" and 0 <= number - n_vertices - 1 < len(extra):
+            return f"the extra node of fixture point '{extra[number - n_vertices - 1]}'"
+        if kind == "element" and 1 <= number <= len(order):
+            return f"face {int(order[number - 1])} of the part"
+        return None
+    return locate
 
 
 def direct_response(vertices, faces, material: Material, fixture, values, ccx=None) -> np.ndarray:

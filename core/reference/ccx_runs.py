@@ -122,8 +122,21 @@ def _kill(procs) -> None:
             pass
 
 
+def first_errors(out: str) -> list:
+    """CalculiX's ``*ERROR`` lines, each with the card it echoes where it ends in ``Card image:``."""
+    rows = out.splitlines()
+    errors = []
+    for i, row in enumerate(rows):
+        if "*ERROR" in row:
+            text = row.strip()
+            if text.endswith("Card image:") and i + 1 < len(rows):
+                text += " " + rows[i + 1].strip()
+            errors.append(text)
+    return errors
+
+
 def _check(job: str, code: int, out: str) -> None:
-    errors = [ln.strip() for ln in out.splitlines() if "*ERROR" in ln]
+    errors = first_errors(out)
     if code is not None and code < 0:
         try:
             name = signal.Signals(-code).name
@@ -132,7 +145,7 @@ def _check(job: str, code: int, out: str) -> None:
         raise CalculixError(f"CalculiX was stopped by signal {-code} ({name}) while solving {job}.inp")
     if code != 0 or errors:
         tail = out.strip().splitlines()
-        text = " ".join(errors[:3]) or (tail[-1] if tail else "no output")
+        text = errors[0] if errors else ("no *ERROR line; its last line: " + tail[-1].strip() if tail else "no output")
         if any(k in out.lower() for k in ("singular", "zero pivot", "not positive definite")):
             raise CalculixError(f"CalculiX: the model is singular (the fixture does not hold the part): {text}")
         raise CalculixError(f"CalculiX failed (exit code {code}): {text}")

@@ -79,7 +79,8 @@ def make_reference(config: StudyConfig, envelope, W, vertices, normals, required
     """The study's deviation reference (``[reference]``), built once.
 
     ``compliant``: options of the restrained analysis — ``ccx`` (path), ``keep``
-    (folder for the deck and ccx's messages), ``deck_material``, ``progress``, ``threads``."""
+    (folder for the deck and ccx's messages), ``failed`` (where a failed run's deck is kept),
+    ``node_ids`` (the user's, of a deck part), ``deck_material``, ``progress``, ``threads``."""
     r = config.reference
     if r.mode == "restrained":
         opts = compliant or {}
@@ -87,7 +88,8 @@ def make_reference(config: StudyConfig, envelope, W, vertices, normals, required
         material = study_material(config, opts.get("deck_material"))
         S, info = influence_coefficients(vertices, faces, material, fixture, ccx=opts.get("ccx"),
                                          keep=opts.get("keep"), progress=opts.get("progress"),
-                                         threads=opts.get("threads"))
+                                         threads=opts.get("threads"), failed=opts.get("failed"),
+                                         node_ids=opts.get("node_ids"))
         far = [f for f in fixture if f["snap_mm"] > 1.0]
         notes = [f"CalculiX: {info['load_cases']} fixture load cases on {info['nodes']} nodes in "
                  f"{info['seconds']:.1f} s (t = {material.thickness:g} mm, E = {material.E:g} MPa, "

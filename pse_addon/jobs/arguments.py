@@ -66,6 +66,9 @@ def _run(sub) -> None:
                      help="how deviations are measured (default: the preset's [reference], else nominal)")
     run.add_argument("--ccx", help="CalculiX executable for the restrained analysis (default: PSE_CCX, then ccx on "
                                    "the PATH)")
+    run.add_argument("--keep-failed", metavar="DIR",
+                     help="where a failed CalculiX run's decks and messages are kept (default: beside --out, as "
+                          "OUT.ccx-failed-N; --out itself stays as it was)")
     run.add_argument("--exaggerate", default="auto",
                      help="display scale F of the variation in the viewport, renders and study.blend: a number, or "
                           "'auto' (default: the largest deviation shows as about 2%% of the part's size)")

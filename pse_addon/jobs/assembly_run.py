@@ -25,9 +25,10 @@ from .report_assembly import write_assembly_report
 __all__ = ["run_assembly_job"]
 
 
-def run_assembly_job(args, cfg, t0, save_blend, say_time) -> int:
+def run_assembly_job(args, cfg, t0, save_blend, say_time, failed_runs) -> int:
     """Run ``cfg`` (:class:`core.assembly.AssemblyConfig`) as ``args`` ask; ``save_blend(args, scene,
-    path)`` and ``say_time(progress, t0)`` are the run's own."""
+    path)``, ``say_time(progress, t0)`` and ``failed_runs(args, out)`` (where a failed CalculiX run is
+    kept) are the run's own."""
     for flag in ("mesh", "mode", "reference", "scheduler", "sweep"):
         if getattr(args, flag, None):
             raise ValueError(f"--{flag} is a part's setting: an assembly preset gives each part's mesh and "
@@ -48,7 +49,8 @@ def run_assembly_job(args, cfg, t0, save_blend, say_time) -> int:
         say(f"  study: Q = {cfg.sampling.samples}, K = {cfg.sampling.variants}")
         with core.runtime.threads.limited(args.threads or None):
             result = core.assembly.run_assembly(cfg, progress=progress, loader=_file_loader(cfg, scene, objects, decks),
-                                                ccx=args.ccx, keep=tmp / "ccx", allow_large=args.allow_large)
+                                                ccx=args.ccx, keep=tmp / "ccx", allow_large=args.allow_large,
+                                                failed=failed_runs(args, out))
         for m in result.messages:
             progress.note(m)
         progress("scene", 0.0)
@@ -101,7 +103,7 @@ def _file_loader(cfg, scene, objects: dict, decks: dict):
         if data.users == 0:
             bpy.data.meshes.remove(data)
         objects[spec.name] = bridge_mesh.create_part_object(spec.name, geo.vertices, geo.faces, scene, geo.groups)
-        return geo.vertices, geo.faces, geo.groups, cae.deck_material(path)
+        return geo.vertices, geo.faces, geo.groups, cae.deck_material(path), decks.get(spec.name, {}).get("node_ids")
     return load
 
 

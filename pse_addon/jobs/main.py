@@ -96,7 +96,7 @@ def _run(args, t0) -> int:
     if isinstance(preset, core.assembly.AssemblyConfig):
         from .assembly_run import run_assembly_job
         return run_assembly_job(args, preset, t0, _save_blend,
-                                lambda progress, t0: say(f"  time: {progress.timeline(since=t0)}"))
+                                lambda progress, t0: say(f"  time: {progress.timeline(since=t0)}"), failed_runs)
     cfg = core.StudyConfig.from_toml(args.preset, samples=args.samples, variants=args.variants,
                                      seed=args.seed, mode=args.mode, **{"reference.mode": args.reference,
                                                                         "compute.scheduler": args.scheduler})
@@ -115,7 +115,8 @@ def _run(args, t0) -> int:
     with core.study.folders.staging_folder(out, kind="study", overwrite=args.overwrite, inputs=inputs) as tmp:
         say(f"  study: Q = {cfg.sampling.samples}, K = {cfg.sampling.variants}, {cfg.zones.mode}")
         mates = _load_mates(cfg, args, scene)
-        compliant = {"ccx": args.ccx, "keep": tmp / "ccx",
+        compliant = {"ccx": args.ccx, "keep": tmp / "ccx", "failed": failed_runs(args, out),
+                     "node_ids": importers.deck_node_ids(part),
                      "deck_material": cae.deck_material(args.mesh) if args.mesh else None}
         inputs = runner.study_inputs(bpy.context, part, cfg, allow_large=args.allow_large, mates=mates,
                                      compliant=compliant, threads=args.threads)
@@ -239,6 +240,14 @@ def _exaggeration_arg(text):
     if not value > 0 or value != value or value == float("inf"):
         raise UsageError(f"--exaggerate must be a number > 0 or 'auto', got {text!r}")
     return value
+
+
+def failed_runs(args, out):
+    """Where a failed CalculiX run's decks and messages go: a new folder beside ``out``
+    (``<out>.ccx-failed-N``), or ``--keep-failed DIR``; made only when a run fails."""
+    if getattr(args, "keep_failed", None):
+        return lambda: core.reference.ccx_failures.failure_folder(Path(args.keep_failed) / "ccx-failed")
+    return lambda: core.reference.ccx_failures.failure_folder(out)
 
 
 def _load_mates(cfg, args, scene) -> dict:

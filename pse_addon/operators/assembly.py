@@ -103,7 +103,7 @@ class PSE_OT_assembly_run(bpy.types.Operator):
             cfg = core.assembly.config.from_dict(settings.to_preset(scene))
             objects = {p.object.name: p.object for p in scene.pse_assembly.parts}
             result = core.assembly.run_assembly(cfg, loader=_object_loader(context, objects),
-                                                ccx=runner.preferences_ccx())
+                                                ccx=runner.preferences_ccx(), failed=runner.failed_runs_folder)
             scene_assembly.write_assembly(scene, result, objects)
         except ValueError as exc:
             self.report({"ERROR"}, str(exc))

@@ -11,6 +11,7 @@ import time
 
 import pytest
 from addon_helpers import ROOT, ext
+from decks import plate_deck
 
 core = ext("core")
 CLI = ROOT / "pse_addon" / "cli.py"
@@ -39,17 +40,6 @@ def refused(out, message):
     assert out.returncode == 2, out.stdout + out.stderr
     assert message in out.stderr, out.stderr
     assert "Traceback" not in out.stderr + out.stdout
-
-
-def plate_deck(path):
-    """The built-in plate (3 mm spacing) as an Abaqus deck of S3 shells."""
-    part = core.geometry.parts.hinge_plate(spacing=3.0)
-    lines = ["*NODE"] + [f"{i + 1}, {x:.6f}, {y:.6f}, {z:.6f}" for i, (x, y, z) in enumerate(part.vertices)]
-    lines += ["*ELEMENT, TYPE=S3, ELSET=PLATE"] + [f"{e + 1}, {a + 1}, {b + 1}, {c + 1}"
-                                                  for e, (a, b, c) in enumerate(part.faces)]
-    lines += ["*SHELL SECTION, ELSET=PLATE, MATERIAL=STEEL", "1.2", "*MATERIAL, NAME=STEEL", "*ELASTIC",
-              "210000.0, 0.3"]
-    path.write_text("\n".join(lines) + "\n")
 
 
 def with_plate_mesh(run, mesh, name):

@@ -87,3 +87,18 @@ def test_cards_read_in_bulk_equal_cards_read_one_by_one(tmp_path, monkeypatch):
     single = deck_checks.check_deck(path)
     assert not single.blocks and single.nodes == bulk.nodes and single.shells == bulk.shells
     assert single.shell_types == bulk.shell_types == {"S4R": (n - 1) ** 2}
+
+
+def test_numbers_calculix_would_cut_are_named_with_what_it_would_read(tmp_path):
+    """A node written with repr() (21 characters): read here in full, and the note says what
+    CalculiX makes of it (the exponent cut away: 1.23, not 1.23e-05)."""
+    path = tmp_path / "long.inp"
+    path.write_text("\n".join(abaqus(n3="3, 10.0, 1.234567890123456e-05, 0.0",
+                                     n4="4, -3.834879035340796e-13, 10.0, 0.0")) + "\n")
+    notes = deck_checks.check_deck(path).notes()
+    assert len(notes) == 1
+    assert notes[0].startswith("warning: 2 node cards of long.inp hold numbers longer than 20 characters, the first "
+                               "node 3 on line 4 (1.234567890123456e-05)")
+    assert "would take this one as 1.234567890123456;" in notes[0] and "keeps your lines as they are" in notes[0]
+    path.write_text("\n".join(abaqus()) + "\n")
+    assert deck_checks.check_deck(path).notes() == []
