@@ -35,7 +35,7 @@ __all__ += ["Sampler", "correlation_matrix", "monte_carlo", "MonteCarloResult", 
 
 from . import reference
 from .analysis import cluster as distributed
-from .geometry import deck_checks, decks
+from .geometry import abaqus_deck, deck_checks, decks
 from .geometry import mesh_files as meshfiles
 from .reference import measures
 from .runtime import budget, interrupts, memory, threads
@@ -46,7 +46,7 @@ from .study import folders as output
 from .validation import fitting, sweep
 from .validation.fitting import FitResult, fit_measured
 
-__all__ += ["budget", "deck_checks", "decks", "interrupts", "distributed", "export", "fitting", "learning", "memory", "threads", "measures", "meshfiles", "operations", "output", "reference", "sweep", "fit_measured", "FitResult"]
+__all__ += ["abaqus_deck", "budget", "deck_checks", "decks", "interrupts", "distributed", "export", "fitting", "learning", "memory", "threads", "measures", "meshfiles", "operations", "output", "reference", "sweep", "fit_measured", "FitResult"]
 
 from . import assembly
 

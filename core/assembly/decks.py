@@ -19,7 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..geometry.deck_numbers import calculix_number as num
-from ..reference.calculix import shell_elements
+from ..reference.calculix import element_numbers, shell_elements
+from ..reference.sections import material_lines
 
 __all__ = ["AssemblyMesh", "deck_lines"]
 
@@ -109,10 +110,11 @@ def deck_lines(mesh: AssemblyMesh, joined: bool, heading: str) -> list:
             for e in E:
                 lines.append(f"{eid}, " + ", ".join(str(int(n) + offset + 1) for n in e))
                 eid += 1
+    first = 1
     for k, p in enumerate(mesh.parts):
-        m = p.material
-        lines += [f"*MATERIAL, NAME=MAT{k + 1}", "*ELASTIC", f"{num(m.E)}, {num(m.nu)}",
-                  f"*SHELL SECTION, ELSET=PART{k + 1}, MATERIAL=MAT{k + 1}", num(m.thickness)]
+        numbers = element_numbers(p.faces, list(shell_elements(p.faces)), first)
+        lines += material_lines(p.material, f"PART{k + 1}", f"MAT{k + 1}", numbers)
+        first += len(numbers)
     handled = mesh.handled(joined)
     lines += _handles(mesh, handled)
     if joined:

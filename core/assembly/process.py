@@ -133,7 +133,7 @@ def resolve_process(spec, parts: dict) -> Process:
 def _max_snap(spec, part, element_size: float) -> float:
     if spec.max_snap is not None:
         return float(spec.max_snap)
-    return max(3.0 * float(part.material.thickness), float(element_size))
+    return max(3.0 * float(getattr(part.material, "thickest", part.material.thickness)), float(element_size))
 
 
 def _check_snap(kind, name, part, snap, limit) -> None:

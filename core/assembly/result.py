@@ -9,12 +9,12 @@ measures' values) and ``STUDY/summary.json`` the whole study.
 from __future__ import annotations
 
 import json
-import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from ..geometry.decks import deck_bytes
 from ..study.bundle import StudyBundle
 from ..study.export import SOURCE_DECK
 from ..study.folders import staging_folder
@@ -60,7 +60,7 @@ class AssemblyResult:
             free = None if mc["free"] is None else yield_of(mc["free"][p].rho)
             parts.append({"name": m.name, "mesh": cfg.parts[p].mesh, "vertices": int(len(m.vertices)),
                           "faces": int(len(m.faces)), "radius_mm": value_stats(r), "frozen": int(m.zones.frozen.sum()),
-                          "material": vars(m.material), "yield_assembled": yield_of(mc["parts"][p].rho),
+                          "material": m.material.summary(), "yield_assembled": yield_of(mc["parts"][p].rho),
                           "yield_free": free, "max_exceed_prob": float(np.nanmax(mc["parts"][p].exceed_prob)),
                           "statistics": mc["parts"][p].statistics})
         assembly = {"yield": yield_of(mc["rho"]), "counts": self.process.counts(), "snaps": self.process.snaps(),
@@ -142,7 +142,7 @@ class AssemblyResult:
             self.part_bundle(p).write_files(sub)
             source = self.sources.get(name)
             if source is not None:
-                shutil.copyfile(source["path"], sub / SOURCE_DECK.format(source["source"]["suffix"]))
+                (sub / SOURCE_DECK.format(source["source"]["suffix"])).write_bytes(deck_bytes(source["path"]))
 
     def save(self, folder, overwrite: bool = False, inputs=()) -> Path:
         """Write the bundles into ``folder`` atomically, as a study (:class:`core.study.folders.staging_folder`),

@@ -21,26 +21,25 @@ import numpy as np
 from .deck_numbers import CALCULIX_WIDTH, read_cut
 from .decks import FORMATS, nastran_float, read_text
 
-__all__ = ["check_deck", "DeckCards", "ABAQUS_SHELLS", "NASTRAN_SHELLS"]
+__all__ = ["check_deck", "DeckCards", "ABAQUS_SHELLS", "NASTRAN_SHELLS", "find_long_numbers"]
 
 #: Shell element types and the nodes a card of each lists (corners first).
 ABAQUS_SHELLS = {"S3": 3, "S3R": 3, "STRI3": 3, "M3D3": 3, "S4": 4, "S4R": 4, "S4R5": 4, "M3D4": 4, "M3D4R": 4,
-                 "S6": 6, "STRI65": 6, "S8R": 8, "S8R5": 8, "M3D8": 8, "S9R5": 9}
+                 "S6": 6, "STRI65": 6, "S8": 8, "S8R": 8, "S8R5": 8, "M3D8": 8, "M3D8R": 8, "S9R5": 9}
 NASTRAN_SHELLS = {"CTRIA3": 3, "CTRIAR": 3, "CQUAD4": 4, "CQUADR": 4, "CTRIA6": 3, "CQUAD8": 4}
 #: Nastran element cards the study leaves out (counted for a note).
 NASTRAN_OTHERS = {"CBAR", "CBEAM", "CROD", "CONROD", "CTUBE", "CELAS1", "CELAS2", "CELAS3", "CELAS4", "CDAMP1",
                   "CDAMP2", "CBUSH", "CGAP", "CHEXA", "CPENTA", "CTETRA", "CPYRAM", "CSHEAR", "CWELD", "CFAST",
                   "RBE2", "RBE3", "RBAR", "CONM2"}
 #: Second-order shells: their mid-side nodes are left out (the study is of the corners).
-SECOND_ORDER = {"S6", "STRI65", "S8R", "S8R5", "M3D8", "S9R5", "CTRIA6", "CQUAD8"}
-_TYPE = re.compile(r"TYPE\s*=\s*([A-Z0-9]+)", re.IGNORECASE)
+SECOND_ORDER = {"S6", "STRI65", "S8", "S8R", "S8R5", "M3D8", "M3D8R", "S9R5", "CTRIA6", "CQUAD8"}
 
 
 class DeckCards:
     """What the scan found: node ID -> line (1-based), shells (ID, line, node references), and the
     element cards it leaves out, by type (``others``), with the shell types read (``shell_types``)."""
 
-    def __init__(self, name):
+    def __init__(self, name, where=None):
         self.name = name
         self.nodes = {}
         self.blocks = []          # shells read in bulk: (element IDs (n,), lines (n,), node references (n, k))
@@ -49,6 +48,13 @@ class DeckCards:
         self.other_lines = {}     # element type left out -> the line of its first *ELEMENT keyword
         self.long_numbers = []    # node cards with a number CalculiX would cut: (line, text of the card)
         self.shell_types = {}
+        self.coordinates = []     # node blocks as read: (IDs (n,), coordinates (n, 3)), in file order
+        self.shell_blocks = []    # each *ELEMENT block of shells: {"kind", "elset", "bulk": slice, "single": slice}
+        self._where = where
+
+    def at(self, line) -> str:
+        """A 1-based line in the user's words: ``line 12``, or ``line 3 of sub.inp`` inside an include."""
+        return self._where(int(line)) if self._where is not None else f"line {line}"
 
     @property
     def shells(self) -> list:
@@ -72,7 +78,7 @@ class DeckCards:
             cut = f"'{long[:CALCULIX_WIDTH]}', which is no number"
         n = len(self.long_numbers)
         return [f"warning: {n} node card{'s' if n > 1 else ''} of {self.name} hold{'s' if n == 1 else ''} numbers "
-                f"longer than {CALCULIX_WIDTH} characters, the first node {fields[0]} on line {line} ({long}): they "
+                f"longer than {CALCULIX_WIDTH} characters, the first node {fields[0]} on {self.at(line)} ({long}): they "
                 f"are read here at full precision, but CalculiX reads at most {CALCULIX_WIDTH} characters of a "
                 f"number and would take this one as {cut}; the decks this tool writes hold every number in "
                 f"{CALCULIX_WIDTH} characters, and the nominal export keeps your lines as they are"]
@@ -82,7 +88,7 @@ class DeckCards:
         type and line) where it names one, else its own message."""
         for kind, line in sorted(self.other_lines.items(), key=lambda kv: kv[1]):
             if re.search(rf"\b{re.escape(kind)}\b", reader_message):
-                return (f"{self.name}: line {line}: *ELEMENT, TYPE={kind} is an element type the deck reader "
+                return (f"{self.name}: {self.at(line)}: *ELEMENT, TYPE={kind} is an element type the deck reader "
                         f"cannot read ({self.others.get(kind, 0)} elements); the study reads the shells "
                         f"({', '.join(sorted(ABAQUS_SHELLS))}): move the {kind} elements into a file of their own "
                         "(an *INCLUDE the study does not need) or out of the deck")
@@ -104,30 +110,32 @@ class DeckCards:
 
     def node(self, text_id, line, coordinates):
         """One node card: its ID as written, line, and its coordinate fields as written."""
-        node_id = _integer(text_id, f"{self.name}: line {line}: the node ID {text_id.strip()!r} is not a number")
+        node_id = _integer(text_id, f"{self.name}: {self.at(line)}: the node ID {text_id.strip()!r} is not a number")
         given = [c for c in coordinates[:3] if c.strip()]
         if len(given) < 3:              # blank is 0 to Abaqus and Nastran, but not to the shell reader
-            raise ValueError(f"{self.name}: node {node_id} on line {line} gives {len(given)} of its 3 coordinates: "
+            raise ValueError(f"{self.name}: node {node_id} on {self.at(line)} gives {len(given)} of its 3 coordinates: "
                              "write all three")
         for c in coordinates[:3]:
             try:
                 nastran_float(c)
             except ValueError:
-                raise ValueError(f"{self.name}: node {node_id} on line {line}: the coordinate {c.strip()!r} is not "
+                raise ValueError(f"{self.name}: node {node_id} on {self.at(line)}: the coordinate {c.strip()!r} is not "
                                  "a number") from None
         if node_id in self.nodes:
-            raise ValueError(f"{self.name}: node {node_id} is defined twice, on lines {self.nodes[node_id]} and "
-                             f"{line}")
+            raise ValueError(f"{self.name}: node {node_id} is defined twice, on {self.at(self.nodes[node_id])} and "
+                             f"{self.at(line)}")
         self.nodes[node_id] = line
+        self.coordinates.append((np.array([node_id], dtype=np.int64),
+                                 np.array([[nastran_float(c) for c in coordinates[:3]]])))
 
     def shell(self, kind, fields, line, count):
         """One shell card: ``fields`` its ID then its node references, as written."""
-        eid = _integer(fields[0], f"{self.name}: line {line}: the element ID {fields[0].strip()!r} is not a number")
+        eid = _integer(fields[0], f"{self.name}: {self.at(line)}: the element ID {fields[0].strip()!r} is not a number")
         refs = [f for f in fields[1:] if f.strip()]
         if len(refs) < count:
-            raise ValueError(f"{self.name}: element {eid} ({kind}) on line {line} lists {len(refs)} of its {count} "
+            raise ValueError(f"{self.name}: element {eid} ({kind}) on {self.at(line)} lists {len(refs)} of its {count} "
                              "nodes")
-        nodes = [_integer(r, f"{self.name}: element {eid} on line {line}: the node {r.strip()!r} is not a number")
+        nodes = [_integer(r, f"{self.name}: element {eid} on {self.at(line)}: the node {r.strip()!r} is not a number")
                  for r in refs[:count]]
         self.single.append((eid, line, nodes))
         self.shell_types[kind] = self.shell_types.get(kind, 0) + 1
@@ -145,6 +153,7 @@ class DeckCards:
             for node_id in ids.tolist():
                 self.nodes.pop(node_id, None)
             return False
+        self.coordinates.append((ids, table[:, 1:4]))
         return True
 
     def shell_block(self, kind, rows, count) -> bool:
@@ -163,12 +172,12 @@ class DeckCards:
             missing = ~np.isin(refs, known)
             if missing.any():
                 row, col = np.argwhere(missing)[0]
-                raise ValueError(f"{self.name}: element {ids[row]} on line {lines[row]} uses node {refs[row, col]}, "
+                raise ValueError(f"{self.name}: element {ids[row]} on {self.at(lines[row])} uses node {refs[row, col]}, "
                                  "which the deck does not define")
         for eid, line, nodes in self.single:
             for n in nodes:
                 if n not in self.nodes:
-                    raise ValueError(f"{self.name}: element {eid} on line {line} uses node {n}, which the deck "
+                    raise ValueError(f"{self.name}: element {eid} on {self.at(line)} uses node {n}, which the deck "
                                      "does not define")
 
 
@@ -206,81 +215,20 @@ def check_deck(path) -> DeckCards:
         The first bad card, named by its node or element ID and line.
     """
     path = Path(path)
-    fmt = FORMATS[path.suffix.lower()]
+    if FORMATS[path.suffix.lower()] == "abaqus":
+        from .abaqus_deck import scan  # the Abaqus reader checks its cards here
+        return scan(path)
     cards = DeckCards(path.name)
-    lines = read_text(path).splitlines()
-    (_abaqus if fmt == "abaqus" else _nastran)(lines, cards)
+    _nastran(read_text(path).splitlines(), cards)
     cards.check_references()
     return cards
-
-
-def _abaqus(lines, cards) -> None:
-    block, rows = None, []                # the data lines of the current *NODE or shell *ELEMENT block
-    for i, raw in enumerate(lines, start=1):
-        line = raw.strip()
-        if not line or line.startswith("**"):
-            continue
-        if line.startswith("*"):
-            _abaqus_block(block, rows, cards)
-            block, rows = _abaqus_keyword(line), []
-            if block is not None and block[0] == "other":
-                cards.other_lines.setdefault(block[1], i)
-            continue
-        if block is None:
-            continue
-        if block[0] == "other":
-            if not line.endswith(","):
-                cards.other(block[1])
-            continue
-        rows.append((i, line))
-    _abaqus_block(block, rows, cards)
-
-
-def _abaqus_keyword(line):
-    """What a keyword line opens: ("node", None), ("shell", type), ("other", type) or None."""
-    key = line.upper().replace(" ", "")
-    if key.startswith("*NODE") and not key.startswith(("*NODEOUTPUT", "*NODEPRINT", "*NODEFILE")):
-        return ("node", None)
-    if key.startswith("*ELEMENT") and not key.startswith("*ELEMENTOUTPUT"):
-        kind = (_TYPE.search(line) or [None, ""])[1].upper()
-        return ("shell", kind) if kind in ABAQUS_SHELLS else ("other", kind or "untyped")
-    return None
-
-
-def _abaqus_block(block, rows, cards) -> None:
-    """A block's cards, at once where they are plainly readable (a 500k-node deck in about a second),
-    else one by one, which names the first bad card."""
-    if block is None or block[0] == "other" or not rows:
-        return
-    if block[0] == "node":
-        _find_long_numbers(rows, cards)
-        if not cards.node_block(rows):
-            for i, line in rows:
-                fields = line.split(",")
-                cards.node(fields[0], i, fields[1:4])
-        return
-    kind, count = block[1], ABAQUS_SHELLS[block[1]]
-    if cards.shell_block(kind, rows, count):
-        return
-    pending = None                        # a shell card continued on the next line (a trailing comma)
-    for i, line in rows:
-        fields = line.split(",")
-        if pending is not None:
-            fields, first = pending[0] + fields, pending[1]
-        else:
-            first = i
-        if line.endswith(",") and len([f for f in fields[1:] if f.strip()]) < count:
-            pending = (fields[:-1], first)
-            continue
-        pending = None
-        cards.shell(kind, fields, first, count)
 
 
 #: A field of more than CalculiX's 20 characters of number (blanks and commas aside).
 _LONG_FIELD = re.compile(rf"[^,\s]{{{CALCULIX_WIDTH + 1},}}")
 
 
-def _find_long_numbers(rows, cards) -> None:
+def find_long_numbers(rows, cards) -> None:
     """Record the node cards of ``rows`` whose numbers CalculiX would cut (one regular-expression
     search over the block; the cards themselves only where one is found)."""
     if not _LONG_FIELD.search("\n".join(line for _, line in rows)):

@@ -33,7 +33,19 @@ class DeckNode:
 
 
 def read_text(path) -> str:
-    return Path(path).read_bytes().decode("latin-1")
+    """The deck's text, Latin-1 (one character per byte); an Abaqus deck with its ``*INCLUDE`` files
+    inlined where they stand (:func:`core.geometry.deck_text.flatten`): the deck a study keeps and
+    exports stands on its own."""
+    path = Path(path)
+    if FORMATS.get(path.suffix.lower()) == "abaqus":
+        from .deck_text import flatten
+        return flatten(path).text
+    return path.read_bytes().decode("latin-1")
+
+
+def deck_bytes(path) -> bytes:
+    """The bytes of :func:`read_text`: what a study keeps of its deck (and its SHA-256)."""
+    return read_text(path).encode("latin-1")
 
 
 def _split(text: str) -> list:
@@ -210,7 +222,7 @@ _TABLES = {}
 def _table(path):
     """(IDs (N,) int64, coordinates (N, 3) float64, first lines (N,) 0-based) of the deck's node cards."""
     path = Path(path)
-    data = path.read_bytes()
+    data = deck_bytes(path)
     fmt = FORMATS[path.suffix.lower()]
     key = (fmt, hashlib.blake2b(data, digest_size=16).digest())
     text = data.decode("latin-1")

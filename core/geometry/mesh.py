@@ -26,6 +26,7 @@ __all__ = [
     "check_mesh",
     "size_warning",
     "PLAUSIBLE_SIZE_MM",
+    "find_group",
 ]
 
 #: Largest side of a sheet-metal part that is plausible in mm (smaller or larger
@@ -282,3 +283,24 @@ def size_warning(vertices, unit_hint: str = "--unit on the command line, the sce
         return None
     return (f"the part's largest side is {side:.4g} mm as read, implausible for a sheet-metal part "
             f"({lo:g} mm to {hi / 1000:g} m): is the file in another unit? ({unit_hint})")
+
+
+def find_group(groups: dict, name: str, what: str):
+    """The vertex group ``name`` of ``groups`` (name -> mask): as written, else the one group whose
+    name differs only in case (sets of a deck are named without regard to case, as Abaqus does).
+
+    Raises
+    ------
+    ValueError
+        No such group (the part's groups listed), or several that differ only in case.
+    """
+    if name in groups:
+        return groups[name]
+    same = [g for g in groups if g.casefold() == str(name).casefold()]
+    if len(same) == 1:
+        return groups[same[0]]
+    have = ", ".join(sorted(groups)) or "none"
+    if same:
+        raise ValueError(f"{what}: the vertex group '{name}' could be any of {', '.join(sorted(same))}; write it "
+                         "as one of them")
+    raise ValueError(f"{what}: unknown vertex group '{name}'; the part has: {have}")

@@ -25,7 +25,6 @@ from __future__ import annotations
 import os
 import shutil
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -34,6 +33,7 @@ from ..geometry.deck_numbers import calculix_number as num
 from .ccx_failures import keep_failure
 from .ccx_runs import CalculixError, read_frd, read_results, run_job
 from .datums import describe_motion, resolve_points, rigid_rows
+from .sections import Material, material_lines
 
 __all__ = ["CalculixError", "element_faces", "find_ccx", "null_motion", "resolve_fixture", "influence_coefficients", "direct_response",
            "write_deck", "read_frd", "Material", "KINDS", "CCX_HINT", "run_job", "shell_elements"]
@@ -42,15 +42,6 @@ KINDS = ("locator", "clamp")
 CCX_HINT = ("install CalculiX: 'apt-get install calculix-ccx' on Debian / Ubuntu (make test and make demo do "
             "it where they can); on Windows and macOS it comes with FreeCAD. Then point to it with --ccx PATH, the "
             "PSE_CCX environment variable, or the add-on preference")
-
-
-@dataclass
-class Material:
-    """Shell thickness (mm), Young's modulus E (MPa), Poisson's ratio nu."""
-
-    thickness: float = 1.0
-    E: float = 210000.0
-    nu: float = 0.3
 
 
 def find_ccx(explicit=None) -> str:
@@ -218,6 +209,15 @@ def _elements(faces):
             {k: np.array(v, dtype=np.int64) for k, v in index.items()})
 
 
+def element_numbers(faces, kinds=None, first: int = 1) -> np.ndarray:
+    """(F,) the element number a deck gives each face, numbering the types ``kinds`` in turn from
+    ``first`` (the inverse of :func:`element_faces`)."""
+    order = element_faces(faces, kinds)
+    out = np.zeros(len(order), dtype=np.int64)
+    out[order] = np.arange(first, first + len(order))
+    return out
+
+
 def element_faces(faces, kinds=None) -> np.ndarray:
     """The face of each element, in the order a deck numbers them: the types ``kinds`` in turn
     (default: as :func:`shell_elements` lists them)."""
@@ -242,8 +242,7 @@ def write_deck(path, vertices, faces, material: Material, fixture, cases) -> Pat
         for e in E:
             lines.append(f"{eid}, " + ", ".join(str(int(n) + 1) for n in e))
             eid += 1
-    lines += ["*MATERIAL, NAME=PSE_MATERIAL", "*ELASTIC", f"{num(material.E)}, {num(material.nu)}",
-              "*SHELL SECTION, ELSET=PART, MATERIAL=PSE_MATERIAL", num(material.thickness)]
+    lines += material_lines(material, "PART", "PSE_MATERIAL", element_numbers(faces, ("S4", "S3")))
     lines += _constraint_lines(X, fixture, np.atleast_2d(cases))
     path = Path(path)
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")

@@ -35,6 +35,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
+from ..geometry.mesh import find_group
+
 __all__ = ["Reference", "MODES", "nominal", "best_fit", "locators", "restrained", "on_envelope", "rigid_rows",
            "resolve_points", "describe_motion"]
 
@@ -363,10 +365,7 @@ def resolve_points(specs, vertices, normals, groups, what="locator") -> list:
         label = spec.get("name", f"{what} {i}")
         if "group" in spec:
             name = spec["group"]
-            if name not in groups:
-                have = ", ".join(sorted(groups)) or "none"
-                raise ValueError(f"{what} '{label}': unknown vertex group '{name}'; the part has: {have}")
-            mask = np.asarray(groups[name], dtype=bool)
+            mask = np.asarray(find_group(groups, name, f"{what} '{label}'"), dtype=bool)
             if not mask.any():
                 raise ValueError(f"{what} '{label}': vertex group '{name}' is empty")
             p = X[mask].mean(axis=0)

@@ -14,7 +14,7 @@ import numpy as np
 
 from .. import native
 from ..envelope.volume import Envelope
-from ..geometry.mesh import check_mesh, size_warning
+from ..geometry.mesh import check_mesh, find_group, size_warning
 from ..geometry.parts import BUILTIN_MATES
 from ..reference.calculix import Material, influence_coefficients, resolve_fixture
 from ..reference.datums import Reference, resolve_points
@@ -23,6 +23,7 @@ from ..reference.datums import locators as locator_reference
 from ..reference.datums import nominal as nominal_reference
 from ..reference.datums import restrained as restrained_reference
 from ..reference.measures import resolve_measures
+from ..reference.sections import Section
 from ..runtime.budget import Estimate, estimate_study
 from ..sampling.sampler import correlation_matrix
 from ..zones.radii import PSEWarning, solve_radii
@@ -63,14 +64,41 @@ def _monte_carlo_passes(config: StudyConfig) -> int:
     return passes
 
 
-def study_material(config: StudyConfig, deck_material=None) -> Material:
-    """The shell material: the preset's ``[material]``, else the deck's, else 1 mm steel."""
+def study_material(config: StudyConfig, deck_material=None, notes=None) -> Material:
+    """The shell material: the preset's ``[material]``, else the deck's sections (each set its own),
+    else 1 mm steel.
+
+    ``deck_material``: None (the part is no deck), or the deck's sections
+    (:func:`core.geometry.abaqus_deck.deck_sections`). ``notes``: a list that hears of a preset's
+    material overriding several sections of the deck.
+
+    Raises
+    ------
+    ValueError
+        A deck whose shells have no readable section (or only some do), and no ``[material]``.
+    """
     deck = deck_material or {}
     default = Material()
-    values = {}
-    for k in ("thickness", "E", "nu"):
-        v = getattr(config.material, k)
-        values[k] = float(v if v is not None else deck.get(k, getattr(default, k)))
+    given = [k for k in ("thickness", "E", "nu") if getattr(config.material, k) is not None]
+    values = {k: float(getattr(config.material, k) if k in given else deck.get(k, getattr(default, k)))
+              for k in ("thickness", "E", "nu")}
+    sections = deck.get("sections") or []
+    if given:
+        if len(sections) > 1 and notes is not None:
+            notes.append("the preset's [material] (" + ", ".join(f"{k} = {values[k]:g}" for k in given)
+                         + ") overrides the deck's sections (" + ", ".join(f"{s['name']} {s['thickness']:g} mm"
+                                                                         for s in sections) + ") on every shell")
+        return Material(**values)
+    if deck_material is not None and not sections:
+        raise ValueError("the deck's shells have no readable *SHELL SECTION with a *MATERIAL and *ELASTIC: give "
+                         "the deck its sections, or the part a [material] (thickness, E, nu) in the preset")
+    if "unsectioned" in deck:
+        n, first = deck["unsectioned"]
+        raise ValueError(f"{n} shells of the deck have no *SHELL SECTION (the first is element {first}); give "
+                         "their set a section, or the part a [material] in the preset")
+    if len(sections) > 1:
+        values["sections"] = [Section(s["name"], np.asarray(s["faces"]), s["thickness"], s["E"], s["nu"])
+                              for s in sections]
     return Material(**values)
 
 
@@ -85,15 +113,17 @@ def make_reference(config: StudyConfig, envelope, W, vertices, normals, required
     if r.mode == "restrained":
         opts = compliant or {}
         fixture = resolve_fixture(config.fixture.points, vertices, normals, groups, faces)
-        material = study_material(config, opts.get("deck_material"))
+        notes = []
+        material = study_material(config, opts.get("deck_material"), notes)
         S, info = influence_coefficients(vertices, faces, material, fixture, ccx=opts.get("ccx"),
                                          keep=opts.get("keep"), progress=opts.get("progress"),
                                          threads=opts.get("threads"), failed=opts.get("failed"),
                                          node_ids=opts.get("node_ids"))
         far = [f for f in fixture if f["snap_mm"] > 1.0]
+        shells = "; ".join(f"{s.name}: t = {s.thickness:g} mm, E = {s.E:g} MPa, nu = {s.nu:g}" for s in material.sections) \
+            or f"t = {material.thickness:g} mm, E = {material.E:g} MPa, nu = {material.nu:g}"
         notes = [f"CalculiX: {info['load_cases']} fixture load cases on {info['nodes']} nodes in "
-                 f"{info['seconds']:.1f} s (t = {material.thickness:g} mm, E = {material.E:g} MPa, "
-                 f"nu = {material.nu:g})"]
+                 f"{info['seconds']:.1f} s ({shells})"] + notes
         if far:
             notes.append(f"{len(far)} fixture points snapped more than 1 mm to the nearest vertex (largest "
                          f"{max(f['snap_mm'] for f in far):.2f} mm)")
@@ -228,10 +258,7 @@ def resolve_limits(config: StudyConfig, n: int, groups: dict) -> Limits:
 
 
 def _group(groups, name, n):
-    if name not in groups:
-        have = ", ".join(sorted(groups)) or "none"
-        raise ValueError(f"unknown vertex group '{name}' in the tolerance settings; the part has: {have}")
-    mask = np.asarray(groups[name], dtype=bool)
+    mask = np.asarray(find_group(groups, name, "the tolerance settings"), dtype=bool)
     if mask.shape != (n,):
         raise ValueError(f"vertex group '{name}' has {mask.size} entries for {n} vertices")
     return mask

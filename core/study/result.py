@@ -90,7 +90,7 @@ class StudyResult:
             "reference": self.reference.to_json(),
             "free_state": None if self.free_mc is None else _state_summary(self.free_mc),
             "restrained_state": None if self.free_mc is None else _state_summary(mc),
-            "material": None if self.free_mc is None else vars(self.reference.material),
+            "material": None if self.free_mc is None else self.reference.material.summary(),
             "measures": self.measure_summary,
             "display": dict(self.display),
             "learned": self.learned,

@@ -1,9 +1,10 @@
-"""Shell meshes from CAE decks (Abaqus .inp, Nastran .bdf / .nas) with meshio:
-S3 / CTRIA3 triangles and S4 / S4R / CQUAD4 quadrilaterals (the corner nodes of
-higher-order shells)."""
+"""Shell meshes from CAE decks: Abaqus / CalculiX .inp with the engine's own reader (its includes,
+sets and sections; :mod:`core.geometry.abaqus_deck`), Nastran .bdf / .nas with meshio: triangles
+and quadrilaterals (the corner nodes of higher-order shells)."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -33,46 +34,77 @@ def read_deck(path, with_ids: bool = False) -> tuple:
     ValueError
         Unknown extension, unreadable deck, or no shell elements.
     """
+    part = read_deck_part(path)
+    if not with_ids:
+        return part.vertices, part.faces, part.notes
+    return part.vertices, part.faces, part.notes, part.node_ids
+
+
+@dataclass
+class DeckPart:
+    """A deck's shells as a part: vertices (V, 3) in deck units, faces (a triangle and / or a quad
+    array), notes, the deck's node ID of each vertex, its sets as vertex groups (name -> (V,) bool)."""
+
+    vertices: np.ndarray
+    faces: list
+    notes: list
+    node_ids: np.ndarray
+    groups: dict = field(default_factory=dict)
+
+
+def read_deck_part(path) -> DeckPart:
+    """Read a deck's shells, sets and notes (Abaqus / CalculiX with this tool's own reader, Nastran with
+    meshio); see :func:`read_deck`."""
     path = Path(path)
     fmt = FORMATS.get(path.suffix.lower())
     if fmt is None:
         raise ValueError(f"unknown CAE deck '{path.suffix}'; use .inp (Abaqus) or .bdf / .nas (Nastran)")
     if not path.is_file():
         raise ValueError(f"CAE deck not found: {path}")
+    cards = core.geometry.deck_checks.check_deck(path)     # a bad card named by its ID and line
+    notes = cards.notes()                           # elements left out, mid-side nodes, by the deck's own types
+    if fmt == "abaqus":
+        points, faces, ids, groups, _ = core.geometry.abaqus_deck.shell_mesh(cards)
+        every = np.concatenate([c[1] for c in cards.coordinates]) if cards.coordinates else np.zeros((0, 3))
+        core.geometry.decks.node_ids(path, every)        # NaN / overflowing coordinates named by node ID
+    else:
+        points, faces, every, used, groups = _nastran_mesh(path, cards)
+        ids = core.geometry.decks.node_ids(path, every)[used] if faces else None
+    if not faces:
+        raise ValueError(f"{path.name} has no shell elements (S3, S4, S4R, CTRIA3, CQUAD4)")
+    if len(points) < len(every):
+        n = len(every) - len(points)
+        nodes = "1 node" if n == 1 else f"{n} nodes"
+        notes.append(f"left out {nodes} that {'is' if n == 1 else 'are'} no shell's corner (mid-side nodes, "
+                     "nodes of the elements left out, or of none)" if notes else f"left out {nodes} no element uses")
+    return DeckPart(points, faces, notes, np.asarray(ids, dtype=np.int64), groups)
+
+
+def _nastran_mesh(path, cards):
+    """(points used, faces, every point, the used ones' indices, groups) of a Nastran deck, read with meshio."""
     try:
         import meshio
     except ImportError:  # pragma: no cover - meshio is a bundled dependency
         raise ValueError("reading CAE decks needs the meshio package") from None
-    cards = core.geometry.deck_checks.check_deck(path)     # a bad card named by its ID and line, not by meshio
-    reader = {"abaqus": meshio.abaqus.read, "nastran": meshio.nastran.read}[fmt]   # raises, never exits
     try:
-        m = reader(str(path))
+        m = meshio.nastran.read(str(path))               # raises, never exits
     except Exception as exc:  # meshio raises many kinds of errors on bad decks
         raise ValueError(cards.unreadable(str(exc))) from None
-    notes = cards.notes()                           # elements left out, mid-side nodes, by the deck's own types
     blocks = {3: [], 4: []}
     for cell in m.cells:
         k = _SHELLS.get(cell.type)
         if k is not None:
             blocks[k].append(np.asarray(cell.data)[:, :k])
     faces = [np.concatenate(b) for b in blocks.values() if b]
-    if not faces:
-        raise ValueError(f"{path.name} has no shell elements (S3, S4, S4R, CTRIA3, CQUAD4)")
-    used = np.unique(np.concatenate([f.ravel() for f in faces]))
-    remap = np.full(len(m.points), -1, dtype=np.int64)
-    remap[used] = np.arange(len(used))
-    if len(used) < len(m.points):
-        n = len(m.points) - len(used)
-        nodes = "1 node" if n == 1 else f"{n} nodes"
-        notes.append(f"left out {nodes} that {'is' if n == 1 else 'are'} no shell's corner (mid-side nodes, "
-                     "nodes of the elements left out, or of none)" if notes else f"left out {nodes} no element uses")
     points = np.asarray(m.points, dtype=float)
     if points.shape[1] == 2:
         points = np.column_stack([points, np.zeros(len(points))])
-    if not with_ids:
-        return points[used], [remap[f] for f in faces], notes
-    ids = core.geometry.decks.node_ids(path, points)
-    return points[used], [remap[f] for f in faces], notes, ids[used]
+    if not faces:
+        return points[:0], [], points, np.zeros(0, np.int64), {}
+    used = np.unique(np.concatenate([f.ravel() for f in faces]))
+    remap = np.full(len(m.points), -1, dtype=np.int64)
+    remap[used] = np.arange(len(used))
+    return points[used], [remap[f] for f in faces], points, used, {}
 
 
 def source_info(path, mm_per_unit: float) -> dict:
@@ -80,25 +112,18 @@ def source_info(path, mm_per_unit: float) -> dict:
     import hashlib
     path = Path(path)
     return {"kind": "deck", "file": path.name, "suffix": path.suffix.lower(), "format": FORMATS[path.suffix.lower()],
-            "sha256": hashlib.sha256(path.read_bytes()).hexdigest(), "mm_per_unit": float(mm_per_unit)}
+            "sha256": hashlib.sha256(core.geometry.decks.deck_bytes(path)).hexdigest(),
+            "mm_per_unit": float(mm_per_unit)}
 
 
 def deck_material(path) -> dict | None:
-    """Thickness, E and nu of an Abaqus / CalculiX deck's first ``*SHELL SECTION`` and ``*ELASTIC``
-    (None for other files or when the deck has neither)."""
+    """The shells' sections of an Abaqus / CalculiX deck (:func:`core.geometry.abaqus_deck.deck_sections`)
+    for the part read from it (its faces in :func:`read_deck_part`'s order): the first section's
+    thickness, E and nu, every section with its faces, and the faces none covers; None for other
+    files, {} for a deck without a readable section."""
     path = Path(str(path))
     if path.suffix.lower() != ".inp" or not path.is_file():
         return None
-    out = {}
-    lines = path.read_text(encoding="utf-8", errors="replace").splitlines()
-    for i, line in enumerate(lines):
-        key = line.strip().upper()
-        data = lines[i + 1].split(",") if i + 1 < len(lines) else []
-        try:
-            if key.startswith("*SHELL SECTION") and "thickness" not in out:
-                out["thickness"] = float(data[0])
-            elif key.startswith("*ELASTIC") and "E" not in out:
-                out["E"], out["nu"] = float(data[0]), float(data[1])
-        except (ValueError, IndexError):
-            continue
-    return out or None
+    cards = core.geometry.abaqus_deck.scan(path)
+    element_ids = core.geometry.abaqus_deck.shell_mesh(cards)[4]
+    return core.geometry.abaqus_deck.deck_sections(cards, element_ids)

@@ -60,17 +60,17 @@ def import_part(spec: str, scene):
         except (OSError, UnicodeDecodeError, struct.error, KeyError, IndexError, TypeError) as exc:
             raise ValueError(f"could not read {path.name}: {exc}") from None
     if ext in cae.FORMATS:
-        vertices, faces, notes, node_ids = cae.read_deck(path, with_ids=True)
+        deck = cae.read_deck_part(path)
         # NaN, infinite and float32-overflowing node coordinates were refused naming the node's ID
         # and line (core.geometry.decks.node_ids)
         from ..scene.mesh import create_part_object
         # Decks carry no unit: create the part in deck units, one unit per scene unit.
         saved = scene.unit_settings.scale_length
         scene.unit_settings.scale_length = 0.001
-        obj = create_part_object(path.stem, vertices, faces, scene)
+        obj = create_part_object(path.stem, deck.vertices, deck.faces, scene, deck.groups)   # its sets as groups
         scene.unit_settings.scale_length = saved
-        obj[names.IMPORT_NOTES] = notes
-        mark_deck(obj, path, node_ids, None)
+        obj[names.IMPORT_NOTES] = deck.notes
+        mark_deck(obj, path, deck.node_ids, None)
         return obj, None
     before = set(bpy.data.objects)
     try:

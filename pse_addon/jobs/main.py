@@ -217,7 +217,8 @@ def _record_deck(args, part, scene, bundle, tmp: Path) -> None:
     info = cae.source_info(args.mesh, units.mm_per_unit(scene))
     bundle.arrays["node_ids"] = ids
     bundle.summary["part"]["source"] = info
-    shutil.copyfile(args.mesh, tmp / core.study.export.SOURCE_DECK.format(info["suffix"]))
+    # its includes inlined: the copy stands on its own
+    (tmp / core.study.export.SOURCE_DECK.format(info["suffix"])).write_bytes(core.geometry.decks.deck_bytes(args.mesh))
 
 
 def _resolution_arg(text):

@@ -40,12 +40,13 @@ class PSE_OT_import_cae(PSEOperator, _DroppedOrBrowsed, bpy.types.Operator):
     def run(self, context, progress):
         from ..jobs import cae, importers
         from ..scene import mesh
-        vertices, faces, notes, node_ids = cae.read_deck(self.filepath, with_ids=True)
+        deck = cae.read_deck_part(self.filepath)
+        vertices, faces, notes = deck.vertices, deck.faces, deck.notes
         scene = context.scene
         mm = importers.UNITS_MM[self.unit]
-        obj = mesh.create_part_object(Path(self.filepath).stem, vertices * mm, faces, scene,
-                                             collection=context.collection)
-        importers.mark_deck(obj, self.filepath, node_ids, mm)
+        obj = mesh.create_part_object(Path(self.filepath).stem, vertices * mm, faces, scene, deck.groups,
+                                      collection=context.collection)
+        importers.mark_deck(obj, self.filepath, deck.node_ids, mm)
         context.view_layer.objects.active = obj
         obj.select_set(True)
         self.note(notes)

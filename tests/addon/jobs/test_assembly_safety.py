@@ -117,17 +117,17 @@ def test_the_private_folder_of_a_killed_run_is_removed_by_the_next_one(work):
         unknown.rmdir()
 
 
-def test_an_element_type_the_reader_cannot_read_is_named_with_its_line(work):
-    run, tmp = work
+def test_an_element_type_the_deck_reader_does_not_know_is_left_out_and_counted(tmp_path):
+    """Surface, connector and other elements beside the shells: left out with a note by type, in the
+    tool's words (the shell reader used to stop with its own "Element type not available")."""
     deck = ["*HEADING", "a plate with a surface element", "*NODE", "1, 0, 0, 0", "2, 10, 0, 0", "3, 10, 10, 0",
             "4, 0, 10, 0", "*ELEMENT, TYPE=S4R, ELSET=PLATE", "1, 1, 2, 3, 4", "*ELEMENT, TYPE=SFM3D4, ELSET=SKIN",
-            "2, 1, 2, 3, 4"]
-    (run / "skin.inp").write_text("\n".join(deck) + "\n")
-    out = cli("run", ROOT / "presets" / "worst_case.toml", "--mesh", "skin.inp", "--out", "res", *QUICK,
-              cwd=run, tmpdir=tmp)
-    refused(out, "skin.inp: line 10: *ELEMENT, TYPE=SFM3D4 is an element type the deck reader cannot read "
-                 "(1 elements)")
-    assert "not available" not in out.stdout + out.stderr and not (run / "res").exists()
+            "2, 1, 2, 3, 4", "*ELEMENT, TYPE=CONN3D2", "3, 1, 3"]
+    (tmp_path / "skin.inp").write_text("\n".join(deck) + "\n")
+    part = ext("pse_addon.jobs.cae").read_deck_part(tmp_path / "skin.inp")
+    assert [len(f) for f in part.faces] == [1] and list(part.node_ids) == [1, 2, 3, 4]
+    assert part.notes == ["left out elements that are not shells: 1 CONN3D2, 1 SFM3D4 (the study is of the shells)"]
+    assert sorted(part.groups) == ["PLATE"]                 # SKIN holds no shell
 
 
 def test_a_built_in_part_too_fine_to_mesh_is_refused_before_blender_starts(work):

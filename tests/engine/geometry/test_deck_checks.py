@@ -24,7 +24,7 @@ def abaqus(**replace):
     (".inp", abaqus(n2="2, 10.0, , 0.0"), "node 2 on line 3 gives 2 of its 3 coordinates"),
     (".inp", abaqus(n2="2, 10.0, abc, 0.0"), "node 2 on line 3: the coordinate 'abc' is not a number"),
     (".inp", abaqus(n2="x2, 10.0, 0.0, 0.0"), "line 3: the node ID 'x2' is not a number"),
-    (".inp", abaqus(n2="1, 10.0, 0.0, 0.0"), "node 1 is defined twice, on lines 2 and 3"),
+    (".inp", abaqus(n2="1, 10.0, 0.0, 0.0"), "node 1 is defined twice, on line 2 and line 3"),
     (".inp", abaqus(n6="11, 1, 2, 3"), r"element 11 \(S4R\) on line 7 lists 3 of its 4 nodes"),
     (".inp", abaqus(n6="11, 1, 2, a, 4"), "element 11 on line 7: the node 'a' is not a number"),
     (".inp", abaqus(n6="11, 1, 2, 3, 9"), "element 11 on line 7 uses node 9, which the deck does not define"),
@@ -84,6 +84,7 @@ def test_cards_read_in_bulk_equal_cards_read_one_by_one(tmp_path, monkeypatch):
     assert len(bulk.blocks) == 1 and not bulk.single                   # the fast path was taken
     monkeypatch.setattr(deck_checks.DeckCards, "node_block", lambda self, rows: False)
     monkeypatch.setattr(deck_checks.DeckCards, "shell_block", lambda self, kind, rows, count: False)
+    path.write_text("\n".join(lines) + "\n** read again\n")          # other contents: not the scan kept
     single = deck_checks.check_deck(path)
     assert not single.blocks and single.nodes == bulk.nodes and single.shells == bulk.shells
     assert single.shell_types == bulk.shell_types == {"S4R": (n - 1) ** 2}

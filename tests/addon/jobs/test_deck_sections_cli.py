@@ -1,0 +1,48 @@
+"""A deck of two thicknesses through the command line: a restrained study solves each element set
+with its own section, says so, and keeps its sets as the part's vertex groups."""
+
+import json
+import os
+import re
+import subprocess
+import sys
+
+import pytest
+from addon_helpers import ROOT
+
+CLI = ROOT / "pse_addon" / "cli.py"
+sys.path.insert(0, str(ROOT / "tests" / "engine" / "reference"))
+from test_sections import two_thickness_deck  # noqa: E402  (the engine's own two-thickness deck)
+
+pytestmark = pytest.mark.main_blender_only
+
+
+def test_a_two_thickness_deck_is_solved_with_its_sections_and_its_sets_drive_the_study(tmp_path):
+    two_thickness_deck(tmp_path / "strip.inp")
+    held = [(1834.567890123 + x, -712.2345678901 + y, 1043.765432109, d) for x, y, d in
+            ((0, 0, "x"), (0, 0, "y"), (0, 0, "z"), (0, 20, "z"), (60, 0, "z"), (60, 0, "y"))]
+    points = ",\n".join(f'  {{ point = [{x!r}, {y!r}, {z!r}], direction = "{d}" }}' for x, y, z, d in held)
+    (tmp_path / "held.toml").write_text(
+        '[reference]\nmode = "restrained"\n[fixture]\npoints = [\n' + points + "\n]\n"
+        '[tolerance]\nlimit = 1.0\nregions = [{ group = "flange", limit = 1.5 }]\n'     # the deck's set, any case
+        "[sampling]\nsamples = 200\nvariants = 2\n")
+    env = {k: v for k, v in os.environ.items() if k != "BLENDER_USER_RESOURCES"}
+    out = subprocess.run([sys.executable, str(CLI), "run", "held.toml", "--mesh", "strip.inp", "--out", "res",
+                          "--no-render"], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stdout + out.stderr
+    s = json.loads((tmp_path / "res" / "summary.json").read_text())
+    assert s["material"]["sections"] == [{"set": "WEB", "faces": 150, "thickness": 1.95, "E": 210000.0, "nu": 0.3},
+                                         {"set": "FLANGE", "faces": 150, "thickness": 0.8, "E": 210000.0, "nu": 0.3}]
+    assert "WEB: t = 1.95 mm" in out.stdout and "FLANGE: t = 0.8 mm" in out.stdout
+    deck = (tmp_path / "res" / "ccx" / "fixture.inp").read_text()
+    lines = deck.splitlines()
+    nodes = {int(ln.split(",")[0]): float(ln.split(",")[1]) - 1834.567890123
+             for ln in lines[lines.index("*NODE") + 1:lines.index("*ELEMENT, TYPE=S4, ELSET=PART")]}
+    start = lines.index("*ELEMENT, TYPE=S4, ELSET=PART") + 1
+    corners = {int(f[0]): [nodes[int(n)] for n in f[1:]] for f in (ln.split(",") for ln in lines[start:start + 300])}
+    for k, (lo, hi) in ((1, (0.0, 30.0)), (2, (30.0, 60.0))):          # each set's elements are its own quads
+        members = re.search(rf"\*ELSET, ELSET=PART_S{k}\n([\d,\s]+)\n\*MATERIAL", deck).group(1)
+        elements = [int(e) for e in members.replace(",", " ").split()]
+        assert len(elements) == 150
+        assert all(lo - 1e-6 <= x <= hi + 1e-6 for e in elements for x in corners[e])
+    assert "*SHELL SECTION, ELSET=PART_S2, MATERIAL=PSE_MATERIAL_S2\n0.8" in deck
