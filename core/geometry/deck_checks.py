@@ -66,6 +66,17 @@ class DeckCards:
     def other(self, kind) -> None:
         self.others[kind] = self.others.get(kind, 0) + 1
 
+    def _tie_notes(self) -> list:
+        ties = getattr(self, "ties", [])
+        if not ties:
+            return []
+        kinds = {}
+        for name, line in ties:
+            kinds.setdefault(name, line)
+        listed = ", ".join(f"{name} ({self.at(line)})" for name, line in kinds.items())
+        return [f"warning: {self.name} ties nodes together ({listed}): its FE models here (restrained, assembly) "
+                "are built without those ties, so pieces they join are held piece by piece"]
+
     def _long_number_notes(self) -> list:
         if not self.long_numbers:
             return []
@@ -97,7 +108,7 @@ class DeckCards:
     def notes(self) -> list:
         """What a study of the deck's shells leaves out, and its numbers CalculiX would read otherwise,
         in words."""
-        out = self._long_number_notes()
+        out = self._long_number_notes() + self._tie_notes()
         if self.others:
             out.append("left out elements that are not shells: "
                        + ", ".join(f"{n} {kind}" for kind, n in sorted(self.others.items()))

@@ -96,3 +96,11 @@ def test_a_bad_card_inside_an_include_is_named_by_the_included_file(tmp_path):
     inc.write_text(inc.read_text().replace("2002, 1901.0, -700.0, 1043.0", "2002, 1901.0, abc, 1043.0"))
     with pytest.raises(ValueError, match="main.inp: node 2002 on line 16 of nodes.inc: the coordinate 'abc'"):
         abaqus_deck.scan(tmp_path / "main.inp")
+
+
+def test_ties_of_the_deck_are_said_not_dropped_in_silence(tmp_path):
+    write_corpus(tmp_path)
+    main = tmp_path / "main.inp"
+    main.write_text(main.read_text() + "*EQUATION\n2\n1001, 3, 1.0, 1002, 3, -1.0\n")
+    notes = abaqus_deck.scan(main).notes()
+    assert any(n.startswith("warning: main.inp ties nodes together (*EQUATION (line 33))") for n in notes), notes
