@@ -303,5 +303,5 @@ def deck_sections(cards: DeckCards, element_ids) -> dict:
         return out
     out.update({k: sections[0][k] for k in ("thickness", "E", "nu")}, sections=sections)
     if not covered.all():
-        out["unsectioned"] = (int((~covered).sum()), int(element_ids[np.argmin(covered)]))
+        out["unsectioned"] = (int((~covered).sum()), f"element {int(element_ids[np.argmin(covered)])}")
     return out

@@ -248,10 +248,13 @@ def find_long_numbers(rows, cards) -> None:
 
 
 def _nastran(lines, cards) -> None:
+    cards.pshells, cards.mat1s = {}, {}
     for i, raw in enumerate(lines, start=1):
         body = raw.split("$")[0].rstrip()
         head = body[:8].strip().upper()
-        if "," in body:
+        if head in ("PSHELL", "MAT1") or body.upper().startswith(("PSHELL,", "MAT1,")):
+            _nastran_property(body, i, cards)
+        elif "," in body:
             fields = body.split(",")
             name = fields[0].strip().upper()
             if name == "GRID":
@@ -272,3 +275,20 @@ def _nastran(lines, cards) -> None:
             cards.shell(head, [fields[0]] + fields[2:], i, NASTRAN_SHELLS[head])
         elif head.rstrip("*") in NASTRAN_OTHERS:
             cards.other(head.rstrip("*"))
+
+
+def _nastran_property(body: str, line: int, cards) -> None:
+    """A ``PSHELL`` (PID, MID1, T) or ``MAT1`` (MID, E, G, NU) card, free or small field; a field
+    that is not a number leaves the card unread (its shells then have no readable section)."""
+    fields = body.split(",") if "," in body else [body[8 * k: 8 * k + 8] for k in range(6)]
+    name = fields[0].strip().upper()
+    try:
+        if name == "PSHELL":
+            cards.pshells[int(fields[1])] = {"mid": int(fields[2]), "t": nastran_float(fields[3]), "line": line}
+        else:
+            E = nastran_float(fields[2])
+            G = nastran_float(fields[3]) if len(fields) > 3 and fields[3].strip() else 0.0
+            nu = nastran_float(fields[4]) if len(fields) > 4 and fields[4].strip() else (E / (2 * G) - 1 if G else 0.0)
+            cards.mat1s[int(fields[1])] = {"E": E, "nu": nu, "line": line}
+    except (ValueError, IndexError):
+        return

@@ -90,12 +90,13 @@ def study_material(config: StudyConfig, deck_material=None, notes=None) -> Mater
                                                                          for s in sections) + ") on every shell")
         return Material(**values)
     if deck_material is not None and not sections:
-        raise ValueError("the deck's shells have no readable *SHELL SECTION with a *MATERIAL and *ELASTIC: give "
-                         "the deck its sections, or the part a [material] (thickness, E, nu) in the preset")
+        raise ValueError("the deck's shells have no readable section (*SHELL SECTION with a *MATERIAL and *ELASTIC, "
+                         "or PSHELL with a MAT1): give the deck its sections, or the part a [material] (thickness, "
+                         "E, nu) in the preset")
     if "unsectioned" in deck:
         n, first = deck["unsectioned"]
-        raise ValueError(f"{n} shells of the deck have no *SHELL SECTION (the first is element {first}); give "
-                         "their set a section, or the part a [material] in the preset")
+        raise ValueError(f"{n} shells of the deck have no section (*SHELL SECTION, PSHELL) with its material (the "
+                         f"first is {first}); give their set a section, or the part a [material] in the preset")
     if len(sections) > 1:
         values["sections"] = [Section(s["name"], np.asarray(s["faces"]), s["thickness"], s["E"], s["nu"])
                               for s in sections]

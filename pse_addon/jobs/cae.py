@@ -68,7 +68,7 @@ def read_deck_part(path) -> DeckPart:
         every = np.concatenate([c[1] for c in cards.coordinates]) if cards.coordinates else np.zeros((0, 3))
         core.geometry.decks.node_ids(path, every)        # NaN / overflowing coordinates named by node ID
     else:
-        points, faces, every, used, groups = _nastran_mesh(path, cards)
+        points, faces, every, used, groups, _ = _nastran_mesh(path, cards)
         ids = core.geometry.decks.node_ids(path, every)[used] if faces else None
     if not faces:
         raise ValueError(f"{path.name} has no shell elements (S3, S4, S4R, CTRIA3, CQUAD4)")
@@ -81,7 +81,8 @@ def read_deck_part(path) -> DeckPart:
 
 
 def _nastran_mesh(path, cards):
-    """(points used, faces, every point, the used ones' indices, groups) of a Nastran deck, read with meshio."""
+    """(points used, faces, every point, the used ones' indices, groups, each face's property ID) of a
+    Nastran deck, read with meshio; each property's shells are the group ``PID n``."""
     try:
         import meshio
     except ImportError:  # pragma: no cover - meshio is a bundled dependency
@@ -90,21 +91,34 @@ def _nastran_mesh(path, cards):
         m = meshio.nastran.read(str(path))               # raises, never exits
     except Exception as exc:  # meshio raises many kinds of errors on bad decks
         raise ValueError(cards.unreadable(str(exc))) from None
-    blocks = {3: [], 4: []}
-    for cell in m.cells:
+    blocks, pids = {3: [], 4: []}, {3: [], 4: []}
+    refs = m.cell_data.get("nastran:ref") or [None] * len(m.cells)
+    for cell, ref in zip(m.cells, refs):
         k = _SHELLS.get(cell.type)
         if k is not None:
             blocks[k].append(np.asarray(cell.data)[:, :k])
+            pids[k].append(np.full(len(cell.data), -1) if ref is None else np.asarray(ref).ravel())
     faces = [np.concatenate(b) for b in blocks.values() if b]
+    face_pids = np.concatenate([np.concatenate(p) for p in pids.values() if p]) if faces else np.zeros(0, int)
     points = np.asarray(m.points, dtype=float)
     if points.shape[1] == 2:
         points = np.column_stack([points, np.zeros(len(points))])
     if not faces:
-        return points[:0], [], points, np.zeros(0, np.int64), {}
+        return points[:0], [], points, np.zeros(0, np.int64), {}, face_pids
     used = np.unique(np.concatenate([f.ravel() for f in faces]))
     remap = np.full(len(m.points), -1, dtype=np.int64)
     remap[used] = np.arange(len(used))
-    return points[used], [remap[f] for f in faces], points, used, {}
+    local = [remap[f] for f in faces]
+    groups = {}
+    corners = [f for f in local]
+    offsets = np.cumsum([0] + [len(f) for f in corners])
+    for pid in np.unique(face_pids[face_pids >= 0]):         # each property's shells: a group "PID n"
+        mask = np.zeros(len(used), dtype=bool)
+        for f, lo, hi in zip(corners, offsets[:-1], offsets[1:]):
+            rows = face_pids[lo:hi] == pid
+            mask[f[rows][f[rows] >= 0]] = True
+        groups[f"PID {int(pid)}"] = mask
+    return points[used], local, points, used, groups, face_pids
 
 
 def source_info(path, mm_per_unit: float) -> dict:
@@ -117,13 +131,39 @@ def source_info(path, mm_per_unit: float) -> dict:
 
 
 def deck_material(path) -> dict | None:
-    """The shells' sections of an Abaqus / CalculiX deck (:func:`core.geometry.abaqus_deck.deck_sections`)
-    for the part read from it (its faces in :func:`read_deck_part`'s order): the first section's
-    thickness, E and nu, every section with its faces, and the faces none covers; None for other
-    files, {} for a deck without a readable section."""
+    """The shells' sections of a deck for the part read from it (its faces in :func:`read_deck_part`'s
+    order): the first section's thickness, E and nu, every section with its faces, and the faces
+    none covers (:func:`core.geometry.abaqus_deck.deck_sections`); an Abaqus deck's ``*SHELL
+    SECTION`` s, a Nastran deck's ``PSHELL`` / ``MAT1`` by property. None for other files, {} for a
+    deck without a readable section."""
     path = Path(str(path))
-    if path.suffix.lower() != ".inp" or not path.is_file():
+    fmt = FORMATS.get(path.suffix.lower())
+    if fmt is None or not path.is_file():
         return None
-    cards = core.geometry.abaqus_deck.scan(path)
-    element_ids = core.geometry.abaqus_deck.shell_mesh(cards)[4]
-    return core.geometry.abaqus_deck.deck_sections(cards, element_ids)
+    if fmt == "abaqus":
+        cards = core.geometry.abaqus_deck.scan(path)
+        element_ids = core.geometry.abaqus_deck.shell_mesh(cards)[4]
+        return core.geometry.abaqus_deck.deck_sections(cards, element_ids)
+    cards = core.geometry.deck_checks.check_deck(path)
+    face_pids = _nastran_mesh(path, cards)[5]
+    return _nastran_sections(cards, face_pids)
+
+
+def _nastran_sections(cards, face_pids) -> dict:
+    sections, covered = [], np.zeros(len(face_pids), dtype=bool)
+    for pid in np.unique(face_pids[face_pids >= 0]):
+        shell = cards.pshells.get(int(pid))
+        mat = cards.mat1s.get(shell["mid"]) if shell else None
+        if mat is None:
+            continue
+        faces = np.flatnonzero(face_pids == pid)
+        covered[faces] = True
+        sections.append({"name": f"PID {int(pid)}", "faces": faces, "thickness": shell["t"], "E": mat["E"],
+                         "nu": mat["nu"]})
+    if not sections:
+        return {}
+    out = {**{k: sections[0][k] for k in ("thickness", "E", "nu")}, "sections": sections}
+    if not covered.all():
+        out["unsectioned"] = (int((~covered).sum()), f"a shell of property {int(face_pids[np.argmin(covered)])}, "
+                                                     "which has no PSHELL with a MAT1")
+    return out

@@ -92,9 +92,9 @@ def test_a_deck_without_a_readable_section_is_refused_not_taken_as_steel(tmp_pat
     deck.write_text(text.replace("*SHELL SECTION, ELSET=FLANGE, MATERIAL=STEEL\n0.8\n", ""))
     cards = abaqus_deck.scan(deck)
     some = abaqus_deck.deck_sections(cards, abaqus_deck.shell_mesh(cards)[4])
-    with pytest.raises(ValueError, match=r"150 shells of the deck have no \*SHELL SECTION \(the first is element 1501\)"):
+    with pytest.raises(ValueError, match=r"150 shells of the deck have no section .* \(the first is element 1501\)"):
         study_material(StudyConfig(), some)
     deck.write_text(text.split("*SHELL SECTION")[0])
     cards = abaqus_deck.scan(deck)
-    with pytest.raises(ValueError, match="no readable \\*SHELL SECTION"):
+    with pytest.raises(ValueError, match="no readable section"):
         study_material(StudyConfig(), abaqus_deck.deck_sections(cards, abaqus_deck.shell_mesh(cards)[4]))
