@@ -34,6 +34,7 @@ from .ccx_failures import keep_failure
 from .ccx_runs import CalculixError, read_frd, read_results, run_job
 from .datums import describe_motion, resolve_points, rigid_rows
 from .sections import Material, material_lines
+from .slivers import collapse
 
 __all__ = ["CalculixError", "element_faces", "find_ccx", "null_motion", "resolve_fixture", "influence_coefficients", "direct_response",
            "write_deck", "read_frd", "Material", "KINDS", "CCX_HINT", "run_job", "shell_elements"]
@@ -296,39 +297,51 @@ def influence_coefficients(vertices, faces, material: Material, fixture, ccx=Non
     ccx = find_ccx(ccx)
     X = np.asarray(vertices, dtype=float)
     N = len(fixture)
+    model = collapse(X, faces, material)                 # slivers collapsed in the model, results mapped back
+    fe = (X, faces, material, fixture, node_ids) if model is None else (
+        X[model.kept], model.faces, model.material, model.fixture(fixture),
+        None if node_ids is None else np.asarray(node_ids)[model.kept])
     import tempfile
     with tempfile.TemporaryDirectory(prefix="pse_ccx_") as tmp:
         folder = Path(tmp)
-        write_deck(folder / "fixture.inp", X, faces, material, fixture, np.eye(N))
+        write_deck(folder / "fixture.inp", fe[0], fe[1], fe[2], fe[3], np.eye(N))
         t0 = time.perf_counter()
         try:
             run_job(ccx, folder, "fixture", progress, threads)
-            U = read_results(folder, "fixture", len(X), N)
+            U = read_results(folder, "fixture", len(fe[0]), N)
         except CalculixError as exc:
             about = {"fixture": f"the part's response to a unit move of each of its {N} fixture DOFs, one step each"}
             raise keep_failure(exc, folder, ["fixture"], failed, about,
-                               part_locator(len(X), faces, fixture, node_ids)) from None
+                               part_locator(len(fe[0]), fe[1], fe[3], fe[4],
+                                            None if model is None else model.kept)) from None
         seconds = time.perf_counter() - t0
+        if model is not None:
+            U = U[:, model.index]
         if keep is not None:
             keep = Path(keep)
             keep.mkdir(parents=True, exist_ok=True)
             for name in ("fixture.inp", "fixture.log", "fixture.dat", "fixture.sta", "fixture.cvg"):
                 if (folder / name).exists():
                     shutil.copy2(folder / name, keep / name)
-    return U, {"ccx": ccx, "seconds": seconds, "load_cases": N, "nodes": len(X)}
+    info = {"ccx": ccx, "seconds": seconds, "load_cases": N, "nodes": len(X)}
+    if model is not None:
+        info["slivers"] = model.slivers
+    return U, info
 
 
-def part_locator(n_vertices: int, faces, fixture, node_ids=None):
+def part_locator(n_vertices: int, faces, fixture, node_ids=None, vertices=None):
     """``locate(kind, number)`` for :func:`write_deck`'s numbering: node i + 1 is vertex i (the
     user's node ID where known), later nodes the extra nodes of the fixture DOFs off the axes, and
-    elements are numbered quads first."""
+    elements are numbered quads first. ``vertices``: the part's vertex of each model node, where the
+    model is not the part's own mesh (its slivers collapsed)."""
     order = element_faces(faces, ("S4", "S3"))
     extra = [f["name"] for f in fixture if not f.get("aligned", True)]
 
     def locate(kind, number):
         if kind == "node" and 1 <= number <= n_vertices:
             own = "" if node_ids is None else f" (your node {int(node_ids[number - 1])})"
-            return f"vertex {number - 1} of the part{own}"
+            v = number - 1 if vertices is None else int(vertices[number - 1])
+            return f"vertex {v} of the part{own}"
         if kind == "node" and 0 <= number - n_vertices - 1 < len(extra):
             return f"the extra node of fixture point '{extra[number - n_vertices - 1]}'"
         if kind == "element" and 1 <= number <= len(order):

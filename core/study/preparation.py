@@ -24,6 +24,7 @@ from ..reference.datums import nominal as nominal_reference
 from ..reference.datums import restrained as restrained_reference
 from ..reference.measures import resolve_measures
 from ..reference.sections import Section
+from ..reference.slivers import RATIO
 from ..runtime.budget import Estimate, estimate_study
 from ..sampling.sampler import correlation_matrix
 from ..zones.radii import PSEWarning, solve_radii
@@ -125,6 +126,12 @@ def make_reference(config: StudyConfig, envelope, W, vertices, normals, required
             or f"t = {material.thickness:g} mm, E = {material.E:g} MPa, nu = {material.nu:g}"
         notes = [f"CalculiX: {info['load_cases']} fixture load cases on {info['nodes']} nodes in "
                  f"{info['seconds']:.1f} s ({shells})"] + notes
+        if "slivers" in info:
+            s = info["slivers"]
+            notes.append(f"{len(s)} sliver shells (an edge under {RATIO:g} of the thickness, which CalculiX's shell "
+                         f"expansion would turn inside out) were collapsed in its model, their nodes tied and the "
+                         f"results mapped back: faces {', '.join(map(str, s[:8].tolist()))}"
+                         + (" ..." if len(s) > 8 else ""))
         if far:
             notes.append(f"{len(far)} fixture points snapped more than 1 mm to the nearest vertex (largest "
                          f"{max(f['snap_mm'] for f in far):.2f} mm)")
