@@ -25,6 +25,7 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -32,6 +33,7 @@ from ..reference.calculix import CalculixError, element_faces, find_ccx, shell_e
 from ..reference.ccx_failures import keep_failure
 from ..reference.ccx_runs import read_results, run_jobs
 from ..reference.datums import rigid_rows
+from ..reference.slivers import collapse
 from .decks import AssemblyMesh, deck_lines
 
 __all__ = ["AssembledMap", "assembled_map", "determinate_subset"]
@@ -88,7 +90,8 @@ def assembled_map(parts: dict, process, ccx=None, keep=None, progress=None, fail
     ``keep``: a folder for the decks, ccx's messages and results; ``progress(text)``; ``failed``:
     where a failed run's decks and messages are kept (:func:`core.reference.ccx_failures.keep_failure`)."""
     ccx = find_ccx(ccx)
-    mesh = AssemblyMesh.of(parts, process)
+    shown = AssemblyMesh.of(parts, process)              # the parts as they are: the map's numbering
+    mesh, expand = _fe_model(parts, process)             # slivers collapsed: the FE runs' numbering
     subsets = _subsets(mesh)
     B = [i for i in range(len(mesh.dofs)) if i not in subsets]
     clamps = np.array([i for i, d in enumerate(mesh.dofs) if d["kind"] == "clamp"], dtype=np.int64)
@@ -105,8 +108,38 @@ def assembled_map(parts: dict, process, ccx=None, keep=None, progress=None, fail
     if len(clamps):
         T = T + np.einsum("cvx,cd->dvx", G, R[clamps])
     info = {"ccx": ccx, "seconds": seconds, "green_functions": {k: int(len(v)) for k, v in fields.items()},
-            "nodes": mesh.n_vertices, "dofs": len(mesh.dofs), "clamps": int(len(clamps))}
-    return AssembledMap(T, mesh, S, R, G, clamps, info)
+            "nodes": shown.n_vertices, "dofs": len(mesh.dofs), "clamps": int(len(clamps))}
+    if expand is not None:                               # each collapsed vertex takes its partner's fields
+        S, G, T = S[:, expand], G[:, expand], T[:, expand]
+        info["slivers"] = {name: p.slivers.tolist() for name, p in zip(mesh.names, mesh.parts)
+                           if getattr(p, "slivers", None) is not None}
+    return AssembledMap(T, shown, S, R, G, clamps, info)
+
+
+def _fe_model(parts: dict, process):
+    """The assembly's FE model: each part with its sliver shells collapsed
+    (:func:`core.reference.slivers.collapse`), the DOFs and joints on its model nodes; and the model
+    node of each of the parts' vertices (None: no part has slivers, the model is the parts)."""
+    models, index = {}, {}
+    for name, part in parts.items():
+        c = collapse(part.vertices, part.faces, part.material)
+        if c is None:
+            models[name], index[name] = part, np.arange(len(part.vertices))
+            continue
+        ids = getattr(part, "node_ids", None)
+        models[name] = SimpleNamespace(vertices=np.asarray(part.vertices)[c.kept], faces=c.faces, material=c.material,
+                                       node_ids=None if ids is None else np.asarray(ids)[c.kept],
+                                       model_vertices=c.kept, slivers=c.slivers)
+        index[name] = c.index
+    if all(m is parts[n] for n, m in models.items()):
+        return AssemblyMesh.of(parts, process), None
+    moved = SimpleNamespace(
+        dofs=lambda name: [dict(f, vertex=int(index[name][f["vertex"]])) for f in process.dofs(name)],
+        joints=[dict(j, vertices=[int(index[p][v]) for p, v in zip(j["parts"], j["vertices"])])
+                for j in process.joints])
+    mesh = AssemblyMesh.of(models, moved)
+    offsets = dict(zip(mesh.names, mesh.offsets))
+    return mesh, np.concatenate([offsets[name] + index[name] for name in parts])
 
 
 def _subsets(mesh: AssemblyMesh) -> list:
@@ -185,7 +218,8 @@ def mesh_locator(mesh: AssemblyMesh):
             k = int(np.searchsorted(first, number - 1, side="right") - 1)
             v = number - 1 - int(first[k])
             ids = getattr(mesh.parts[k], "node_ids", None)
-            return f"vertex {v} of part '{mesh.names[k]}'" + ("" if ids is None else f" (its node {int(ids[v])})")
+            vertex = v if getattr(mesh.parts[k], "model_vertices", None) is None else mesh.parts[k].model_vertices[v]
+            return f"vertex {int(vertex)} of part '{mesh.names[k]}'" + ("" if ids is None else f" (its node {int(ids[v])})")
         if kind == "node" and 0 <= number - first[-1] - 1 < len(mesh.dofs):
             d = mesh.dofs[number - first[-1] - 1]
             return f"the handle of {d['kind']} '{d['name']}' on part '{d['part']}'"

@@ -141,6 +141,10 @@ def run_assembly(cfg, progress=None, loader=None, ccx=None, keep=None, allow_lar
     amap = assembled_map(parts, process, ccx=ccx, keep=keep, progress=lambda text: report("calculix", 0.0, text),
                          failed=failed)
     timings["calculix"] = time.perf_counter() - t0
+    for name, faces in amap.info.get("slivers", {}).items():
+        messages.append(f"{name}: {len(faces)} sliver shells (an edge under a tenth of the thickness) were collapsed "
+                        f"in CalculiX's models, their nodes tied and the results mapped back: faces "
+                        f"{', '.join(map(str, faces[:8]))}{' ...' if len(faces) > 8 else ''}")
     op = build_operator(models, amap)
     measures = resolve_assembly_measures(cfg.measures, models, op)
     radii = np.concatenate([m.zones.radii for m in models])
