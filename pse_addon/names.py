@@ -78,6 +78,7 @@ NET_DP_ATTRIBUTE = "PSE_dP_{}"
 ZONE_POINT = "PSE_point"  # int attribute: the control point (engine index J) a vertex belongs to
 ZONE_COLOR = "PSE_zone_color"
 NODE_ID = "cae_node_id"  # int point attribute: the deck's node ID of each vertex
+ELEMENT_ID = "cae_element_id"  # int face attribute: the deck's element ID of each face
 SOURCE_DECK = "pse_source_deck"  # object property: the deck a part was imported from
 IMPORT_NOTES = "pse_import_notes"  # object property: what the import left out, in words
 SOURCE_MESH = "pse_source_mesh"  # object property: the mesh file (STL, OBJ, PLY) a part was imported from

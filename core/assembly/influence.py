@@ -126,10 +126,11 @@ def _fe_model(parts: dict, process):
         if c is None:
             models[name], index[name] = part, np.arange(len(part.vertices))
             continue
-        ids = getattr(part, "node_ids", None)
+        ids, eids = getattr(part, "node_ids", None), getattr(part, "element_ids", None)
         models[name] = SimpleNamespace(vertices=np.asarray(part.vertices)[c.kept], faces=c.faces, material=c.material,
                                        node_ids=None if ids is None else np.asarray(ids)[c.kept],
-                                       model_vertices=c.kept, slivers=c.slivers)
+                                       element_ids=None if eids is None else np.asarray(eids)[c.face_of],
+                                       model_vertices=c.kept, model_faces=c.face_of, slivers=c.slivers)
         index[name] = c.index
     if all(m is parts[n] for n, m in models.items()):
         return AssemblyMesh.of(parts, process), None
@@ -225,7 +226,11 @@ def mesh_locator(mesh: AssemblyMesh):
             return f"the handle of {d['kind']} '{d['name']}' on part '{d['part']}'"
         if kind == "element" and 1 <= number <= starts[-1]:
             k = int(np.searchsorted(starts, number - 1, side="right") - 1)
-            return f"face {int(orders[k][number - 1 - starts[k]])} of part '{mesh.names[k]}'"
+            face = int(orders[k][number - 1 - starts[k]])
+            eids = getattr(mesh.parts[k], "element_ids", None)
+            own = "" if eids is None else f" (its element {int(eids[face])})"
+            part_face = face if getattr(mesh.parts[k], "model_faces", None) is None else mesh.parts[k].model_faces[face]
+            return f"face {int(part_face)} of part '{mesh.names[k]}'{own}"
         return None
     return locate
 

@@ -12,6 +12,7 @@ import numpy as np
 from ..analysis.monte_carlo import clopper_pearson, riskiest_vertices
 from ..geometry.parts import builtin_part, builtin_vertex_estimate
 from ..reference.measures import measure_statistics
+from ..reference.slivers import faces_named
 from ..runtime.budget import estimate_assembly
 from ..sampling.sampler import Sampler
 from ..study.preparation import prepare_study, solve_study_zones, study_material
@@ -39,8 +40,10 @@ class PartModel:
     prep: object = None
     zones: object = None
     messages: list = field(default_factory=list)
-    #: The user's node ID of each vertex, for a part read from a deck (messages name them).
+    #: The user's node ID of each vertex and element ID of each face, for a part read from a deck
+    #: (messages name them).
     node_ids: object = None
+    element_ids: object = None
 
     @property
     def normals(self):
@@ -49,8 +52,8 @@ class PartModel:
 
 def load_parts(cfg, loader=None) -> list:
     """Each part's mesh: a built-in one here, a file through ``loader(spec) -> (vertices (mm),
-    faces, groups, deck_material or None[, node_ids or None])`` (the Blender command line reads mesh
-    files and decks)."""
+    faces, groups, deck_material or None[, node_ids or None[, element_ids or None]])`` (the Blender
+    command line reads mesh files and decks)."""
     out = []
     for spec in cfg.parts:
         if spec.builtin:
@@ -62,7 +65,8 @@ def load_parts(cfg, loader=None) -> list:
         else:
             vertices, faces, groups, deck, *ids = loader(spec)
         out.append(PartModel(spec.name, np.asarray(vertices, dtype=float), np.asarray(faces), groups or {},
-                             study_material(spec.config, deck), node_ids=ids[0] if ids else None))
+                             study_material(spec.config, deck), node_ids=ids[0] if ids else None,
+                             element_ids=ids[1] if len(ids) > 1 else None))
     return out
 
 
@@ -143,8 +147,8 @@ def run_assembly(cfg, progress=None, loader=None, ccx=None, keep=None, allow_lar
     timings["calculix"] = time.perf_counter() - t0
     for name, faces in amap.info.get("slivers", {}).items():
         messages.append(f"{name}: {len(faces)} sliver shells (an edge under a tenth of the thickness) were collapsed "
-                        f"in CalculiX's models, their nodes tied and the results mapped back: faces "
-                        f"{', '.join(map(str, faces[:8]))}{' ...' if len(faces) > 8 else ''}")
+                        f"in CalculiX's models, their nodes tied and the results mapped back: "
+                        f"{faces_named(faces, parts[name].element_ids)}")
     op = build_operator(models, amap)
     measures = resolve_assembly_measures(cfg.measures, models, op)
     radii = np.concatenate([m.zones.radii for m in models])

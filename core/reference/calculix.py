@@ -286,14 +286,14 @@ def shell_elements(faces) -> dict:
 
 
 def influence_coefficients(vertices, faces, material: Material, fixture, ccx=None, keep=None, progress=None,
-                           threads=None, failed=None, node_ids=None):
+                           threads=None, failed=None, node_ids=None, element_ids=None):
     """``S`` (N, V, 3): the part's displacement for a unit move of each fixture DOF, the others held.
 
     One ccx run with N load cases. ``keep``: a folder that receives the deck, ccx's
     messages and its results (``ccx/`` of a study); ``threads``: ccx's threads (default: the
     environment's OMP_NUM_THREADS, else every core); ``failed``: where a failed run's deck and
-    messages are kept (:func:`core.reference.ccx_failures.keep_failure`); ``node_ids`` (V,): the
-    user's node IDs, which a failure's message names. Returns (S, info)."""
+    messages are kept (:func:`core.reference.ccx_failures.keep_failure`); ``node_ids`` (V,) and
+    ``element_ids`` (F,): the user's IDs, which a failure's message names. Returns (S, info)."""
     ccx = find_ccx(ccx)
     X = np.asarray(vertices, dtype=float)
     N = len(fixture)
@@ -313,7 +313,8 @@ def influence_coefficients(vertices, faces, material: Material, fixture, ccx=Non
             about = {"fixture": f"the part's response to a unit move of each of its {N} fixture DOFs, one step each"}
             raise keep_failure(exc, folder, ["fixture"], failed, about,
                                part_locator(len(fe[0]), fe[1], fe[3], fe[4],
-                                            None if model is None else model.kept)) from None
+                                            None if model is None else model.kept,
+                                            None if model is None else model.face_of, element_ids)) from None
         seconds = time.perf_counter() - t0
         if model is not None:
             U = U[:, model.index]
@@ -329,11 +330,12 @@ def influence_coefficients(vertices, faces, material: Material, fixture, ccx=Non
     return U, info
 
 
-def part_locator(n_vertices: int, faces, fixture, node_ids=None, vertices=None):
+def part_locator(n_vertices: int, faces, fixture, node_ids=None, vertices=None, face_of=None, element_ids=None):
     """``locate(kind, number)`` for :func:`write_deck`'s numbering: node i + 1 is vertex i (the
     user's node ID where known), later nodes the extra nodes of the fixture DOFs off the axes, and
-    elements are numbered quads first. ``vertices``: the part's vertex of each model node, where the
-    model is not the part's own mesh (its slivers collapsed)."""
+    elements are numbered quads first. ``vertices`` and ``face_of``: the part's vertex of each model
+    node and face of each model face, where the model is not the part's own mesh (its slivers
+    collapsed); ``element_ids``: the user's ID of each of the part's faces."""
     order = element_faces(faces, ("S4", "S3"))
     extra = [f["name"] for f in fixture if not f.get("aligned", True)]
 
@@ -345,7 +347,9 @@ def part_locator(n_vertices: int, faces, fixture, node_ids=None, vertices=None):
         if kind == "node" and 0 <= number - n_vertices - 1 < len(extra):
             return f"the extra node of fixture point '{extra[number - n_vertices - 1]}'"
         if kind == "element" and 1 <= number <= len(order):
-            return f"face {int(order[number - 1])} of the part"
+            face = int(order[number - 1]) if face_of is None else int(face_of[order[number - 1]])
+            own = "" if element_ids is None else f" (your element {int(element_ids[face])})"
+            return f"face {face} of the part{own}"
         return None
     return locate
 

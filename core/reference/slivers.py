@@ -17,7 +17,7 @@ import numpy as np
 
 from .sections import Material
 
-__all__ = ["RATIO", "Collapse", "collapse"]
+__all__ = ["RATIO", "Collapse", "collapse", "faces_named"]
 
 #: An edge shorter than this share of the shell's thickness is collapsed.
 RATIO = 0.1
@@ -53,6 +53,14 @@ class Collapse:
     def fixture(self, fixture) -> list:
         """The fixture DOFs on the model's nodes (each DOF's vertex replaced by its model node)."""
         return [dict(f, vertex=int(self.index[f["vertex"]])) for f in fixture]
+
+
+def faces_named(faces, element_ids=None, count: int = 8) -> str:
+    """``faces 12, 13, ...`` or, for a part read from a deck, ``your elements 7665, 7666, ...``."""
+    faces = [int(f) for f in faces]
+    shown = faces if element_ids is None else [int(element_ids[f]) for f in faces]
+    text = ", ".join(map(str, shown[:count])) + (" ..." if len(shown) > count else "")
+    return ("faces " if element_ids is None else "your elements ") + text
 
 
 def _padded(faces) -> np.ndarray:

@@ -24,7 +24,7 @@ from ..reference.datums import nominal as nominal_reference
 from ..reference.datums import restrained as restrained_reference
 from ..reference.measures import resolve_measures
 from ..reference.sections import Section
-from ..reference.slivers import RATIO
+from ..reference.slivers import RATIO, faces_named
 from ..runtime.budget import Estimate, estimate_study
 from ..sampling.sampler import correlation_matrix
 from ..zones.radii import PSEWarning, solve_radii
@@ -110,7 +110,8 @@ def make_reference(config: StudyConfig, envelope, W, vertices, normals, required
 
     ``compliant``: options of the restrained analysis — ``ccx`` (path), ``keep``
     (folder for the deck and ccx's messages), ``failed`` (where a failed run's deck is kept),
-    ``node_ids`` (the user's, of a deck part), ``deck_material``, ``progress``, ``threads``."""
+    ``node_ids`` and ``element_ids`` (the user's, of a deck part), ``deck_material``, ``progress``,
+    ``threads``."""
     r = config.reference
     if r.mode == "restrained":
         opts = compliant or {}
@@ -120,7 +121,7 @@ def make_reference(config: StudyConfig, envelope, W, vertices, normals, required
         S, info = influence_coefficients(vertices, faces, material, fixture, ccx=opts.get("ccx"),
                                          keep=opts.get("keep"), progress=opts.get("progress"),
                                          threads=opts.get("threads"), failed=opts.get("failed"),
-                                         node_ids=opts.get("node_ids"))
+                                         node_ids=opts.get("node_ids"), element_ids=opts.get("element_ids"))
         far = [f for f in fixture if f["snap_mm"] > 1.0]
         shells = "; ".join(f"{s.name}: t = {s.thickness:g} mm, E = {s.E:g} MPa, nu = {s.nu:g}" for s in material.sections) \
             or f"t = {material.thickness:g} mm, E = {material.E:g} MPa, nu = {material.nu:g}"
@@ -130,8 +131,7 @@ def make_reference(config: StudyConfig, envelope, W, vertices, normals, required
             s = info["slivers"]
             notes.append(f"{len(s)} sliver shells (an edge under {RATIO:g} of the thickness, which CalculiX's shell "
                          f"expansion would turn inside out) were collapsed in its model, their nodes tied and the "
-                         f"results mapped back: faces {', '.join(map(str, s[:8].tolist()))}"
-                         + (" ..." if len(s) > 8 else ""))
+                         f"results mapped back: {faces_named(s, opts.get('element_ids'))}")
         if far:
             notes.append(f"{len(far)} fixture points snapped more than 1 mm to the nearest vertex (largest "
                          f"{max(f['snap_mm'] for f in far):.2f} mm)")

@@ -93,7 +93,7 @@ def _file_loader(cfg, scene, objects: dict, decks: dict):
             geo = bridge_mesh.read_part(obj, bpy.context.evaluated_depsgraph_get(), scene)
         finally:
             scene.unit_settings.scale_length = saved
-        ids = importers.deck_node_ids(obj)
+        ids, element_ids = importers.deck_node_ids(obj), importers.deck_element_ids(obj)
         if ids is not None and len(ids) == len(geo.vertices) and path.suffix.lower() in cae.FORMATS:
             # A deck part keeps its deck and node IDs: export writes that deck with new coordinates.
             decks[spec.name] = {"node_ids": ids, "path": path,
@@ -103,7 +103,8 @@ def _file_loader(cfg, scene, objects: dict, decks: dict):
         if data.users == 0:
             bpy.data.meshes.remove(data)
         objects[spec.name] = bridge_mesh.create_part_object(spec.name, geo.vertices, geo.faces, scene, geo.groups)
-        return geo.vertices, geo.faces, geo.groups, cae.deck_material(path), decks.get(spec.name, {}).get("node_ids")
+        return (geo.vertices, geo.faces, geo.groups, cae.deck_material(path), decks.get(spec.name, {}).get("node_ids"),
+                element_ids if spec.name in decks else None)
     return load
 
 

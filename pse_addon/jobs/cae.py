@@ -50,6 +50,8 @@ class DeckPart:
     notes: list
     node_ids: np.ndarray
     groups: dict = field(default_factory=dict)
+    #: The deck's element ID of each face, in the faces' order (None where the reader gives none).
+    element_ids: np.ndarray | None = None
 
 
 def read_deck_part(path) -> DeckPart:
@@ -64,11 +66,12 @@ def read_deck_part(path) -> DeckPart:
     cards = core.geometry.deck_checks.check_deck(path)     # a bad card named by its ID and line
     notes = cards.notes()                           # elements left out, mid-side nodes, by the deck's own types
     if fmt == "abaqus":
-        points, faces, ids, groups, _ = core.geometry.abaqus_deck.shell_mesh(cards)
+        points, faces, ids, groups, element_ids = core.geometry.abaqus_deck.shell_mesh(cards)
         every = np.concatenate([c[1] for c in cards.coordinates]) if cards.coordinates else np.zeros((0, 3))
         core.geometry.decks.node_ids(path, every)        # NaN / overflowing coordinates named by node ID
     else:
         points, faces, every, used, groups, _ = _nastran_mesh(path, cards)
+        element_ids = None
         ids = core.geometry.decks.node_ids(path, every)[used] if faces else None
     if not faces:
         raise ValueError(f"{path.name} has no shell elements (S3, S4, S4R, CTRIA3, CQUAD4)")
@@ -77,7 +80,7 @@ def read_deck_part(path) -> DeckPart:
         nodes = "1 node" if n == 1 else f"{n} nodes"
         notes.append(f"left out {nodes} that {'is' if n == 1 else 'are'} no shell's corner (mid-side nodes, "
                      "nodes of the elements left out, or of none)" if notes else f"left out {nodes} no element uses")
-    return DeckPart(points, faces, notes, np.asarray(ids, dtype=np.int64), groups)
+    return DeckPart(points, faces, notes, np.asarray(ids, dtype=np.int64), groups, element_ids)
 
 
 def _nastran_mesh(path, cards):

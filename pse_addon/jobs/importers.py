@@ -70,7 +70,7 @@ def import_part(spec: str, scene):
         obj = create_part_object(path.stem, deck.vertices, deck.faces, scene, deck.groups)   # its sets as groups
         scene.unit_settings.scale_length = saved
         obj[names.IMPORT_NOTES] = deck.notes
-        mark_deck(obj, path, deck.node_ids, None)
+        mark_deck(obj, path, deck.node_ids, None, deck.element_ids)
         return obj, None
     before = set(bpy.data.objects)
     try:
@@ -153,13 +153,27 @@ def _from_blend(path: Path, name: str, scene):
     return obj, mm
 
 
-def mark_deck(obj, path, node_ids, mm_per_deck_unit) -> None:
-    """Remember on a part imported from a deck its file, node IDs and unit (for exporting the deck).
+def mark_deck(obj, path, node_ids, mm_per_deck_unit, element_ids=None) -> None:
+    """Remember on a part imported from a deck its file, node IDs, element IDs (where the reader
+    gives them) and unit (for exporting the deck, and for naming the deck's own IDs in messages).
     ``mm_per_deck_unit`` None: the command line's ``--unit`` decides later."""
     obj.data.attributes.new(names.NODE_ID, "INT", "POINT").data.foreach_set("value", np.asarray(node_ids, dtype=np.int32))
+    if element_ids is not None and len(element_ids) == len(obj.data.polygons):
+        obj.data.attributes.new(names.ELEMENT_ID, "INT", "FACE").data.foreach_set(
+            "value", np.asarray(element_ids, dtype=np.int32))
     obj[names.SOURCE_DECK] = str(Path(path).resolve())
     if mm_per_deck_unit is not None:
         obj[names.SOURCE_DECK + "_mm"] = float(mm_per_deck_unit)
+
+
+def deck_element_ids(obj):
+    """The deck element IDs of a part's faces, for a part imported from an Abaqus deck (else None)."""
+    attr = obj.data.attributes.get(names.ELEMENT_ID)
+    if attr is None or attr.data_type != "INT" or attr.domain != "FACE":
+        return None
+    ids = np.empty(len(obj.data.polygons), dtype=np.int32)
+    attr.data.foreach_get("value", ids)
+    return ids.astype(np.int64)
 
 
 def deck_node_ids(obj):

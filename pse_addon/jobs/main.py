@@ -116,7 +116,7 @@ def _run(args, t0) -> int:
         say(f"  study: Q = {cfg.sampling.samples}, K = {cfg.sampling.variants}, {cfg.zones.mode}")
         mates = _load_mates(cfg, args, scene)
         compliant = {"ccx": args.ccx, "keep": tmp / "ccx", "failed": failed_runs(args, out),
-                     "node_ids": importers.deck_node_ids(part),
+                     "node_ids": importers.deck_node_ids(part), "element_ids": importers.deck_element_ids(part),
                      "deck_material": cae.deck_material(args.mesh) if args.mesh else None}
         inputs = runner.study_inputs(bpy.context, part, cfg, allow_large=args.allow_large, mates=mates,
                                      compliant=compliant, threads=args.threads)

@@ -46,7 +46,7 @@ class PSE_OT_import_cae(PSEOperator, _DroppedOrBrowsed, bpy.types.Operator):
         mm = importers.UNITS_MM[self.unit]
         obj = mesh.create_part_object(Path(self.filepath).stem, vertices * mm, faces, scene, deck.groups,
                                       collection=context.collection)
-        importers.mark_deck(obj, self.filepath, deck.node_ids, mm)
+        importers.mark_deck(obj, self.filepath, deck.node_ids, mm, deck.element_ids)
         context.view_layer.objects.active = obj
         obj.select_set(True)
         self.note(notes)

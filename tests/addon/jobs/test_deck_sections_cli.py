@@ -46,3 +46,25 @@ def test_a_two_thickness_deck_is_solved_with_its_sections_and_its_sets_drive_the
         assert len(elements) == 150
         assert all(lo - 1e-6 <= x <= hi + 1e-6 for e in elements for x in corners[e])
     assert "*SHELL SECTION, ELSET=PART_S2, MATERIAL=PSE_MATERIAL_S2\n0.8" in deck
+
+
+def test_a_deck_with_sliver_quads_across_a_fold_runs_and_names_them_by_their_element_ids(tmp_path):
+    """0.032 mm quads across a 35 degree fold in a 1.95 mm sheet (CalculiX alone stops on them with
+    "nonpositive jacobian"): the restrained study runs, and the note names the deck's elements."""
+    from test_slivers import folded
+    V, F, idx = folded()
+    lines = ["*NODE"] + [f"{i + 1}, {x!r}, {y!r}, {z!r}" for i, (x, y, z) in enumerate(V)]
+    lines += ["*ELEMENT, TYPE=S4, ELSET=SHEET"] + [f"{1001 + e}, " + ", ".join(str(n + 1) for n in q)
+                                                  for e, q in enumerate(F)]
+    lines += ["*SHELL SECTION, ELSET=SHEET, MATERIAL=STEEL", "1.95", "*MATERIAL, NAME=STEEL", "*ELASTIC",
+              "210000.0, 0.3"]
+    (tmp_path / "fold.inp").write_text("\n".join(lines) + "\n")
+    held = [(V[i], d) for i in idx[:2].ravel() for d in "xyz"] + [(V[idx[-1, -1]], "normal")]
+    points = ",\n".join(f'  {{ point = [{p[0]!r}, {p[1]!r}, {p[2]!r}], direction = "{d}" }}' for p, d in held)
+    (tmp_path / "held.toml").write_text('[reference]\nmode = "restrained"\n[fixture]\npoints = [\n' + points
+                                        + "\n]\n[sampling]\nsamples = 100\nvariants = 1\n")
+    env = {k: v for k, v in os.environ.items() if k != "BLENDER_USER_RESOURCES"}
+    out = subprocess.run([sys.executable, str(CLI), "run", "held.toml", "--mesh", "fold.inp", "--out", "res",
+                          "--no-render"], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "6 sliver shells" in out.stdout and "your elements 1031, 1032, 1033, 1034, 1035, 1036" in out.stdout

@@ -89,7 +89,7 @@ def test_the_locators_name_vertices_handles_and_faces_by_the_users_numbers():
     tris = np.array([[0, 1, 2], [0, 2, 3]])
     X = np.array([[0.0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]])
     a = SimpleNamespace(vertices=X, faces=quads, material=cx.Material(), node_ids=np.array([101, 102, 103, 104]))
-    b = SimpleNamespace(vertices=X + [0, 0, -1], faces=tris, material=cx.Material())
+    b = SimpleNamespace(vertices=X + [0, 0, -1], faces=tris, material=cx.Material(), element_ids=np.array([71, 72]))
     dofs = [{"name": "N1", "part": "b", "kind": "locator", "vertex": 2, "point": X[2], "direction": np.eye(3)[2],
              "dof": 2, "offset": 4}]
     mesh = AssemblyMesh(["a", "b"], [a, b], dofs, [])
@@ -97,7 +97,7 @@ def test_the_locators_name_vertices_handles_and_faces_by_the_users_numbers():
     assert locate("node", 3) == "vertex 2 of part 'a' (its node 103)"
     assert locate("node", 6) == "vertex 1 of part 'b'"
     assert locate("node", 9) == "the handle of locator 'N1' on part 'b'"
-    assert locate("element", 3) == "face 1 of part 'b'" and locate("element", 4) is None
+    assert locate("element", 3) == "face 1 of part 'b' (its element 72)" and locate("element", 4) is None
     lines, numbered, inside = deck_lines(mesh, False, "x"), [], False
     for ln in lines:
         inside = ln.startswith("*ELEMENT") or (inside and not ln.startswith("*"))
@@ -109,8 +109,9 @@ def test_the_locators_name_vertices_handles_and_faces_by_the_users_numbers():
                                                                             ([0, 0, 0], "z"), ([1, 0, 0], "z"),
                                                                             ([0, 1, 0], "z"), ([1, 0, 0], "y"))],
                                  X, np.tile([0.0, 0, 1], (4, 1)), {})
-    own = cx.part_locator(4, tris, fixture, node_ids=[7, 8, 9, 10])
-    assert own("node", 2) == "vertex 1 of the part (your node 8)" and own("element", 2) == "face 1 of the part"
+    own = cx.part_locator(4, tris, fixture, node_ids=[7, 8, 9, 10], element_ids=[501, 502])
+    assert own("node", 2) == "vertex 1 of the part (your node 8)"
+    assert own("element", 2) == "face 1 of the part (your element 502)"
     assert own("node", 5) == f"the extra node of fixture point '{fixture[0]['name']}'"
 
 
