@@ -61,6 +61,11 @@ def material_lines(material: Material, elset: str, name: str, element_numbers=No
                 f"*SHELL SECTION, ELSET={elset}, MATERIAL={name}", num(material.thickness)]
     lines = []
     numbers = np.asarray(element_numbers)
+    largest = max(int(np.max(s.faces, initial=-1)) for s in material.sections)
+    if largest >= len(numbers):
+        raise ValueError(f"the part has {len(numbers)} faces, but its deck's sections name face {largest}: the mesh is "
+                         "not the deck's any more (edited?); give the part a [material] in the preset, or read the "
+                         "deck again")
     for k, s in enumerate(material.sections, start=1):
         members = np.sort(numbers[np.asarray(s.faces, dtype=np.int64)])
         lines += [f"*ELSET, ELSET={elset}_S{k}"]

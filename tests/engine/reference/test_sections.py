@@ -98,3 +98,12 @@ def test_a_deck_without_a_readable_section_is_refused_not_taken_as_steel(tmp_pat
     cards = abaqus_deck.scan(deck)
     with pytest.raises(ValueError, match="no readable section"):
         study_material(StudyConfig(), abaqus_deck.deck_sections(cards, abaqus_deck.shell_mesh(cards)[4]))
+
+
+def test_sections_that_no_longer_fit_the_parts_faces_are_refused_naming_it():
+    from core.reference.sections import Material, Section, material_lines
+    m = Material(sections=[Section("WEB", np.array([0, 5]), 1.0, 210000.0, 0.3),
+                           Section("FLANGE", np.array([1]), 2.0, 210000.0, 0.3)])
+    assert "*ELSET, ELSET=P_S1" in material_lines(m, "P", "M", np.arange(1, 7))
+    with pytest.raises(ValueError, match="the part has 3 faces, but its deck's sections name face 5"):
+        material_lines(m, "P", "M", np.arange(1, 4))
