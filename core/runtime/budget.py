@@ -64,21 +64,13 @@ class Estimate:
         return f"a Monte Carlo of {self.samples:.3g} samples: about {_duration(self.mc_seconds)}"
 
     def describe(self) -> str:
-        size = f"{self.bytes / 1024**3:.1f} GB" if self.bytes >= 0.1 * 1024**3 else f"{self.bytes / 1024**2:.0f} MB"
-        return f"{self.g} control points and {self.constraints} constraints: about {_duration(self.seconds)} and {size}"
+        return (f"{self.g} control points and {self.constraints} constraints: about {_duration(self.seconds)} and "
+                f"{_size(self.bytes)}")
 
     def over_limit(self) -> list[str]:
         """Which documented limits the estimate exceeds (empty: within them)."""
-        out = []
-        if self.g > MAX_CONTROL_POINTS:
-            out.append(f"more than {MAX_CONTROL_POINTS} control points")
-        if self.seconds > MAX_SECONDS:
-            out.append(f"more than {_duration(MAX_SECONDS)}")
-        if self.bytes > MAX_BYTES:
-            out.append(f"more than {MAX_BYTES / 1024**3:.0f} GB")
-        if self.mc_seconds > MAX_SECONDS:
-            out.append(f"a Monte Carlo of more than {_duration(MAX_SECONDS)}")
-        return out
+        out = [f"more than {MAX_CONTROL_POINTS} control points"] if self.g > MAX_CONTROL_POINTS else []
+        return out + _over(self.seconds, self.bytes, self.mc_seconds)
 
 
 def estimate_study(n_vertices: int, counts, mode: str = "worst_case", constraints: int | None = None,
@@ -143,12 +135,13 @@ class AssemblyEstimate:
     mc_seconds: float
 
     def describe(self) -> str:
-        size = f"{self.bytes / 1024**3:.1f} GB" if self.bytes >= 0.1 * 1024**3 else f"{self.bytes / 1024**2:.0f} MB"
         return (f"{self.nodes} nodes, {self.fixture_dofs} fixture DOFs, {self.joints} joints and "
-                f"{self.green_functions} Green functions: about {_duration(self.seconds)} and {size}, "
+                f"{self.green_functions} Green functions: about {_duration(self.seconds)} and {_size(self.bytes)}, "
                 f"and a Monte Carlo of about {_duration(self.mc_seconds)}")
 
     def over_limit(self) -> list[str]:
+        """Which documented limits the estimate exceeds: a part's zones, the joints, the fixture DOFs,
+        the time, the memory, the Monte Carlo (empty: within them)."""
         out = []
         for p, e in self.parts:
             out += [f"part '{p}': {why}" for why in e.over_limit() if "Monte Carlo" not in why]
@@ -156,13 +149,7 @@ class AssemblyEstimate:
             out.append(f"more than {MAX_JOINTS} joints")
         if self.fixture_dofs > MAX_FIXTURE_DOFS:
             out.append(f"more than {MAX_FIXTURE_DOFS} fixture DOFs")
-        if self.seconds > MAX_SECONDS:
-            out.append(f"more than {_duration(MAX_SECONDS)}")
-        if self.bytes > MAX_BYTES:
-            out.append(f"more than {MAX_BYTES / 1024**3:.0f} GB")
-        if self.mc_seconds > MAX_SECONDS:
-            out.append(f"a Monte Carlo of more than {_duration(MAX_SECONDS)}")
-        return out
+        return out + _over(self.seconds, self.bytes, self.mc_seconds)
 
 
 def estimate_assembly(parts, fixture_dofs: int, clamps: int, joints: int, samples: int,
@@ -207,6 +194,22 @@ def check_bytes(need: float, what: str, allow_large: bool = False) -> None:
     if need > MAX_BYTES and not allow_large:
         raise ValueError(f"{what} needs about {need / 1024**3:.0f} GB, more than {MAX_BYTES / 1024**3:.0f} GB: "
                          "make it smaller, or allow large jobs (--allow-large)")
+
+
+def _over(seconds: float, nbytes: float, mc_seconds: float) -> list[str]:
+    """The time, memory and Monte Carlo limits an estimate exceeds, in words."""
+    out = []
+    if seconds > MAX_SECONDS:
+        out.append(f"more than {_duration(MAX_SECONDS)}")
+    if nbytes > MAX_BYTES:
+        out.append(f"more than {MAX_BYTES / 1024**3:.0f} GB")
+    if mc_seconds > MAX_SECONDS:
+        out.append(f"a Monte Carlo of more than {_duration(MAX_SECONDS)}")
+    return out
+
+
+def _size(nbytes: float) -> str:
+    return f"{nbytes / 1024**3:.1f} GB" if nbytes >= 0.1 * 1024**3 else f"{nbytes / 1024**2:.0f} MB"
 
 
 def _duration(s: float) -> str:

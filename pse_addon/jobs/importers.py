@@ -168,19 +168,18 @@ def mark_deck(obj, path, node_ids, mm_per_deck_unit, element_ids=None) -> None:
 
 def deck_element_ids(obj):
     """The deck element IDs of a part's faces, for a part imported from an Abaqus deck (else None)."""
-    attr = obj.data.attributes.get(names.ELEMENT_ID)
-    if attr is None or attr.data_type != "INT" or attr.domain != "FACE":
-        return None
-    ids = np.empty(len(obj.data.polygons), dtype=np.int32)
-    attr.data.foreach_get("value", ids)
-    return ids.astype(np.int64)
+    return _deck_ids(obj, names.ELEMENT_ID, "FACE", len(obj.data.polygons))
 
 
 def deck_node_ids(obj):
     """The deck node IDs of a part imported from a CAE deck (None for other parts)."""
-    attr = obj.data.attributes.get(names.NODE_ID)
-    if attr is None or attr.data_type != "INT" or attr.domain != "POINT":
+    return _deck_ids(obj, names.NODE_ID, "POINT", len(obj.data.vertices))
+
+
+def _deck_ids(obj, name: str, domain: str, count: int):
+    attr = obj.data.attributes.get(name)
+    if attr is None or attr.data_type != "INT" or attr.domain != domain:
         return None
-    ids = np.empty(len(obj.data.vertices), dtype=np.int32)
+    ids = np.empty(count, dtype=np.int32)
     attr.data.foreach_get("value", ids)
     return ids.astype(np.int64)
