@@ -141,7 +141,7 @@ def _states_section(s, images) -> str:
     parts = ["<h2>Free and restrained</h2>",
              f"<p>The tolerance applies to the part as held in its fixture ({len(fix)} fixture DOFs: "
              f"{sum(f['kind'] == 'locator' for f in fix)} locators, {sum(f['kind'] == 'clamp' for f in fix)} clamps; "
-             f"shells t = {mat.get('thickness', 0):g} mm, E = {mat.get('E', 0):g} MPa, ν = {mat.get('nu', 0):g}; "
+             f"shells {shells_text(mat)}; "
              "CalculiX influence coefficients). The same variants in both states:</p>",
              html_table(["state", "part-level yield", "95 % CI", "ρ max", "ρ mean", "ρ p99", "largest exceedance"], [
                  (name, f"{100 * st['yield']:.2f} %", f"{100 * st['ci95'][0]:.2f} – {100 * st['ci95'][1]:.2f} %",
@@ -186,6 +186,21 @@ def _statistics_note(s, bundle) -> str:
     rows = [(int(v), f"{100 * exact[v]:.4f} %", f"{100 * sampled[v]:.4f} %",
              f"± {196 * np.sqrt(max(exact[v] * (1 - exact[v]), 0) / Q):.4f} %") for v in order]
     return note + html_table(["vertex", "exceedance (exact)", "sampled", "95 % sampling band"], rows)
+
+
+def shells_text(material: dict) -> str:
+    """A part's shells in words: ``t = 1.2 mm, E = 210000 MPa, ν = 0.3``, or each of a deck's
+    sections: ``WEB t = 1.95 mm, FLANGE t = 0.8 mm (E = 210000 MPa, ν = 0.3)``."""
+    sections = material.get("sections") or []
+    if not sections:
+        return (f"t = {material.get('thickness', 0):g} mm, E = {material.get('E', 0):g} MPa, "
+                f"ν = {material.get('nu', 0):g}")
+    values = {(s["E"], s["nu"]) for s in sections}
+    each = ", ".join(f"{html.escape(s['set'])} t = {s['thickness']:g} mm" for s in sections)
+    if len(values) == 1:
+        E, nu = values.pop()
+        return f"{each} (E = {E:g} MPa, ν = {nu:g})"
+    return ", ".join(f"{html.escape(s['set'])} t = {s['thickness']:g} mm, E = {s['E']:g} MPa" for s in sections)
 
 
 def html_table(headers, rows) -> str:

@@ -7,7 +7,17 @@ from __future__ import annotations
 import html
 from pathlib import Path
 
-from .report import figure_png, html_table, img_file, measure_histogram, pyplot, radii_table, rho_histogram, write_page
+from .report import (
+    figure_png,
+    html_table,
+    img_file,
+    measure_histogram,
+    pyplot,
+    radii_table,
+    rho_histogram,
+    shells_text,
+    write_page,
+)
 
 
 def _num(x, spec=".2f") -> str:
@@ -38,7 +48,7 @@ def _parts_section(s, bundles) -> list:
     for p in s["parts"]:
         r = p["radius_mm"]
         m = p["material"]
-        rows.append((html.escape(p["name"]), p["vertices"], f"{m['thickness']:g} mm, E {m['E']:g} MPa",
+        rows.append((html.escape(p["name"]), p["vertices"], shells_text(m),
                      f"{r['min']:.3f} / {r['mean']:.3f} / {r['max']:.3f}", _pct(p["yield_assembled"]),
                      _pct(p["yield_free"]) if p["yield_free"] else "—"))
     out = ["<h2>Parts</h2>", html_table(["part", "vertices", "sheet", "radii min / mean / max (mm)",

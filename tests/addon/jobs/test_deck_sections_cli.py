@@ -34,6 +34,8 @@ def test_a_two_thickness_deck_is_solved_with_its_sections_and_its_sets_drive_the
     assert s["material"]["sections"] == [{"set": "WEB", "faces": 150, "thickness": 1.95, "E": 210000.0, "nu": 0.3},
                                          {"set": "FLANGE", "faces": 150, "thickness": 0.8, "E": 210000.0, "nu": 0.3}]
     assert "WEB: t = 1.95 mm" in out.stdout and "FLANGE: t = 0.8 mm" in out.stdout
+    report = (tmp_path / "res" / "report.html").read_text()
+    assert "shells WEB t = 1.95 mm, FLANGE t = 0.8 mm (E = 210000 MPa, ν = 0.3)" in report
     deck = (tmp_path / "res" / "ccx" / "fixture.inp").read_text()
     lines = deck.splitlines()
     nodes = {int(ln.split(",")[0]): float(ln.split(",")[1]) - 1834.567890123
