@@ -120,7 +120,9 @@ def _model(X, F, rep, slivers, material) -> Collapse:
     face_of = np.array(face_of, dtype=np.int64)
     new = np.full(len(F), -1, dtype=np.int64)
     new[face_of] = np.arange(len(face_of))
-    sections = [replace(s, faces=new[np.asarray(s.faces, dtype=np.int64)][new[np.asarray(s.faces, dtype=np.int64)]
-                                                                         >= 0]) for s in material.sections]
+    sections = []
+    for s in material.sections:
+        faces = new[np.asarray(s.faces, dtype=np.int64)]
+        sections.append(replace(s, faces=faces[faces >= 0]))       # a dropped face leaves its section
     return Collapse(kept, index, np.array(faces, dtype=np.int64).reshape(-1, 4), face_of, slivers,
                     replace(material, sections=sections))

@@ -11,6 +11,7 @@ import time
 
 import pytest
 from addon_helpers import ROOT, ext
+from cli_runner import run_private
 from decks import plate_deck
 
 core = ext("core")
@@ -21,19 +22,7 @@ QUICK = ["--samples", "100", "--variants", "1", "--no-render"]
 pytestmark = pytest.mark.main_blender_only
 
 
-def cli(*args, cwd, tmpdir, env=None, timeout=600):
-    base = {k: v for k, v in os.environ.items() if k not in ("BLENDER_USER_RESOURCES", "TMPDIR", "TEMP", "TMP")}
-    return subprocess.run([sys.executable, str(CLI), *map(str, args)], cwd=cwd, capture_output=True, text=True,
-                          env={**base, "TMPDIR": str(tmpdir), **(env or {})}, timeout=timeout)
-
-
-@pytest.fixture
-def work(tmp_path):
-    run, tmp = tmp_path / "work", tmp_path / "tmp"
-    run.mkdir()
-    tmp.mkdir()
-    yield run, tmp
-    assert sorted(p.name for p in tmp.iterdir()) == []
+cli = run_private
 
 
 def refused(out, message):

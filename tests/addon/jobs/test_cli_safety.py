@@ -13,6 +13,7 @@ import time
 import numpy as np
 import pytest
 from addon_helpers import ROOT, ext
+from cli_runner import run_private
 from mesh_files import write_gltf, write_obj, write_stl
 
 core = ext("core")
@@ -21,21 +22,7 @@ PRESET = ROOT / "presets" / "hinge_plate_six_sigma.toml"
 QUICK = ["--samples", "200", "--variants", "2", "--no-render"]
 
 
-def cli(*args, cwd, tmpdir, timeout=600):
-    env = {k: v for k, v in os.environ.items() if k not in ("BLENDER_USER_RESOURCES", "TMPDIR", "TEMP", "TMP")}
-    env["TMPDIR"] = str(tmpdir)
-    return subprocess.run([sys.executable, str(CLI), *map(str, args)], cwd=cwd, env=env,
-                          capture_output=True, text=True, timeout=timeout)
-
-
-@pytest.fixture
-def work(tmp_path):
-    """(folder to run in, private temporary directory that must stay empty)."""
-    run, tmp = tmp_path / "work", tmp_path / "tmp"
-    run.mkdir()
-    tmp.mkdir()
-    yield run, tmp
-    assert sorted(p.name for p in tmp.iterdir()) == []          # nothing left in the temporary directory
+cli = run_private
 
 
 def listing(folder):

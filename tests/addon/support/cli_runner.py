@@ -15,3 +15,12 @@ def run_cli(*args, cwd, timeout=600):
     env = {k: v for k, v in os.environ.items() if k != "BLENDER_USER_RESOURCES"}
     return subprocess.run([sys.executable, str(CLI), *map(str, args)], cwd=cwd, env=env,
                           capture_output=True, text=True, timeout=timeout)
+
+
+def run_private(*args, cwd, tmpdir, env=None, timeout=600):
+    """``pse_addon/cli.py ARGS`` in ``cwd`` with ``tmpdir`` as its temporary directory (which the
+    ``work`` fixture of tests/addon/jobs checks is left empty), ``env`` added to the environment."""
+    base = {k: v for k, v in os.environ.items() if k not in ("BLENDER_USER_RESOURCES", "TMPDIR", "TEMP", "TMP")}
+    return subprocess.run([sys.executable, str(CLI), *map(str, args)], cwd=cwd, capture_output=True, text=True,
+                          env={**base, "TMPDIR": str(tmpdir), **(env or {})}, timeout=timeout)
+
